@@ -1,0 +1,93 @@
+"""msgpack encode / validated decode: the only place that touches msgpack."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+import msgpack
+
+from .errors import ProtocolError
+from .fields import check, specs
+
+T = TypeVar("T")
+MAX_PAYLOAD = 1 << 20  # bytes; nothing in the contract comes near it
+
+
+def to_dict(msg: Any) -> dict[str, Any]:
+    """The wire map of a message or request (tuples as lists)."""
+    out = {}
+    for name, _ in specs(type(msg)):
+        v = getattr(msg, name)
+        out[name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def from_dict(cls: type[T], data: Any) -> T:
+    """Validate a wire map into ``cls``; unknown keys are ignored."""
+    schema = getattr(cls, "SCHEMA", cls.__name__)
+    if not isinstance(data, dict):
+        raise ProtocolError(f"expected a map, got {type(data).__name__}", schema=schema)
+    values = {}
+    for name, s in specs(cls):
+        if name in data:
+            values[name] = check(schema, name, s, data[name])
+        elif s.required:
+            raise ProtocolError("missing", schema=schema, field=name)
+    return cls(**values)
+
+
+def validate(msg: T) -> T:
+    """Check a constructed message (for publishers); returns it normalised."""
+    return from_dict(type(msg), to_dict(msg))
+
+
+def encode(msg: Any) -> bytes:
+    """Validate and pack a message or request to msgpack bytes."""
+    return msgpack.packb(to_dict(validate(msg)), use_bin_type=True)
+
+
+def unpack(payload: bytes | bytearray | memoryview) -> Any:
+    """msgpack bytes to Python values, any failure as ProtocolError."""
+    if len(payload) > MAX_PAYLOAD:
+        raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    try:
+        return msgpack.unpackb(bytes(payload), raw=False, strict_map_key=False)
+    except Exception as exc:  # msgpack raises many types (ExtraData, ValueError, ...)
+        raise ProtocolError(f"not msgpack: {type(exc).__name__}: {exc}") from None
+
+
+def pack(data: Any) -> bytes:
+    """Pack a plain map (service replies)."""
+    return msgpack.packb(data, use_bin_type=True)
+
+
+def decode(cls: type[T], payload: bytes | bytearray | memoryview) -> T:
+    """Bytes to a validated ``cls``; raises only ProtocolError."""
+    try:
+        return from_dict(cls, unpack(payload))
+    except ProtocolError as exc:
+        if not exc.schema and getattr(cls, "SCHEMA", ""):
+            raise ProtocolError(str(exc), schema=cls.SCHEMA) from None
+        raise
+    except (TypeError, ValueError, RecursionError) as exc:  # belt and braces: never let another type out
+        raise ProtocolError(f"{type(exc).__name__}: {exc}", schema=getattr(cls, "SCHEMA", "")) from None
+
+
+def replace(msg: T, **changes: Any) -> T:
+    return dataclasses.replace(msg, **changes)
+
+
+def reply_ok(**fields: Any) -> bytes:
+    return pack({"ok": True, **fields})
+
+
+def reply_error(error: str) -> bytes:
+    return pack({"ok": False, "error": error})
+
+
+def decode_reply(payload: bytes) -> dict[str, Any]:
+    data = unpack(payload)
+    if not isinstance(data, dict) or not isinstance(data.get("ok"), bool):
+        raise ProtocolError("a service reply must be a map with a bool 'ok'")
+    return data

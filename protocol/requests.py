@@ -1,0 +1,76 @@
+"""Service requests: zenoh queryables under ``<ns>/srv/...`` (``PROTOCOL.md``).
+
+Each request is a msgpack map in the query payload; each reply a msgpack map
+``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .fields import spec
+
+
+@dataclass(frozen=True, kw_only=True)
+class Request:
+    SUFFIX: ClassVar[str] = ""
+    SCHEMA: ClassVar[str] = ""
+    DOC: ClassVar[str] = ""
+    SERVERS: ClassVar[str] = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class GoalRequest(Request):
+    SUFFIX = "srv/goal"
+    SCHEMA = "khepera.GoalRequest/1"
+    DOC = "Set the active goal (odometry frame). Reply: the Goal's fields."
+    SERVERS = "goals"
+    x: float = spec("float", "goal position", unit="m")
+    y: float = spec("float", "goal position", unit="m")
+    tolerance: float = spec("float", "reach tolerance; 0 keeps the manager's default", unit="m", lo=0.0, default=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PhaseRequest(Request):
+    SUFFIX = "srv/phase"
+    SCHEMA = "khepera.PhaseRequest/1"
+    DOC = "Switch the learner between learning and test (an empty request just reads the phase)."
+    SERVERS = "learner, goals"
+    phase: str = spec("enum", "the phase to switch to ('' reads)", choices=("learn", "test", ""), default="")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SaveRequest(Request):
+    SUFFIX = "srv/save"
+    SCHEMA = "khepera.SaveRequest/1"
+    DOC = "Save the learner's map atomically. Reply: {path}."
+    SERVERS = "learner"
+    path: str = spec("str", "file to write ('' = the learner's --map file)", default="")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadRequest(Request):
+    SUFFIX = "srv/load"
+    SCHEMA = "khepera.LoadRequest/1"
+    DOC = "Load a saved map into the learner; a map of another configuration is refused."
+    SERVERS = "learner"
+    path: str = spec("str", "file to read ('' = the learner's --map file)", default="")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ResetRequest(Request):
+    SUFFIX = "srv/reset"
+    SCHEMA = "khepera.ResetRequest/1"
+    DOC = (
+        "Place the simulated robot (arena frame; no pose = the arena's start) and reset the odometry origin"
+        " to the robot's pose. Served by the sim and the odometry: query it with target ALL."
+    )
+    SERVERS = "sim, odometry"
+    x: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
+    y: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
+    theta: float = spec("float", "arena heading (with use_pose)", unit="rad", default=0.0)
+    use_pose: bool = spec("bool", "place at x, y, theta instead of the arena's start", default=False)
+
+
+REQUESTS: tuple[type[Request], ...] = (GoalRequest, PhaseRequest, SaveRequest, LoadRequest, ResetRequest)
