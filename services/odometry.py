@@ -1,0 +1,193 @@
+"""Dead reckoning from the Khepera wheel counters (pure core of the odometry service).
+
+``OdometryIntegrator`` turns counter readings into a pose with the exact-arc
+differential-drive model; ``OdometryCore`` wraps it as a service: Encoders in,
+Odometry out (same stamp), ``srv/reset`` moves the origin to the current pose.
+
+Robustness rules, all counted in ``stats()``:
+- counter deltas are taken modulo 2^32 as signed, so a 32-bit wrap is a small step;
+- a counter reset (G,0,0, driver reconnect: both counters jump back near 0)
+  re-references without moving;
+- a jump faster than ``max_speed`` over the stamp gap is rejected (no
+  Odometry published) and the next reading re-references;
+- a gap in ``seq`` is counted and warned about (rate-limited); the readings
+  either side are integrated normally unless the jump is impossible.
+
+The defaults (0.08 mm/pulse, 53 mm wheel base) are those of
+``facts/khepera.md`` and of the simulator.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from khepera.protocol import Encoders, Odometry, ResetRequest
+
+from .core import Core
+
+log = logging.getLogger(__name__)
+
+MM_PER_PULSE = 0.08  # [mm / pulse] RN KheOdometerMmpt, pykhepera; the simulator uses it too
+WHEEL_BASE = 0.053  # [m] distance between the wheels (KiKS, pykhepera)
+MAX_SPEED = 1.0  # [m/s] 127 units ~ 1 m/s: faster is a glitch
+_WRAP = 1 << 32
+_HALF = 1 << 31
+
+Pose = tuple[float, float, float, float, float]  # x [m], y [m], theta [rad], v [m/s], omega [rad/s]
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    mm_per_pulse: float = MM_PER_PULSE  # [mm / pulse]
+    wheel_base: float = WHEEL_BASE  # [m]
+    max_speed: float = MAX_SPEED  # [m/s] a wheel moving faster than this between two readings is a glitch
+    jump_slack: float = 0.005  # [m] added to max_speed * dt, for stamp jitter
+    reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
+    reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
+    warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
+
+
+def wrap_angle(theta: float) -> float:
+    """Angle in [-pi, pi]."""
+    return math.remainder(theta, math.tau)
+
+
+def counter_delta(new: int, old: int) -> int:
+    """Signed difference of two 32-bit counters (a wrap is a small step)."""
+    return (new - old + _HALF) % _WRAP - _HALF
+
+
+def arc_step(x: float, y: float, theta: float, ds: float, dtheta: float) -> tuple[float, float, float]:
+    """Move along an arc of length ``ds`` [m] turning ``dtheta`` [rad] (exact for constant wheel speeds)."""
+    half = 0.5 * dtheta
+    chord = ds * math.sin(half) / half if abs(half) > 1e-9 else ds
+    heading = theta + half
+    return x + chord * math.cos(heading), y + chord * math.sin(heading), wrap_angle(theta + dtheta)
+
+
+class OdometryIntegrator:
+    """Pose from successive (left, right, stamp) counter readings; plain floats, no allocation per step."""
+
+    def __init__(self, config: OdometryConfig = OdometryConfig()):
+        self.config = config
+        self._m_per_pulse = config.mm_per_pulse / 1000.0
+        self.rejected_jumps = 0
+        self.resets = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Pose back to the origin; the next reading sets the reference."""
+        self.x = self.y = self.theta = self.v = self.omega = 0.0
+        self.path_length = 0.0  # [m] travelled since the origin
+        self._ref: tuple[int, int, float] | None = None
+
+    def pose(self) -> Pose:
+        return self.x, self.y, self.theta, self.v, self.omega
+
+    def update(self, left: int, right: int, stamp: float) -> Pose | None:
+        """Integrate one reading; None when the reading was rejected as an impossible jump."""
+        ref = self._ref
+        self._ref = (left, right, stamp)
+        if ref is None:
+            return self._stand_still()
+        dl = counter_delta(left, ref[0])
+        dr = counter_delta(right, ref[1])
+        dt = stamp - ref[2]
+        if self._is_counter_reset(left, right, dl, dr):
+            self.resets += 1
+            log.info("wheel counters reset (%d, %d): re-referenced", left, right)
+            return self._stand_still()
+        m = self._m_per_pulse
+        sl, sr = dl * m, dr * m
+        if max(abs(sl), abs(sr)) > self.config.max_speed * max(dt, 0.0) + self.config.jump_slack:
+            self.rejected_jumps += 1
+            return None
+        self._integrate(sl, sr, dt)
+        return self.x, self.y, self.theta, self.v, self.omega
+
+    def _is_counter_reset(self, left: int, right: int, dl: int, dr: int) -> bool:
+        band = self.config.reset_band
+        near_zero = abs(left) <= band and abs(right) <= band
+        return near_zero and max(abs(dl), abs(dr)) > self.config.reset_jump
+
+    def _stand_still(self) -> Pose:
+        self.v = self.omega = 0.0
+        return self.x, self.y, self.theta, 0.0, 0.0
+
+    def _integrate(self, sl: float, sr: float, dt: float) -> None:
+        ds = 0.5 * (sl + sr)
+        dtheta = (sr - sl) / self.config.wheel_base
+        self.x, self.y, self.theta = arc_step(self.x, self.y, self.theta, ds, dtheta)
+        self.path_length += abs(ds)
+        if dt > 0.0:
+            self.v, self.omega = ds / dt, dtheta / dt
+        else:
+            self.v = self.omega = 0.0
+
+
+class RateLimitedWarning:
+    """One log line per ``interval`` seconds at most; the rest are counted into the next line."""
+
+    def __init__(self, interval: float):
+        self.interval = interval
+        self._last: float | None = None
+        self._suppressed = 0
+
+    def __call__(self, now: float, fmt: str, *args: object) -> None:
+        if self._last is not None and now - self._last < self.interval:
+            self._suppressed += 1
+            return
+        more = f" (+{self._suppressed} more)" if self._suppressed else ""
+        log.warning(fmt + more, *args)
+        self._last, self._suppressed = now, 0
+
+
+class OdometryCore(Core):
+    """Encoders in, Odometry out; serves srv/reset (origin := current pose)."""
+
+    name = "odometry"
+    inputs = (Encoders,)
+
+    def __init__(self, config: OdometryConfig = OdometryConfig()):
+        self.config = config
+        self.integrator = OdometryIntegrator(config)
+        self.gaps = 0
+        self.origin_resets = 0
+        self.published = 0
+        self._last_seq: int | None = None
+        self._warn_gap = RateLimitedWarning(config.warn_interval)
+        self._warn_jump = RateLimitedWarning(config.warn_interval)
+
+    def on_message(self, msg: Encoders, now: float) -> list[Odometry]:
+        self._check_seq(msg.seq, now)
+        pose = self.integrator.update(msg.left, msg.right, msg.stamp)
+        if pose is None:
+            self._warn_jump(now, "odometry: impossible encoder jump at stamp %.3f rejected", msg.stamp)
+            return []
+        self.published += 1
+        x, y, theta, v, omega = pose
+        return [Odometry(stamp=msg.stamp, x=x, y=y, theta=theta, v=v, omega=omega)]
+
+    def _check_seq(self, seq: int, now: float) -> None:
+        last, self._last_seq = self._last_seq, seq
+        if last is not None and seq != last + 1:
+            self.gaps += 1
+            self._warn_gap(now, "odometry: encoder seq gap %d -> %d", last, seq)
+
+    def requests(self):
+        return {ResetRequest: self._reset}
+
+    def _reset(self, request: ResetRequest) -> dict:
+        x, y, theta, _, _ = self.integrator.pose()
+        self.integrator.reset()
+        self.origin_resets += 1
+        return {"previous": [x, y, theta]}
+
+    def stats(self) -> dict:
+        i = self.integrator
+        return {
+            "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "resets": i.resets,
+            "origin_resets": self.origin_resets, "published": self.published,
+        }
