@@ -1,4 +1,91 @@
+"""``khepera``: the one command line of the stack (lazy subcommands: --help imports no zenoh)."""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+
 import click
-@click.group()
-def main():
-    """khepera"""
+
+# name -> (module, attribute, one-line help); modules are imported only when the command runs
+COMMANDS = {
+    "router": ("khepera.tools.router_cmd", "command", "Run a zenoh router session (loopback by default)."),
+    "up": ("khepera.tools.up", "command", "Start a set of services, each its own process."),
+    "ps": ("khepera.tools.bus_cmds", "ps", "List live services (liveliness tokens)."),
+    "echo": ("khepera.tools.bus_cmds", "echo", "Print decoded messages of a key."),
+    "pub": ("khepera.tools.bus_cmds", "pub", "Publish a validated message."),
+    "call": ("khepera.tools.bus_cmds", "call", "Call a service (srv/goal, srv/phase, ...)."),
+    "sim": ("khepera.tools.service_cmds", "sim", "The 2D simulator service (stands in for the robot)."),
+    "driver": ("khepera.tools.service_cmds", "driver", "The Khepera I serial driver service."),
+    "odometry": ("khepera.tools.service_cmds", "odometry", "The odometry estimator service."),
+    "obstacles": ("khepera.tools.service_cmds", "obstacles", "The obstacle detector (IR sums + Braitenberg)."),
+    "goals": ("khepera.tools.service_cmds", "goals", "The goal manager service."),
+    "learner": ("khepera.tools.service_cmds", "learner", "The SOM-Q learner service."),
+    "record": ("khepera.tools.record_cmds", "record", "Record keys to an MCAP file."),
+    "replay": ("khepera.tools.record_cmds", "replay", "Republish an MCAP recording onto zenoh."),
+    "info": ("khepera.tools.record_cmds", "info", "Summarise an MCAP recording."),
+    "recover": ("khepera.tools.record_cmds", "recover", "Rebuild an MCAP file a crash left unfinished."),
+    "plot": ("khepera.tools.record_cmds", "plot", "Plot a recording (Fig. 4, trajectory, IR, wheels)."),
+    "demo": ("khepera.tools.demo", "command", "The paper's experiment end to end, in the simulator."),
+    "bench": ("khepera.tools.bench", "command", "Learning quality over arenas x seeds, with baselines."),
+    "perf": ("khepera.tools.perf", "command", "Speed figures, each as a ratio to a baseline."),
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[name]
+        return getattr(importlib.import_module(module), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        with formatter.section("Commands"):
+            formatter.write_dl([(n, h) for n, (_, _, h) in COMMANDS.items()])
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--log-level", type=click.Choice(["debug", "info", "warning", "error"]), default="info",
+              show_default=True)
+@click.option("--debug", is_flag=True, help="Show tracebacks of runtime errors.")
+@click.version_option(package_name="khepera-somq")
+@click.pass_context
+def cli(ctx: click.Context, log_level: str, debug: bool) -> None:
+    """Self-organizing-map Q-learning for the Khepera I robot, as a distributed zenoh stack."""
+    logging.basicConfig(level=log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname).1s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    ctx.obj = {"debug": debug}
+
+
+class UserError(click.ClickException):
+    """A runtime failure the user can act on: one line, exit 1."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    try:
+        rv = cli.main(args=argv, prog_name="khepera", standalone_mode=False)
+        if isinstance(rv, int):
+            sys.exit(rv)
+    except click.exceptions.Abort:
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    except (ConnectionError, OSError) as exc:
+        if debug:
+            raise
+        click.echo(f"Error: {exc}", err=True)
+        sys.exit(1)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,315 @@
+"""The zenoh side of every service: a typed bus on one session, and the service runner.
+
+``Bus`` wraps one zenoh session with the project's codec: ``publish`` encodes,
+validates and stamps ``seq`` per key; ``subscribe`` decodes and validates
+before a callback sees a message, and counts received / invalid samples per
+key (bad input is logged once per key and interval, counted, dropped);
+``serve`` answers queryables and always drops the query; ``call`` queries a
+service; ``alive`` declares the liveliness token ``<ns>/alive/<service>``.
+
+``run_service`` feeds one queue into one loop that drives a pure
+``services.core.Core``, publishes its stats once a second, and stops cleanly
+on SIGINT / SIGTERM.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from khepera import protocol as P
+from khepera.services.core import Core, ServiceError
+from khepera.services.zconfig import ZenohOptions, build_config
+
+log = logging.getLogger("khepera.runtime")
+
+
+class LogLimiter:
+    """One log line per key per ``period`` seconds."""
+
+    def __init__(self, period: float = 5.0):
+        self.period, self._last = period, {}
+
+    def ok(self, key: str) -> bool:
+        now = time.monotonic()
+        if now - self._last.get(key, -1e9) >= self.period:
+            self._last[key] = now
+            return True
+        return False
+
+
+def encoding_of(cls) -> zenoh.Encoding:
+    return zenoh.Encoding(P.MSGPACK).with_schema(cls.SCHEMA)
+
+
+class Bus:
+    """One zenoh session with typed publish / subscribe / request."""
+
+    def __init__(self, opts: ZenohOptions, *, service: str = ""):
+        self.opts, self.robot, self.service = opts, opts.robot, service
+        try:
+            self.session = zenoh.open(build_config(opts))
+        except zenoh.ZError as exc:
+            where = ", ".join(opts.connect) or "tcp/127.0.0.1:7447"
+            raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
+                                  "start one with `khepera router` or use `khepera up`") from None
+        self.counters: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+        self._pubs: dict[str, Any] = {}
+        self._seq: dict[str, int] = defaultdict(int)
+        self._keep: list[Any] = []
+        self._limit = LogLimiter()
+        self._lock = threading.Lock()
+
+    # -- publishing ---------------------------------------------------------
+    def key_of(self, msg: P.Message, key: str | None = None) -> str:
+        if key:
+            return key
+        if isinstance(msg, P.Stats):
+            return P.stats_key(msg.service, self.robot)
+        return P.key(type(msg), self.robot)
+
+    def publish(self, msg: P.Message, *, key: str | None = None, keep_seq: bool = False) -> bytes:
+        """Validate, encode and put ``msg``; ``seq`` counts per key unless ``keep_seq``."""
+        k = self.key_of(msg, key)
+        with self._lock:
+            if not keep_seq:
+                msg = P.codec.replace(msg, seq=self._seq[k])
+                self._seq[k] += 1
+            payload = P.encode(msg)
+            pub = self._pubs.get(k)
+            if pub is None:
+                pub = self._pubs[k] = self.session.declare_publisher(
+                    k, encoding=encoding_of(type(msg)), congestion_control=zenoh.CongestionControl.BLOCK,
+                    express=True)
+            pub.put(payload)
+            self.counters[k]["published"] += 1
+        return payload
+
+    def put_raw(self, key: str, payload: bytes, encoding: str | None = None) -> None:
+        self.session.put(key, payload, encoding=zenoh.Encoding(encoding) if encoding else None)
+
+    # -- subscribing --------------------------------------------------------
+    def subscribe(self, cls: type[P.Message], callback: Callable[[P.Message, str], None], *,
+                  key: str | None = None) -> None:
+        """Call ``callback(msg, key)`` with each valid message; count and drop the rest."""
+        key_expr = key or (P.stats_key("*", self.robot) if cls is P.Stats else P.key(cls, self.robot))
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            c = self.counters[k]
+            c["received"] += 1
+            try:
+                msg = P.decode(cls, sample.payload.to_bytes())
+            except P.ProtocolError as exc:
+                c["invalid"] += 1
+                if self._limit.ok(k):
+                    log.warning("dropped an invalid sample on %s (%d so far): %s", k, c["invalid"], exc)
+                return
+            callback(msg, k)
+
+        self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes, str, int], None]) -> None:
+        """``callback(key, payload, encoding, recv_ns)`` for every sample, undecoded."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            recv = time.time_ns()
+            callback(str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), recv)
+
+        self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    # -- requests -----------------------------------------------------------
+    def serve(self, cls: type[P.Request], handler: Callable[[P.Request], dict], *,
+              via: Callable[[Callable[[], None]], None] | None = None) -> None:
+        """Answer ``<ns>/<cls.SUFFIX>``; ``via`` runs the answer elsewhere (the service loop)."""
+        key_expr = P.key(cls, self.robot)
+
+        def answer(query: zenoh.Query) -> None:
+            with query:  # a query is finalised only when dropped
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    req = P.decode(cls, payload) if payload else P.from_dict(cls, {})
+                    reply = P.reply_ok(**handler(req))
+                except (P.ProtocolError, ServiceError) as exc:
+                    self.counters[key_expr]["errors"] += 1
+                    reply = P.reply_error(str(exc))
+                except Exception as exc:  # a handler bug must not kill the service
+                    log.exception("request on %s failed", key_expr)
+                    reply = P.reply_error(f"internal error: {type(exc).__name__}: {exc}")
+                query.reply(key_expr, reply)
+                self.counters[key_expr]["served"] += 1
+
+        def on_query(query: zenoh.Query) -> None:
+            if via is None:
+                answer(query)
+            else:
+                via(lambda: answer(query))
+
+        self._keep.append(self.session.declare_queryable(key_expr, on_query))
+
+    def call(self, request: P.Request, *, timeout: float = 5.0, all_servers: bool = False) -> list[dict]:
+        """Query a service; one reply dict per answering server (empty if none answered)."""
+        key_expr = P.key(type(request), self.robot)
+        target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
+        replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,
+                                   encoding=encoding_of(type(request)))
+        out = []
+        for reply in replies:
+            if reply.ok is None:
+                out.append({"ok": False, "error": "error reply"})
+                continue
+            try:
+                out.append(P.decode_reply(reply.ok.payload.to_bytes()))
+            except P.ProtocolError as exc:
+                out.append({"ok": False, "error": f"undecodable reply: {exc}"})
+        return out
+
+    # -- liveliness ---------------------------------------------------------
+    def alive(self, service: str) -> None:
+        self._keep.append(self.session.liveliness().declare_token(P.alive_key(service, self.robot)))
+
+    def alive_services(self, robot: str = "*", timeout: float = 1.0) -> list[tuple[str, str]]:
+        """(robot, service) pairs with a liveliness token now."""
+        out = []
+        for reply in self.session.liveliness().get(P.alive_pattern(robot), timeout=timeout):
+            if reply.ok is not None:
+                parts = str(reply.ok.key_expr).split("/")
+                out.append((parts[1], parts[3]))
+        return sorted(set(out))
+
+    def watch_alive(self, callback: Callable[[str, bool], None], robot: str = "*") -> None:
+        """``callback(key, alive)`` for current tokens, then as they come and go."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._keep.append(self.session.liveliness().declare_subscriber(P.alive_pattern(robot), on_sample,
+                                                                         history=True))
+
+    def snapshot(self) -> dict[str, dict[str, int]]:
+        return {k: dict(v) for k, v in self.counters.items()}
+
+    def close(self) -> None:
+        for obj in reversed(self._keep):
+            try:
+                obj.undeclare()
+            except Exception:  # already undeclared or session gone
+                pass
+        self._keep.clear()
+        for pub in self._pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+        self.session.close()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop`` (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+
+class ServiceRunner:
+    """Drives one pure core from one queue: messages, queries and ticks in one thread."""
+
+    STATS_PERIOD = 1.0  # [s]
+    QUEUE_SIZE = 10000
+
+    def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None):
+        self.core, self.bus = core, bus
+        self.stop = stop or threading.Event()
+        self.inbox: queue.Queue = queue.Queue(self.QUEUE_SIZE)
+        self.dropped = 0
+
+    def _enqueue(self, item: Any) -> None:
+        try:
+            self.inbox.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def declare(self) -> None:
+        for cls in self.core.inputs:
+            self.bus.subscribe(cls, lambda msg, k: self._enqueue(("msg", msg)))
+        for cls, handler in self.core.requests().items():
+            self.bus.serve(cls, handler, via=self._run_in_loop)
+        self.bus.alive(self.core.name)
+
+    def _run_in_loop(self, fn: Callable[[], None]) -> None:
+        done = threading.Event()
+        self._enqueue(("call", fn, done))
+        done.wait(timeout=10.0)
+
+    def emit(self, msgs: list[P.Message]) -> None:
+        for msg in msgs:
+            try:
+                self.bus.publish(msg)
+            except P.ProtocolError as exc:  # a core bug: say it, keep running
+                log.error("%s produced an invalid message: %s", self.core.name, exc)
+
+    def _handle(self, item: tuple) -> None:
+        if item[0] == "msg":
+            self.emit(self.core.on_message(item[1], time.time()))
+        else:
+            try:
+                item[1]()
+            finally:
+                item[2].set()
+
+    def publish_stats(self) -> None:
+        counters: dict[str, Any] = {"queue_dropped": self.dropped, "keys": self.bus.snapshot()}
+        counters.update(self.core.stats())
+        self.bus.publish(P.Stats(stamp=time.time(), service=self.core.name, counters=counters))
+
+    def loop(self) -> None:
+        period = self.core.tick_period
+        next_tick = time.monotonic() + (period or 0.0)
+        next_stats = time.monotonic() + self.STATS_PERIOD
+        while not self.stop.is_set():
+            now = time.monotonic()
+            wait = min(next_stats, next_tick if period else next_stats) - now
+            try:
+                self._handle(self.inbox.get(timeout=max(0.0, min(wait, 0.1))))
+            except queue.Empty:
+                pass
+            now = time.monotonic()
+            if period and now >= next_tick:
+                next_tick = max(next_tick + period, now)
+                self.emit(self.core.on_tick(time.time()))
+            if now >= next_stats:
+                next_stats = now + self.STATS_PERIOD
+                self.publish_stats()
+
+    def run(self) -> None:
+        self.declare()
+        log.info("%s running on %s", self.core.name, P.ns(self.bus.robot))
+        try:
+            self.loop()
+        finally:
+            self.emit(self.core.on_stop(time.time()))
+            log.info("%s stopped", self.core.name)
+
+
+def run_service(core: Core, opts: ZenohOptions, stop: threading.Event | None = None) -> None:
+    """Open a session, run ``core`` until SIGINT / SIGTERM (or ``stop``), close cleanly."""
+    stop = stop or threading.Event()
+    install_stop_handlers(stop)
+    with Bus(opts, service=core.name) as bus:
+        ServiceRunner(core, bus, stop).run()

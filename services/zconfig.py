@@ -1,0 +1,103 @@
+"""The one place that turns the common options into a zenoh ``Config``.
+
+Defaults keep everything on this machine: client mode, connecting to the
+router on ``tcp/127.0.0.1:7447`` (``khepera router`` / ``khepera up``), no
+listening socket, multicast scouting off. A zenoh JSON5 file
+(``--zenoh-config``) is taken as it is, and flags given on the command line are
+laid over it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from dataclasses import dataclass, field
+
+from khepera.protocol import DEFAULT_ROBOT
+from khepera.protocol.keys import check_name
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+MODES = ("client", "peer", "router")
+
+
+def default_connect() -> tuple[str, ...]:
+    """``KHEPERA_CONNECT`` (comma-separated endpoints) or the local router."""
+    env = os.environ.get("KHEPERA_CONNECT", "").strip()
+    return tuple(e.strip() for e in env.split(",") if e.strip()) or (DEFAULT_ENDPOINT,)
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """What every command accepts: ``--robot --mode --connect --listen --zenoh-config``."""
+
+    robot: str = DEFAULT_ROBOT
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+    multicast_scouting: bool = False
+    extra: tuple[tuple[str, str], ...] = field(default=())  # (json5 key, json5 value) pairs, applied last
+
+    def __post_init__(self) -> None:
+        check_name(self.robot)
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+
+    def as_args(self) -> list[str]:
+        """The same options as command-line arguments, for child processes."""
+        args = ["--robot", self.robot, "--mode", self.mode]
+        for e in self.connect:
+            args += ["--connect", e]
+        for e in self.listen:
+            args += ["--listen", e]
+        if self.config_file:
+            args += ["--zenoh-config", self.config_file]
+        return args
+
+    def settings(self) -> dict[str, object]:
+        """The config keys the options set (on top of the file, if any)."""
+        out: dict[str, object] = {"mode": self.mode}
+        connect = list(self.connect)
+        if not connect and self.mode == "client" and not self.config_file:
+            connect = list(default_connect())
+        if connect:
+            out["connect/endpoints"] = connect
+        if self.listen:
+            out["listen/endpoints"] = list(self.listen)
+        elif not self.config_file:
+            out["listen/endpoints"] = [] if self.mode == "client" else ["tcp/127.0.0.1:0"]
+        if not self.config_file or self.multicast_scouting:
+            out["scouting/multicast/enabled"] = self.multicast_scouting
+        if self.mode == "client":
+            # wait a little for a router that is still starting, instead of failing at once
+            out["connect/timeout_ms"] = {"router": -1, "peer": -1, "client": 5000}
+        out.update({k: json.loads(v) for k, v in self.extra})
+        return out
+
+
+def build_config(opts: ZenohOptions):
+    """A ``zenoh.Config`` for these options."""
+    import zenoh
+
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    for key, value in opts.settings().items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True

@@ -1,0 +1,45 @@
+"""``khepera router``: a zenoh session in router mode (no zenohd needed)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import click
+
+from khepera.services.runtime import install_stop_handlers
+from khepera.services.zconfig import DEFAULT_ENDPOINT, ZenohOptions, build_config
+
+log = logging.getLogger("khepera.router")
+
+
+def open_router(listen: tuple[str, ...], connect: tuple[str, ...] = (), config_file: str | None = None):
+    """An open router session."""
+    import zenoh
+
+    listen = listen or (() if config_file else (DEFAULT_ENDPOINT,))
+    opts = ZenohOptions(mode="router", listen=listen, connect=connect, config_file=config_file)
+    try:
+        return zenoh.open(build_config(opts))
+    except zenoh.ZError as exc:
+        raise ConnectionError(f"cannot start the router on {', '.join(opts.listen)}: {exc}") from None
+
+
+@click.command("router")
+@click.option("-l", "--listen", multiple=True, metavar="ENDPOINT",
+              help=f"Endpoint to listen on (repeatable) [default: {DEFAULT_ENDPOINT}]; "
+                   "tcp/0.0.0.0:7447 to accept other hosts.")
+@click.option("-e", "--connect", multiple=True, metavar="ENDPOINT", help="Other routers to connect to.")
+@click.option("--zenoh-config", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="A zenoh JSON5 config file (TLS, authentication, access control).")
+def command(listen: tuple[str, ...], connect: tuple[str, ...], zenoh_config: str | None) -> None:
+    """Run a zenoh router until Ctrl-C. Services connect to it in client mode."""
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    session = open_router(tuple(listen), tuple(connect), zenoh_config)
+    log.info("router %s listening on %s", session.zid(), ", ".join(listen or (DEFAULT_ENDPOINT,)))
+    try:
+        stop.wait()
+    finally:
+        session.close()
+        log.info("router stopped")
