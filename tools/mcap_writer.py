@@ -1,0 +1,318 @@
+"""The MCAP recorder's pure part: samples in, an indexed, lossless MCAP file out.
+
+One channel per zenoh key, one ``jsonschema`` schema per schema name (generated
+from the protocol), ``log_time`` = receive time, ``publish_time`` = the message's
+``stamp``, ``sequence`` = its ``seq``. Payloads are kept as the raw msgpack bytes,
+or transcoded to json (``json=True``) so Foxglove can plot them. The open chunk
+is flushed every ``flush_period``, so a killed recorder loses about that much.
+
+Threads: every public method takes an internal lock, so zenoh callback threads
+may call :meth:`Recorder.on_sample` directly; a single consumer thread is faster.
+"""
+
+from __future__ import annotations
+
+import json as jsonlib
+import platform
+import sys
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+
+from khepera.protocol import BY_SCHEMA, Message, ProtocolError, from_dict, message_type, to_dict, unpack
+from khepera.protocol.jsonschema import json_schema
+
+from .mcap_read import JSON, MSGPACK, SeqGaps
+
+PROFILE = "khepera"
+LIBRARY = "khepera-somq recorder"
+COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+U64 = (1 << 64) - 1
+PACKAGES = ("khepera-somq", "eclipse-zenoh", "mcap", "msgpack", "numpy", "zstandard")
+
+
+class RecordError(Exception):
+    """The recording cannot go on (unwritable path, disk full); says what was saved."""
+
+    def __init__(self, message: str, summary: RecordSummary | None = None):
+        super().__init__(message)
+        self.summary = summary
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    path: str
+    messages: int
+    per_key: dict[str, int]
+    gaps: dict[str, int]  # missing messages per key, from seq (per source on cmd/wheels)
+    invalid: int  # payloads that failed to decode (kept raw)
+    unknown: int  # samples of no known schema (kept raw)
+    duration: float  # [s] first to last receive time
+    saved: int  # messages up to the last flush
+    error: str = ""
+
+    @property
+    def total_gaps(self) -> int:
+        return sum(self.gaps.values())
+
+    def format(self) -> str:
+        lines = [f"{self.path}: {self.messages} messages in {self.duration:.1f} s, "
+                 f"{self.total_gaps} missing (seq gaps), {self.invalid} invalid, {self.unknown} unknown"]
+        lines += [f"  {k}: {n}" + (f", {self.gaps[k]} missing" if self.gaps.get(k) else "")
+                  for k, n in sorted(self.per_key.items())]
+        if self.error:
+            lines.append(f"error: {self.error}")
+        return "\n".join(lines)
+
+
+@dataclass
+class _Counts:
+    messages: int = 0
+    invalid: int = 0
+    unknown: int = 0
+    saved: int = 0
+    first_ns: int | None = None
+    last_ns: int = 0
+    per_key: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+
+
+class Recorder:
+    """Writes samples to ``out`` (a path or a binary stream); see the module docstring."""
+
+    def __init__(self, out: str | IO[bytes], *, json: bool = False, metadata: dict[str, dict[str, Any]] | None = None,
+                 compression: str = "zstd", flush_period: float = 1.0,  # [s]
+                 clock: Callable[[], int] = time.time_ns, chunk_size: int = 1 << 20):  # [bytes]
+        if compression not in COMPRESSION:
+            raise RecordError(f"unknown compression {compression!r}; use one of {sorted(COMPRESSION)}")
+        self.path = out if isinstance(out, str) else getattr(out, "name", "<stream>")
+        self.json = json
+        self._flush_ns = int(flush_period * 1e9)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._counts = _Counts()
+        self._gaps = SeqGaps()
+        self._types: dict[tuple[str, str | None], type[Message] | None] = {}
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str, str], int] = {}
+        self._error = ""
+        self._summary: RecordSummary | None = None
+        self._stream, self._owned = self._open(out)
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        try:
+            with self._guard("starting"):
+                self._writer.start(profile=PROFILE, library=LIBRARY)
+                for name, data in (metadata or {}).items():
+                    self._writer.add_metadata(name, _strings(data))
+                self._flush_now()
+        except RecordError:
+            self._finish()
+            raise
+
+    def _open(self, out: str | IO[bytes]) -> tuple[IO[bytes], bool]:
+        if not isinstance(out, str):
+            return out, False
+        try:
+            return open(out, "wb"), True
+        except OSError as exc:
+            raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from None
+
+    def on_sample(self, key: str, payload: bytes, schema_name: str | None, recv_ns: int | None = None) -> None:
+        """Record one sample; ``recv_ns`` [ns] defaults to the clock. Raises RecordError once writing failed."""
+        recv_ns = self._clock() if recv_ns is None else recv_ns
+        with self._lock:
+            if self._error:
+                raise RecordError(self._error, self._summarise())
+            cls = self._type(key, schema_name)
+            with self._guard("writing"):
+                channel, body, publish_ns, seq = self._prepare(key, bytes(payload), schema_name, cls, recv_ns)
+                self._writer.add_message(channel, recv_ns, body, publish_ns, seq & 0xFFFFFFFF)
+                self._count(key, recv_ns)
+                self._maybe_flush()
+
+    def _prepare(self, key: str, payload: bytes, schema_name: str | None, cls: type[Message] | None,
+                 recv_ns: int) -> tuple[int, bytes, int, int]:
+        if cls is None:
+            self._counts.unknown += 1
+            return self._channel(key, schema_name or "", MSGPACK), payload, recv_ns, 0
+        try:
+            data = unpack(payload)
+            msg = from_dict(cls, data)
+        except ProtocolError:
+            self._counts.invalid += 1
+            raw = self._channel(key, cls.SCHEMA, MSGPACK, invalid=self.json)
+            return raw, payload, recv_ns, 0
+        self._gaps.observe((key, msg.source) if hasattr(msg, "source") else key, msg.seq)
+        body = _json_bytes(data, msg) if self.json else payload
+        return self._channel(key, cls.SCHEMA, JSON if self.json else MSGPACK), body, _ns(msg.stamp), msg.seq
+
+    def _type(self, key: str, schema_name: str | None) -> type[Message] | None:
+        cache = (key, schema_name)
+        if cache not in self._types:
+            cls = BY_SCHEMA.get(schema_name) if schema_name else None
+            if not schema_name:
+                try:
+                    cls = message_type(key)
+                except ProtocolError:
+                    cls = None
+            self._types[cache] = cls
+        return self._types[cache]
+
+    def _channel(self, key: str, schema_name: str, encoding: str, invalid: bool = False) -> int:
+        cache = (key, schema_name, encoding + ("!" if invalid else ""))
+        if cache not in self._channels:
+            cls = BY_SCHEMA.get(schema_name)
+            schema_id = self._schema(cls) if cls is not None and not invalid else 0
+            meta = {"schema": schema_name} if schema_name and not schema_id else {}
+            if invalid:
+                meta["invalid"] = "raw msgpack payloads that failed to decode"
+            self._channels[cache] = self._writer.register_channel(key, encoding, schema_id, meta)
+        return self._channels[cache]
+
+    def _schema(self, cls: type[Message]) -> int:
+        if cls.SCHEMA not in self._schemas:
+            data = jsonlib.dumps(json_schema(cls), separators=(",", ":")).encode()
+            self._schemas[cls.SCHEMA] = self._writer.register_schema(cls.SCHEMA, "jsonschema", data)
+        return self._schemas[cls.SCHEMA]
+
+    def _count(self, key: str, recv_ns: int) -> None:
+        c = self._counts
+        c.messages += 1
+        c.per_key[key] += 1
+        c.first_ns = recv_ns if c.first_ns is None else min(c.first_ns, recv_ns)
+        c.last_ns = max(c.last_ns, recv_ns)
+
+    def _maybe_flush(self) -> bool:
+        if self._clock() - self._last_flush < self._flush_ns:
+            return False
+        self._flush_now()
+        return True
+
+    def _flush_now(self) -> None:
+        self._writer.flush()
+        self._last_flush = self._clock()
+        self._counts.saved = self._counts.messages
+
+    def maybe_flush(self) -> bool:
+        """Flush if ``flush_period`` has passed; call it when no samples arrive (e.g. on a queue timeout)."""
+        with self._lock, self._guard("flushing"):
+            return not self._error and self._maybe_flush()
+
+    def flush(self) -> None:
+        """End the open chunk and write it out (no fsync)."""
+        with self._lock, self._guard("flushing"):
+            if not self._error:
+                self._flush_now()
+
+    def add_metadata(self, name: str, data: dict[str, Any]) -> None:
+        """A metadata record (values turned to strings), written out at once."""
+        with self._lock, self._guard("writing metadata"):
+            if not self._error:
+                self._writer.add_metadata(name, _strings(data))
+                self._flush_now()
+
+    def close(self) -> RecordSummary:
+        """Finish the file (summary, indexes) and return the summary; idempotent.
+
+        Raises RecordError (with ``.summary``) if writing failed now or earlier.
+        """
+        with self._lock:
+            if self._summary is None:
+                self._finish()
+                self._summary = self._summarise()
+            if self._summary.error:
+                raise RecordError(self._summary.error, self._summary)
+            return self._summary
+
+    def _finish(self) -> None:
+        try:
+            if not self._error:
+                with self._guard("finishing"):
+                    self._writer.add_metadata("recording", _strings(self._recording_metadata()))
+                    self._writer.finish()
+                    self._counts.saved = self._counts.messages
+                    self._stream.flush()
+        except RecordError:
+            pass
+        finally:
+            if self._owned:
+                try:
+                    self._stream.close()
+                except OSError:
+                    pass
+
+    def _recording_metadata(self) -> dict[str, Any]:
+        c = self._counts
+        return {"messages": c.messages, "invalid": c.invalid, "unknown": c.unknown,
+                "gaps": jsonlib.dumps(self._gaps.per_key(), sort_keys=True),
+                "restarts": jsonlib.dumps({str(k): v for k, v in self._gaps.restarts.items()}, sort_keys=True)}
+
+    def _summarise(self) -> RecordSummary:
+        c = self._counts
+        duration = (c.last_ns - c.first_ns) * 1e-9 if c.first_ns is not None else 0.0
+        return RecordSummary(self.path, c.messages, dict(c.per_key), self._gaps.per_key(), c.invalid, c.unknown,
+                             duration, c.saved, self._error)
+
+    def _guard(self, doing: str) -> _WriteGuard:
+        return _WriteGuard(self, doing)
+
+
+class _WriteGuard:
+    """Turns an OSError (disk full, I/O error) into a RecordError that says what was saved."""
+
+    def __init__(self, rec: Recorder, doing: str):
+        self.rec, self.doing = rec, doing
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind: type | None, exc: BaseException | None, tb: Any) -> bool:
+        if exc is None or not isinstance(exc, OSError):
+            return False
+        rec = self.rec
+        if self.doing == "starting":
+            rec._error = f"cannot write {rec.path}: {exc.strerror or exc}"
+            raise RecordError(rec._error) from None
+        rec._error = (f"{self.doing} {rec.path} failed: {exc.strerror or exc}. Recording stopped; "
+                      f"{rec._counts.saved} messages up to the last flush are in the file "
+                      f"(run `khepera recover {rec.path} OUT.mcap`).")
+        raise RecordError(rec._error, rec._summarise()) from None
+
+
+def _ns(stamp: float) -> int:
+    """A stamp [s] as MCAP nanoseconds, clamped into uint64."""
+    return min(max(int(stamp * 1e9), 0), U64)
+
+
+def _json_bytes(data: Any, msg: Message) -> bytes:
+    """The received map as json (extra fields kept); the validated fields if the rest is not json."""
+    try:
+        return jsonlib.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+    except (TypeError, ValueError):
+        return jsonlib.dumps(to_dict(msg), separators=(",", ":")).encode()
+
+
+def _strings(data: dict[str, Any]) -> dict[str, str]:
+    return {str(k): v if isinstance(v, str) else jsonlib.dumps(v) if isinstance(v, (dict, list)) else str(v)
+            for k, v in data.items()}
+
+
+def versions() -> dict[str, str]:
+    """Python, platform and package versions for the file metadata."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name in PACKAGES:
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def standard_metadata(robot: str, argv: list[str], **run: Any) -> dict[str, dict[str, str]]:
+    """``run`` (robot, command line, e.g. arena=...) and ``versions`` metadata records."""
+    return {"run": _strings({"robot": robot, "command": " ".join(argv), **run}), "versions": versions()}
