@@ -1,0 +1,257 @@
+"""The Khepera serial link: blocking command / reply transactions with resynchronisation.
+
+``KheperaLink`` owns the port (pyserial, 8 data bits, no parity, 2 stop bits,
+opened by URL so ``socket://`` and ``loop://`` work as well as a tty or pty).
+A bad, garbled, cut or late reply is counted, the input is flushed and the
+command is retried; only ``retries`` failures in a row raise ``LinkError``.
+A port that fails under us raises ``PortLost``; one that cannot be found at
+open raises ``PortNotFound``. The service logic (watchdog, polling,
+reconnecting) is ``DriverCore`` in ``driver_core.py``.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+
+from .khepera_wire import SPEED, LineBuffer, WireError, encode_command, parse_reply
+
+log = logging.getLogger("khepera.driver")
+
+READ_SLICE = 0.02  # [s] longest single blocking read, so a reply deadline is kept to within it
+_MISSING_ERRNOS = {errno.ENOENT, errno.ENODEV, errno.ENXIO, errno.ECONNREFUSED}
+_MISSING_TEXT = ("No such file", "No such device", "Connection refused", "Name or service not known")
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Settings of ``khepera driver``."""
+
+    port: str  # device path or pyserial URL (socket://host:port, loop://)
+    baud: int = 38400  # [bit/s]
+    poll_hz: float = 20.0  # [Hz] N and H polls per second
+    cmd_timeout: float = 0.5  # [s] stop the wheels when no cmd/wheels came for this long
+    wheel_limit: int = 10  # [pulses / 10 ms] |D| is clamped to this
+    reply_timeout: float = 0.1  # [s] per reply
+    retries: int = 3  # resends after a bad or missing reply
+    reconnect_backoff: tuple[float, float] = (0.2, 5.0)  # [s] first and longest delay between reconnects
+    give_up_after: float | None = None  # [s] of a lost link before stopping the service; None: never
+    refresh: float = 1.0  # [s] D is resent at least this often, even unchanged
+    log_period: float = 10.0  # [s] between "poll rate" log lines
+
+    def __post_init__(self) -> None:
+        assert self.port, "DriverConfig.port is required (a device path or a pyserial URL)"
+        assert self.baud > 0, f"baud must be positive, got {self.baud}"
+        assert self.poll_hz > 0, f"poll_hz must be positive, got {self.poll_hz}"
+        assert self.cmd_timeout > 0, f"cmd_timeout must be positive, got {self.cmd_timeout}"
+        assert 0 <= self.wheel_limit <= SPEED[1], f"wheel_limit must be within 0..{SPEED[1]}, got {self.wheel_limit}"
+        assert self.reply_timeout > 0, f"reply_timeout must be positive, got {self.reply_timeout}"
+        assert self.retries >= 0, f"retries must be >= 0, got {self.retries}"
+        lo, hi = self.reconnect_backoff
+        assert 0 < lo <= hi, f"reconnect_backoff must be (first, longest) with 0 < first <= longest, got {(lo, hi)}"
+        assert self.give_up_after is None or self.give_up_after > 0, "give_up_after must be positive or None"
+        assert self.refresh > 0, f"refresh must be positive, got {self.refresh}"
+
+
+class LinkError(Exception):
+    """The robot did not answer a command validly, ``retries`` times in a row."""
+
+
+class PortLost(LinkError):
+    """The port failed (unplugged, pty closed, socket reset): it must be reopened."""
+
+
+class PortNotFound(LinkError):
+    """The port does not exist (or the URL is invalid / refused) when first opened."""
+
+    def __init__(self, port: str, reason: object):
+        self.port = port
+        super().__init__(f"cannot open serial port {port!r}: {reason} (check --port)")
+
+
+class _NoReply(Exception):
+    """No complete reply before the deadline (``cut`` when part of a line came)."""
+
+    def __init__(self, cut: bool):
+        self.cut = cut
+        super().__init__("cut reply" if cut else "no reply")
+
+
+def open_serial(config: DriverConfig) -> serial.SerialBase:
+    """The port as the Khepera wants it: 8 data bits, no parity, 2 stop bits, no flow control."""
+    return serial.serial_for_url(
+        config.port, baudrate=config.baud, bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
+        stopbits=serial.STOPBITS_TWO, timeout=min(READ_SLICE, config.reply_timeout),
+        xonxoff=False, rtscts=False, dsrdtr=False,
+    )
+
+
+def _is_missing(exc: BaseException) -> bool:
+    if isinstance(exc, (FileNotFoundError, ValueError)):
+        return True
+    return getattr(exc, "errno", None) in _MISSING_ERRNOS or any(t in str(exc) for t in _MISSING_TEXT)
+
+
+COUNTERS = ("tx", "rx", "garbled", "timeouts", "resyncs", "stale", "failures", "reconnects")
+
+
+class KheperaLink:
+    """Blocking transactions with a Khepera over a pyserial port."""
+
+    def __init__(self, config: DriverConfig, opener: Callable[[DriverConfig], Any] = open_serial,
+                 clock: Callable[[], float] = time.monotonic):
+        self.config = config
+        self._opener, self._clock = opener, clock
+        self._ser: Any = None
+        self._lines = LineBuffer()
+        self._ready: deque[bytes] = deque()
+        self._opened_before = False
+        self.firmware: tuple[str, str] | None = None  # (bios, protocol) from B
+        self.tx = self.rx = self.garbled = self.timeouts = 0  # commands sent, valid replies, bad ones, silences
+        self.resyncs = self.stale = self.failures = self.reconnects = 0  # flush+retry, unsolicited input, LinkErrors
+
+    def counters(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in COUNTERS}
+
+    @property
+    def is_open(self) -> bool:
+        return self._ser is not None
+
+    def open(self) -> None:
+        """Open the port; ``PortNotFound`` if it does not exist, ``PortLost`` on another failure."""
+        self.close(stop=False)
+        try:
+            self._ser = self._opener(self.config)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            if _is_missing(exc):
+                raise PortNotFound(self.config.port, exc) from None
+            raise PortLost(f"cannot open {self.config.port!r}: {exc}") from None
+        self.reconnects += self._opened_before
+        self._opened_before = True
+        self._flush()  # a reset banner or replies to a previous session
+
+    def close(self, stop: bool = True) -> None:
+        """Close the port, first stopping the wheels (best effort) if ``stop``."""
+        if self._ser is None:
+            return
+        if stop:
+            self.stop_wheels()
+        ser, self._ser = self._ser, None
+        try:
+            ser.close()
+        except (serial.SerialException, OSError):
+            pass
+
+    def __enter__(self) -> KheperaLink:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def handshake(self, retries: int | None = None) -> str:
+        """Ask the firmware version (B); returns e.g. ``"BIOS 5.02, protocol 5.01"``."""
+        bios, proto = self.transact("B", retries=retries)
+        self.firmware = (str(bios), str(proto))
+        return f"BIOS {bios}, protocol {proto}"
+
+    def set_speeds(self, left: int, right: int) -> None:
+        """D: wheel speeds [pulses / 10 ms]; the caller clamps to its limit."""
+        self.transact("D", left, right)
+
+    def read_proximity(self) -> tuple[int, ...]:
+        """N: the 8 IR proximity values, 0..1023."""
+        return self.transact("N")  # type: ignore[return-value]
+
+    def read_encoders(self) -> tuple[int, int]:
+        """H: the two 32-bit position counters [pulses]."""
+        left, right = self.transact("H")
+        return int(left), int(right)
+
+    def stop_wheels(self) -> bool:
+        """D,0,0 with one retry; False (never an exception) if it could not be confirmed."""
+        try:
+            self.transact("D", 0, 0, retries=1)
+            return True
+        except LinkError as exc:
+            log.warning("could not confirm D,0,0: %s", exc)
+            return False
+
+    def send_blind_stop(self) -> None:
+        """Write D,0,0 without waiting for the reply (for a robot that no longer answers)."""
+        if self._ser is not None:
+            try:
+                self._io(self._ser.write, encode_command("D", 0, 0))
+                self.tx += 1
+            except PortLost:
+                pass
+
+    def transact(self, letter: str, *args: int, retries: int | None = None) -> tuple[int | str, ...]:
+        """Send one command and return its reply's values, resynchronising on faults."""
+        cmd = encode_command(letter, *args)
+        if self._ser is None:
+            raise PortLost(f"{self.config.port!r} is not open")
+        tries = 1 + (self.config.retries if retries is None else retries)
+        problems = []
+        for attempt in range(tries):
+            if attempt:
+                self.resyncs += 1
+                self._flush()
+            elif self._ready or self._lines.pending or self._io(lambda: self._ser.in_waiting):
+                self.stale += 1  # unsolicited bytes or late replies: drop them before asking
+                self._flush()
+            try:
+                return self._exchange(letter, cmd)
+            except WireError as exc:
+                self.garbled += 1
+                problems.append(str(exc))
+            except _NoReply as exc:
+                self.garbled += exc.cut
+                self.timeouts += not exc.cut
+                problems.append(str(exc))
+        self.failures += 1
+        raise LinkError(f"{letter}: no valid reply in {tries} tries ({'; '.join(problems)})")
+
+    def _exchange(self, letter: str, cmd: bytes) -> tuple[int | str, ...]:
+        self._io(self._ser.write, cmd)
+        self.tx += 1
+        values = parse_reply(letter, self._read_line())
+        self.rx += 1
+        return values
+
+    def _read_line(self) -> bytes:
+        deadline = self._clock() + self.config.reply_timeout
+        while not self._ready:
+            before = self._lines.overflows
+            chunk = self._io(lambda: self._ser.read(max(1, self._ser.in_waiting)))
+            self._ready.extend(self._lines.feed(chunk))
+            if self._lines.overflows != before:
+                raise WireError("over-long line")
+            if not self._ready and self._clock() >= deadline:
+                raise _NoReply(cut=self._lines.pending > 0)
+        return self._ready.popleft()
+
+    def _flush(self) -> None:
+        self._lines.clear()
+        self._ready.clear()
+        if self._ser is not None:
+            self._io(self._ser.reset_input_buffer)
+
+    def _io(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Call a port method; a port failure closes the port and raises ``PortLost``."""
+        try:
+            return fn(*args)
+        except (serial.SerialException, OSError) as exc:
+            ser, self._ser = self._ser, None
+            try:
+                ser.close()
+            except Exception:  # the port is already broken; closing is a courtesy
+                pass
+            raise PortLost(f"port {self.config.port!r} lost: {exc}") from None

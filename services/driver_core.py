@@ -1,0 +1,243 @@
+"""The driver service's logic: watchdog, clamping, polling, reconnecting.
+
+``DriverCore`` turns ``cmd/wheels`` into D commands and polls N and H every
+tick into ``sensors/proximity`` and ``sensors/encoders``. Safety (PROTOCOL.md):
+the wheels get D,0,0 when commands stop for ``cmd_timeout``, on stop, and
+before a reconnect gives up; speeds are clamped to ``wheel_limit``. A fault
+never blocks a tick for long: a lost port or a robot that stops answering is
+retried on an exponential back-off schedule kept by time, not by sleeping.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import math
+from numbers import Integral
+from typing import Any
+
+from khepera.protocol import Encoders, Message, Proximity, WheelCommand
+
+from .core import Core
+from .driver import DriverConfig, KheperaLink, LinkError, PortLost
+
+log = logging.getLogger("khepera.driver")
+
+RATE_SMOOTHING = 0.1  # weight of the newest poll interval in the achieved-rate average
+
+
+class Backoff:
+    """Exponential delays: first, 2 x first, ... capped at longest."""
+
+    def __init__(self, first: float, longest: float):
+        self.first, self.longest = first, longest  # [s]
+        self._next = first
+
+    def next(self) -> float:
+        delay, self._next = self._next, min(self._next * 2.0, self.longest)
+        return delay
+
+    def reset(self) -> None:
+        self._next = self.first
+
+
+class RateMeter:
+    """Exponential average of an event rate [Hz]."""
+
+    def __init__(self, smoothing: float = RATE_SMOOTHING):
+        self.smoothing = smoothing
+        self.hz = 0.0
+        self._last: float | None = None
+
+    def tick(self, now: float) -> None:
+        if self._last is not None and now > self._last:
+            rate = 1.0 / (now - self._last)
+            self.hz = rate if self.hz == 0.0 else self.hz + self.smoothing * (rate - self.hz)
+        self._last = now
+
+    def pause(self) -> None:
+        """Forget the last event (after an outage, so the gap is not averaged in)."""
+        self._last = None
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, Integral) and not isinstance(v, bool)
+
+
+class DriverCore(Core):
+    """cmd/wheels -> D; N, H -> sensors/proximity, sensors/encoders; one serial link."""
+
+    name = "driver"
+    inputs = (WheelCommand,)
+
+    def __init__(self, config: DriverConfig, link: KheperaLink | None = None):
+        self.config = config
+        self.tick_period = 1.0 / config.poll_hz
+        self.link = link if link is not None else KheperaLink(config)
+        self.state = "new"  # new -> up; up <-> lost (port gone) / mute (robot not answering)
+        self.firmware = ""
+        self._pending = (0, 0)  # [pulses / 10 ms] the clamped command to apply
+        self._cmd_at: float | None = None  # [s] arrival of the last command
+        self._sent: tuple[int, int] | None = None  # last D confirmed by the robot
+        self._sent_at = -math.inf
+        self._down_since: float | None = None
+        self._retry_at: float | None = None
+        self._backoff = Backoff(*config.reconnect_backoff)
+        self._rate = RateMeter()
+        self._log_at: float | None = None
+        self.polls = self.rejected = self.clamped = self.watchdog_stops = 0
+
+    # --- lifecycle ---------------------------------------------------------
+
+    def connect(self) -> str:
+        """Open the port and ask the firmware; raises PortNotFound for a port that does not exist.
+
+        Call before running the service (the CLI turns PortNotFound into exit code 2);
+        the first tick calls it otherwise. A robot that does not answer is not fatal:
+        the core keeps retrying.
+        """
+        self.link.open()
+        atexit.register(self._at_exit)
+        try:
+            self.firmware = self.link.handshake()
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, None)
+            return ""
+        log.info("Khepera on %s: firmware %s", self.config.port, self.firmware)
+        self.state = "up"
+        return self.firmware
+
+    def on_stop(self, now: float) -> list[Message]:
+        """D,0,0 (best effort) and close the port."""
+        atexit.unregister(self._at_exit)
+        if self.link.is_open:
+            stopped = self.link.stop_wheels()
+            log.info("stopping: D,0,0 %s", "confirmed" if stopped else "not confirmed")
+        self.link.close(stop=False)
+        self.state = "stopped"
+        return []
+
+    def _at_exit(self) -> None:
+        if self.link.is_open:
+            self.link.close(stop=True)
+
+    # --- inputs ------------------------------------------------------------
+
+    def on_message(self, msg: Message, now: float) -> list[Message]:
+        if not isinstance(msg, WheelCommand):
+            return []
+        if not (_is_int(msg.left) and _is_int(msg.right)):
+            self.rejected += 1
+            log.warning("rejected cmd/wheels from %s: non-integer speeds %r, %r", msg.source, msg.left, msg.right)
+            return []
+        limit = self.config.wheel_limit
+        speeds = (max(-limit, min(limit, int(msg.left))), max(-limit, min(limit, int(msg.right))))
+        self.clamped += speeds != (msg.left, msg.right)
+        self._pending, self._cmd_at = speeds, now
+        return []
+
+    # --- tick ----------------------------------------------------------------
+
+    def on_tick(self, now: float) -> list[Message]:
+        if self.state == "new":
+            self.connect()
+        if self.state != "up":
+            self._recover(now)
+            return []
+        try:
+            self._drive(now)
+            values = self.link.read_proximity()
+            left, right = self.link.read_encoders()
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, now)
+            return []
+        self.polls += 1
+        self._rate.tick(now)
+        self._log_rate(now)
+        return [Proximity(stamp=now, values=tuple(int(v) for v in values)), Encoders(stamp=now, left=left, right=right)]
+
+    def _target(self, now: float) -> tuple[int, int]:
+        """The pending command, or (0, 0) once it is older than cmd_timeout (the watchdog)."""
+        stale = self._cmd_at is not None and now - self._cmd_at > self.config.cmd_timeout
+        if stale and self._pending != (0, 0):
+            log.warning("no cmd/wheels for %.1f s: stopping", self.config.cmd_timeout)
+            self.watchdog_stops += 1
+            self._pending = (0, 0)
+        return self._pending
+
+    def _drive(self, now: float) -> None:
+        target = self._target(now)
+        if target != self._sent or now - self._sent_at >= self.config.refresh:
+            self._sent = None  # unknown until the robot confirms
+            self.link.set_speeds(*target)
+            self._sent, self._sent_at = target, now
+
+    def _log_rate(self, now: float) -> None:
+        if self._log_at is None:
+            self._log_at = now + self.config.log_period
+        elif now >= self._log_at:
+            self._log_at = now + self.config.log_period
+            log.info("poll rate %.1f Hz (target %.1f); %s", self._rate.hz, self.config.poll_hz, self.link.counters())
+
+    # --- faults --------------------------------------------------------------
+
+    def _fall(self, state: str, exc: Exception, now: float | None) -> None:
+        """Enter ``lost`` or ``mute``; the next attempt is scheduled by ``_recover``."""
+        self.state, self._sent = state, None
+        self._rate.pause()
+        if state == "mute":
+            self.link.send_blind_stop()  # it may still hear us
+        else:
+            self.link.close(stop=False)
+        self._down_since = now
+        self._retry_at = None if now is None else now + self._backoff.next()
+        what = "port lost" if state == "lost" else "robot not answering"
+        when = "at the next tick" if now is None else f"in {self._retry_at - now:.1f} s"
+        log.warning("%s (%s), %s %s", what, exc, "reopening" if state == "lost" else "retrying", when)
+
+    def _recover(self, now: float) -> None:
+        if self._down_since is None:
+            self._down_since = now
+        if self._retry_at is None:
+            self._retry_at = now
+        limit = self.config.give_up_after
+        if limit is not None and now - self._down_since >= limit:
+            self._give_up(now - self._down_since)
+        if now < self._retry_at:
+            return
+        try:
+            if not self.link.is_open:
+                self.link.open()
+            self.firmware = self.link.handshake(retries=0)
+        except LinkError as exc:
+            if isinstance(exc, PortLost) or not self.link.is_open:
+                self.link.close(stop=False)
+                self.state = "lost"
+            self._retry_at = now + self._backoff.next()
+            log.info("still down (%s); next attempt in %.1f s", exc, self._retry_at - now)
+            return
+        log.warning("%s after %.1f s: firmware %s", "port back" if self.state == "lost" else "robot answering again",
+                    now - self._down_since, self.firmware)
+        self.state, self._down_since, self._retry_at = "up", None, None
+        self._backoff.reset()
+
+    def _give_up(self, down_for: float) -> None:
+        """Last D,0,0 attempt, then raise: the service ends (the runner calls on_stop)."""
+        try:
+            if not self.link.is_open:
+                self.link.open()
+            self.link.stop_wheels()
+        except LinkError:
+            pass
+        self.link.close(stop=False)
+        self.state = "failed"
+        log.error("link down for %.1f s: giving up", down_for)
+        raise LinkError(f"Khepera link on {self.config.port!r} down for {down_for:.1f} s: giving up")
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "poll_hz": round(self._rate.hz, 2), "poll_hz_target": self.config.poll_hz, "link": self.state,
+            "firmware": self.firmware, "polls": self.polls, "cmd_rejected": self.rejected,
+            "cmd_clamped": self.clamped, "watchdog_stops": self.watchdog_stops,
+            "wheels": list(self._sent) if self._sent else None, **self.link.counters(),
+        }

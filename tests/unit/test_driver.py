@@ -1,0 +1,425 @@
+"""KheperaLink and DriverCore against an in-test fake robot (no pty, no sleeps: a fake clock)."""
+
+from __future__ import annotations
+
+import errno
+import logging
+import math
+
+import pytest
+import serial
+
+from khepera.protocol import Encoders, Proximity, WheelCommand
+from khepera.services.core import FakeBus
+from khepera.services.driver import READ_SLICE, DriverConfig, KheperaLink, LinkError, PortLost, PortNotFound, open_serial
+from khepera.services.driver_core import Backoff, DriverCore, RateMeter
+
+IR = (12, 0, 3, 1023, 45, 7, 150, 36)
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class FakeRobot:
+    """Answers the Khepera protocol (B D H N), with injectable faults."""
+
+    def __init__(self, clock: Clock):
+        self.clock = clock
+        self.present = True  # the port exists
+        self.silent = False
+        self.garble = 0  # replies to garble
+        self.cut = 0  # replies to cut (no CR LF, then silence)
+        self.late = 0  # replies to deliver only after the next command
+        self.error = 0  # replies replaced by z,Protocol error
+        self.received: list[bytes] = []
+        self.speeds = (0, 0)
+        self.counters = [100, -200]
+        self.opens = []  # clock times of open attempts
+        self.port: FakeSerial | None = None
+
+    def answer(self, line: bytes) -> bytes:
+        letter, *args = line.decode().split(",")
+        if letter == "B":
+            return b"b,5.02,5.01\r\n"
+        if letter == "D":
+            self.speeds = (int(args[0]), int(args[1]))
+            return b"d\r\n"
+        if letter == "H":
+            return ("h,%d,%d\r\n" % tuple(self.counters)).encode()
+        if letter == "N":
+            return ("n," + ",".join(map(str, IR)) + "\r\n").encode()
+        return b"Command not found\r\n"
+
+    def reply(self, line: bytes) -> bytes:
+        self.received.append(line)
+        out = self.answer(line)
+        if self.silent:
+            return b""
+        for fault, make in (("garble", lambda b: b"n,\x00#?" + b[3:]), ("cut", lambda b: b[:3]),
+                            ("error", lambda b: b"z,Protocol error\r\n")):
+            if getattr(self, fault):
+                setattr(self, fault, getattr(self, fault) - 1)
+                return make(out)
+        return out
+
+    def opener(self, config: DriverConfig) -> FakeSerial:
+        self.opens.append(self.clock.t)
+        if not self.present:
+            raise serial.SerialException(errno.ENOENT, f"could not open port {config.port}: No such file or directory")
+        self.port = FakeSerial(self)
+        return self.port
+
+
+class FakeSerial:
+    """The pyserial methods KheperaLink uses; a read with nothing to give advances the clock."""
+
+    def __init__(self, robot: FakeRobot):
+        self.robot = robot
+        self.inbox = bytearray()
+        self.held = b""  # a late reply
+        self.closed = False
+
+    def _check(self):
+        if self.closed or not self.robot.present:
+            raise serial.SerialException("device reports readiness to read but returned no data")
+
+    def write(self, data: bytes) -> int:
+        self._check()
+        assert data.endswith(b"\n") and data.count(b"\n") == 1
+        self.inbox += self.held
+        self.held = b""
+        out = self.robot.reply(data[:-1])
+        if self.robot.late:
+            self.robot.late -= 1
+            self.held = out
+        else:
+            self.inbox += out
+        return len(data)
+
+    @property
+    def in_waiting(self) -> int:
+        self._check()
+        return len(self.inbox)
+
+    def read(self, size: int = 1) -> bytes:
+        self._check()
+        if not self.inbox:
+            self.robot.clock.t += READ_SLICE
+            return b""
+        out = bytes(self.inbox[:size])
+        del self.inbox[:size]
+        return out
+
+    def reset_input_buffer(self) -> None:
+        self._check()
+        self.inbox.clear()
+
+    def close(self) -> None:
+        self.closed = True
+
+
+@pytest.fixture
+def clock():
+    return Clock()
+
+
+@pytest.fixture
+def robot(clock):
+    return FakeRobot(clock)
+
+
+def make_link(robot, **kw) -> KheperaLink:
+    return KheperaLink(DriverConfig(port="fake", **kw), opener=robot.opener, clock=robot.clock)
+
+
+def make_core(robot, **kw) -> DriverCore:
+    link = make_link(robot, **kw)
+    return DriverCore(link.config, link=link)
+
+
+def driving(robot, **kw) -> tuple[DriverCore, FakeBus]:
+    """A core that has connected and sent D,3,3 at t = 0."""
+    core = make_core(robot, **kw)
+    bus = FakeBus(core)
+    bus.send(WheelCommand(left=3, right=3), now=0.0)
+    bus.tick(0.0)
+    return core, bus
+
+
+# --- the link ---------------------------------------------------------------
+
+def test_handshake_names_the_firmware(robot):
+    with make_link(robot) as link:
+        assert link.handshake() == "BIOS 5.02, protocol 5.01"
+        assert link.firmware == ("5.02", "5.01")
+        assert (link.tx, link.rx, link.garbled, link.timeouts) == (1, 1, 0, 0)
+    assert robot.received[-1] == b"D,0,0"  # closing stops the wheels
+
+
+def test_reads_and_speeds(robot):
+    link = make_link(robot)
+    link.open()
+    assert link.read_proximity() == IR
+    assert link.read_encoders() == (100, -200)
+    link.set_speeds(5, -5)
+    assert robot.speeds == (5, -5)
+    assert robot.received == [b"N", b"H", b"D,5,-5"]
+
+
+@pytest.mark.parametrize("fault, counter", [("garble", "garbled"), ("error", "garbled"), ("cut", "garbled")])
+def test_bad_replies_are_counted_and_resynchronised(robot, fault, counter):
+    link = make_link(robot)
+    link.open()
+    setattr(robot, fault, 2)
+    assert link.read_proximity() == IR
+    assert getattr(link, counter) == 2
+    assert link.resyncs == 2
+    assert robot.received == [b"N"] * 3
+
+
+def test_late_reply_is_flushed_not_mistaken(robot):
+    link = make_link(robot)
+    link.open()
+    robot.late = 1
+    assert link.read_proximity() == IR  # retry gets the late n, its own arrives later
+    assert link.timeouts == 1
+    assert link.read_encoders() == (100, -200)  # the stray n is dropped first
+    assert link.stale == 1
+
+
+def test_silent_robot_raises_link_error_after_the_retries(robot):
+    link = make_link(robot, retries=3)
+    link.open()
+    robot.silent = True
+    with pytest.raises(LinkError, match="no valid reply in 4 tries"):
+        link.read_encoders()
+    assert (link.timeouts, link.resyncs, link.failures) == (4, 3, 1)
+    assert link.is_open  # a silent robot is not a lost port
+
+
+def test_garbage_flood_cannot_hang_or_grow(robot):
+    link = make_link(robot)
+    link.open()
+    robot.port.inbox += b"\x00\xff" * 5000
+    assert link.read_encoders() == (100, -200)
+    assert link.stale == 1
+
+
+def test_vanishing_port_raises_port_lost_and_closes(robot):
+    link = make_link(robot)
+    link.open()
+    robot.present = False
+    with pytest.raises(PortLost):
+        link.read_proximity()
+    assert not link.is_open
+    with pytest.raises(PortLost):
+        link.read_proximity()
+
+
+def test_missing_port_at_open(robot):
+    robot.present = False
+    with pytest.raises(PortNotFound, match="cannot open serial port 'fake'"):
+        make_link(robot).open()
+
+
+@pytest.mark.parametrize("port", ["/dev/does-not-exist-khepera", "socket://127.0.0.1:1", "nosuchscheme://x"])
+def test_real_pyserial_missing_ports_are_port_not_found(port):
+    with pytest.raises(PortNotFound):
+        KheperaLink(DriverConfig(port=port)).open()
+
+
+def test_open_serial_uses_8n2():
+    ser = open_serial(DriverConfig(port="loop://", baud=9600))
+    try:
+        assert (ser.baudrate, ser.bytesize, ser.parity, ser.stopbits) == (9600, 8, "N", 2)
+        assert ser.timeout <= 0.1
+    finally:
+        ser.close()
+
+
+def test_loop_url_echo_is_garbage_not_a_reply():
+    link = KheperaLink(DriverConfig(port="loop://", reply_timeout=0.05, retries=1))
+    link.open()
+    with pytest.raises(LinkError):
+        link.read_proximity()  # loop:// echoes "N": a line, but never a valid reply
+    assert link.garbled == 2
+    link.close()
+
+
+# --- the core ---------------------------------------------------------------
+
+def test_first_tick_handshakes_stops_and_publishes(robot):
+    core = make_core(robot)
+    out = FakeBus(core).tick(0.0)
+    assert robot.received == [b"B", b"D,0,0", b"N", b"H"]
+    assert out == [Proximity(stamp=0.0, values=IR), Encoders(stamp=0.0, left=100, right=-200)]
+    assert core.firmware == "BIOS 5.02, protocol 5.01"
+    assert core.tick_period == pytest.approx(0.05)
+
+
+def test_missing_port_is_one_clear_error(robot):
+    robot.present = False
+    core = make_core(robot)
+    with pytest.raises(PortNotFound):
+        core.connect()
+    with pytest.raises(PortNotFound):
+        core.on_tick(0.0)
+
+
+def test_command_is_clamped_and_sent_once(robot):
+    core = make_core(robot, wheel_limit=10)
+    bus = FakeBus(core)
+    bus.tick(0.0)
+    bus.send(WheelCommand(left=50, right=-127), now=0.01)
+    bus.tick(0.05)
+    bus.tick(0.10)
+    assert robot.speeds == (10, -10)
+    assert robot.received.count(b"D,10,-10") == 1
+    assert core.stats()["cmd_clamped"] == 1
+
+
+@pytest.mark.parametrize("left, right", [(1.5, 0), (math.nan, 0), (0, math.inf), (True, 0), ("3", 0)])
+def test_non_integer_commands_are_rejected(robot, left, right):
+    core = make_core(robot)
+    bus = FakeBus(core)
+    bus.tick(0.0)
+    bus.send(WheelCommand(left=3, right=3), now=0.0)
+    bus.send(WheelCommand(left=left, right=right), now=0.01)
+    bus.tick(0.05)
+    assert robot.speeds == (3, 3)
+    assert core.stats()["cmd_rejected"] == 1
+
+
+def test_watchdog_stops_the_wheels_once(robot, caplog):
+    core = make_core(robot, cmd_timeout=0.5)
+    bus = FakeBus(core)
+    bus.send(WheelCommand(left=4, right=4), now=0.0)
+    with caplog.at_level(logging.WARNING, "khepera.driver"):
+        for i in range(15):
+            bus.tick(i * 0.05)
+            assert robot.speeds == ((4, 4) if i * 0.05 <= 0.5 else (0, 0))
+    assert [r.getMessage() for r in caplog.records] == ["no cmd/wheels for 0.5 s: stopping"]
+    assert core.stats()["watchdog_stops"] == 1
+
+
+def test_unchanged_command_is_refreshed_periodically(robot):
+    core = make_core(robot, refresh=1.0, cmd_timeout=10.0)
+    bus = FakeBus(core)
+    bus.send(WheelCommand(left=2, right=2), now=0.0)
+    for i in range(41):
+        bus.tick(i * 0.05)
+    assert robot.received.count(b"D,2,2") == 3  # at 0, 1 and 2 s
+
+
+def test_on_stop_sends_stop_and_closes(robot):
+    core = make_core(robot)
+    bus = FakeBus(core)
+    bus.send(WheelCommand(left=5, right=5), now=0.0)
+    bus.tick(0.0)
+    assert core.on_stop(0.1) == []
+    assert robot.received[-1] == b"D,0,0" and robot.speeds == (0, 0)
+    assert not core.link.is_open
+
+
+def test_garbled_replies_do_not_interrupt_the_stream(robot):
+    core = make_core(robot)
+    bus = FakeBus(core)
+    bus.tick(0.0)
+    robot.garble = 3
+    assert len(bus.tick(0.05)) == 2
+    assert core.stats()["garbled"] == 3 and core.state == "up"
+
+
+def test_lost_port_reopens_with_backoff_and_says_so(robot, caplog):
+    core, bus = driving(robot, reconnect_backoff=(0.2, 1.0))
+    robot.present = False
+    with caplog.at_level(logging.INFO, "khepera.driver"):
+        t = 0.0
+        while t < 3.0:
+            t = robot.clock.t = round(t + 0.05, 2)
+            assert bus.tick(t) == []
+    assert core.state == "lost"
+    opens = robot.opens[1:]  # lost at 0.05; then 0.2, 0.4, 0.8, 1.0 s apart, each kept to the next 0.05 s tick
+    assert opens[0] == pytest.approx(0.25) and len(opens) == 4
+    assert all(d <= b - a <= d + 0.051 for a, b, d in zip(opens, opens[1:], [0.4, 0.8, 1.0]))
+    assert any("port lost" in r.getMessage() and "reopening in 0.2 s" in r.getMessage() for r in caplog.records)
+    robot.present = True
+    bus.send(WheelCommand(left=3, right=3), now=3.3)
+    with caplog.at_level(logging.WARNING, "khepera.driver"):
+        while not robot.opens[-1] > 3.0:
+            t = robot.clock.t = round(t + 0.05, 2)
+            bus.tick(t)
+        out = bus.tick(round(t + 0.05, 2))
+    assert core.state == "up" and len(out) == 2
+    assert any(r.getMessage().startswith("port back") for r in caplog.records)
+    assert core.stats()["reconnects"] == 1  # successful reopens
+    assert robot.received[-3:] == [b"D,3,3", b"N", b"H"]  # the command is resent to the new port
+
+
+def test_silent_robot_is_retried_and_stopped_blind(robot, caplog):
+    core, bus = driving(robot, reconnect_backoff=(0.2, 0.2))
+    robot.silent = True
+    with caplog.at_level(logging.WARNING, "khepera.driver"):
+        for i in range(1, 20):
+            assert bus.tick(i * 0.05) == []
+        robot.silent = False
+        for i in range(20, 30):
+            bus.tick(i * 0.05)
+    assert core.state == "up"
+    assert robot.speeds == (0, 0)  # the blind D,0,0, then the watchdog
+    stats = core.stats()
+    assert stats["timeouts"] >= 4 and stats["failures"] >= 1 and stats["reconnects"] == 0
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("robot not answering") for m in messages)
+    assert any(m.startswith("robot answering again") for m in messages)
+
+
+def test_gives_up_after_a_stop_attempt(robot):
+    core, bus = driving(robot, give_up_after=1.0)
+    robot.silent = True
+    bus.tick(0.05)
+    before = len(robot.received)
+    with pytest.raises(LinkError, match="giving up"):
+        for i in range(2, 40):
+            bus.tick(i * 0.05)
+    assert robot.received[before:][-1] == b"D,0,0"
+    assert core.state == "failed" and not core.link.is_open
+
+
+def test_poll_rate_is_measured_into_stats(robot):
+    core = make_core(robot, poll_hz=20.0)
+    bus = FakeBus(core)
+    for i in range(40):
+        bus.tick(i * 0.05)
+    stats = core.stats()
+    assert stats["poll_hz"] == pytest.approx(20.0, rel=1e-6)
+    assert stats["poll_hz_target"] == 20.0 and stats["polls"] == 40
+    assert {"tx", "rx", "garbled", "timeouts", "resyncs", "reconnects"} <= stats.keys()
+
+
+def test_backoff_doubles_up_to_its_cap():
+    b = Backoff(0.2, 1.0)
+    assert [b.next() for _ in range(5)] == [0.2, 0.4, 0.8, 1.0, 1.0]
+    b.reset()
+    assert b.next() == 0.2
+
+
+def test_rate_meter_averages_and_pauses():
+    m = RateMeter(smoothing=0.5)
+    for t in (0.0, 0.1, 0.2):
+        m.tick(t)
+    assert m.hz == pytest.approx(10.0)
+    m.pause()
+    m.tick(10.0)
+    assert m.hz == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("kw", [{"wheel_limit": 128}, {"poll_hz": 0}, {"reconnect_backoff": (1.0, 0.5)}, {"port": ""}])
+def test_bad_config_is_refused(kw):
+    with pytest.raises(AssertionError):
+        DriverConfig(**{"port": "x", **kw})
