@@ -44,7 +44,7 @@ def validate(msg: T) -> T:
 
 def encode(msg: Any) -> bytes:
     """Validate and pack a message or request to msgpack bytes."""
-    return msgpack.packb(to_dict(validate(msg)), use_bin_type=True)
+    return pack(to_dict(validate(msg)))
 
 
 def unpack(payload: bytes | bytearray | memoryview) -> Any:
@@ -58,8 +58,11 @@ def unpack(payload: bytes | bytearray | memoryview) -> Any:
 
 
 def pack(data: Any) -> bytes:
-    """Pack a plain map (service replies)."""
-    return msgpack.packb(data, use_bin_type=True)
+    """Pack a plain map (service replies); values msgpack cannot hold are a ProtocolError."""
+    try:
+        return msgpack.packb(data, use_bin_type=True)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ProtocolError(f"cannot pack: {type(exc).__name__}: {exc}") from None
 
 
 def decode(cls: type[T], payload: bytes | bytearray | memoryview) -> T:

@@ -15,7 +15,7 @@ from typing import Any
 from .errors import ProtocolError
 
 KINDS = ("int", "float", "bool", "str", "enum", "int[]", "float[]", "map")
-INT_KINDS = ("int", "int[]")
+INT64 = (-(2**63), 2**63 - 1)
 
 
 @dataclass(frozen=True)
@@ -53,10 +53,11 @@ def _fmt(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
 
-def spec(kind: str, doc: str, *, default: Any = dataclasses.MISSING, **kw: Any) -> Any:
-    """A dataclass field carrying a :class:`Spec`; optional when given a default."""
+def spec(kind: str, doc: str, *, default: Any = dataclasses.MISSING, required: bool | None = None, **kw: Any) -> Any:
+    """A dataclass field carrying a :class:`Spec`; optional on the wire when given a default
+    (unless ``required=True``: then the default only serves constructors in code)."""
     assert kind in KINDS, f"unknown field kind {kind!r}; use one of {KINDS}"
-    s = Spec(kind, doc, required=default is dataclasses.MISSING, **kw)
+    s = Spec(kind, doc, required=default is dataclasses.MISSING if required is None else required, **kw)
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda d=default: type(d)(d), metadata={"spec": s})
     return dataclasses.field(default=default, metadata={"spec": s})
@@ -87,6 +88,8 @@ def _check_scalar(schema: str, name: str, kind: str, s: Spec, value: Any) -> Any
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ProtocolError(f"expected an int, got {type(value).__name__}", schema=schema, field=name)
+        if not INT64[0] <= value <= INT64[1]:
+            raise ProtocolError(f"{value} does not fit in 64 bits", schema=schema, field=name)
     elif kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ProtocolError(f"expected a number, got {type(value).__name__}", schema=schema, field=name)

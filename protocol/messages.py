@@ -29,8 +29,10 @@ class Message:
     PUBLISHERS: ClassVar[str] = ""
     SUBSCRIBERS: ClassVar[str] = ""
 
-    stamp: float = spec("float", "publisher's clock: wall time, or simulated time in the simulator", unit="s", default=0.0)
-    seq: int = spec("int", "per publisher (per source on shared keys), from 0, +1 per message", lo=0, default=0)
+    stamp: float = spec("float", "publisher's clock: wall time, or simulated time in the simulator", unit="s", default=0.0,
+                        required=True)
+    seq: int = spec("int", "per publisher (per source on shared keys), from 0, +1 per message", lo=0, default=0,
+                    required=True)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -15,7 +15,9 @@ on SIGINT / SIGTERM.
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import socket
 import signal
 import threading
 import time
@@ -274,7 +276,8 @@ class ServiceRunner:
                 item[2].set()
 
     def publish_stats(self) -> None:
-        counters: dict[str, Any] = {"queue_dropped": self.dropped, "keys": self.bus.snapshot()}
+        counters: dict[str, Any] = {"pid": os.getpid(), "host": socket.gethostname(), "queue_dropped": self.dropped,
+                                    "keys": self.bus.snapshot()}
         counters.update(self.core.stats())
         self.bus.publish(P.Stats(stamp=time.time(), service=self.core.name, counters=counters))
 

@@ -103,6 +103,7 @@ def pub(zopts, key: str, fields: str, rate: float | None, count: int | None, wai
         if not isinstance(data, dict):
             raise click.BadParameter("FIELDS must be a JSON object", param_hint="FIELDS")
         data.setdefault("stamp", time.time())
+        data.setdefault("seq", 0)  # the bus numbers what it publishes
         msg = P.from_dict(cls, data)
     except json.JSONDecodeError as exc:
         raise click.BadParameter(f"not JSON: {exc}", param_hint="FIELDS") from None

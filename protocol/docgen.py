@@ -1,0 +1,66 @@
+"""Generate ``docs/protocol.md`` from the message and request definitions.
+
+``python -m khepera.protocol.docgen docs/protocol.md`` writes it; the test
+suite fails when the committed file differs from what this produces.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .fields import specs
+from .messages import TOPICS
+from .requests import REQUESTS
+
+HEADER = """# Wire protocol reference
+
+Generated from `protocol/messages.py` and `protocol/requests.py` by
+`python -m khepera.protocol.docgen docs/protocol.md`; do not edit by hand.
+The contract itself (transport, liveliness, safety) is `PROTOCOL.md`; this is
+its full, current field reference.
+
+- Keys are `khepera/<robot>/<suffix>`; `<robot>` defaults to `k1` (`--robot`).
+- Payloads are msgpack maps with string keys; the zenoh encoding is
+  `application/msgpack` with the schema name as its schema.
+- Decoding checks presence, type and range of every field below and raises
+  `ProtocolError`; fields not listed are ignored (the contract only adds fields).
+  Ints must be msgpack ints (not bools, not floats); floats must be finite.
+- Liveliness: every service declares `khepera/<robot>/alive/<service>`.
+- Services reply `{"ok": true, ...}` or `{"ok": false, "error": "..."}`.
+"""
+
+
+def _table(cls) -> list[str]:
+    rows = ["| field | type | unit | range | required | meaning |", "|---|---|---|---|---|---|"]
+    for name, s in specs(cls):
+        rows.append(f"| `{name}` | {s.type_name()} | {s.unit} | {s.describe_range()} | "
+                    f"{'yes' if s.required else 'no'} | {s.doc} |")
+    return rows
+
+
+def render() -> str:
+    out = [HEADER, "## Topics", "", "| key | schema | publishers → subscribers |", "|---|---|---|"]
+    for cls in TOPICS:
+        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {cls.PUBLISHERS} → {cls.SUBSCRIBERS} |")
+    for cls in TOPICS:
+        out += ["", f"### `{cls.SUFFIX}` — `{cls.SCHEMA}`", "", cls.DOC, ""] + _table(cls)
+    out += ["", "## Services (queryables)", "", "| key | request schema | served by |", "|---|---|---|"]
+    for cls in REQUESTS:
+        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {cls.SERVERS} |")
+    for cls in REQUESTS:
+        out += ["", f"### `{cls.SUFFIX}` — `{cls.SCHEMA}`", "", cls.DOC, ""] + _table(cls)
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    text = render()
+    if len(argv) > 1:
+        with open(argv[1], "w", encoding="utf-8") as f:
+            f.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv))

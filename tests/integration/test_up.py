@@ -1,0 +1,64 @@
+"""``khepera up``: services as processes, logs forwarded, stop-all or restart when one dies."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from khepera import protocol as P
+from khepera.services.runtime import Bus
+from khepera.services.zconfig import ZenohOptions, free_port
+from tests.integration.conftest import Proc, wait_until
+
+pytestmark = pytest.mark.integration
+
+
+def _pid_of(bus: Bus, service: str, timeout: float = 15.0) -> int:
+    seen: list[P.Stats] = []
+    bus.subscribe(P.Stats, lambda m, k: seen.append(m), key=P.stats_key(service))
+    assert wait_until(lambda: seen, timeout), f"no stats from {service}"
+    return int(seen[-1].counters["pid"])
+
+
+@pytest.fixture
+def up_port():
+    return free_port()
+
+
+def test_up_stops_everything_when_one_dies(up_port):
+    up = Proc(["up", "odometry", "obstacles", "--router-port", str(up_port)])
+    try:
+        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+            assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 2, 20.0)
+            os.kill(_pid_of(bus, "obstacles"), signal.SIGKILL)
+            code, out = up.wait(timeout=20)
+    finally:
+        up.stop()
+    assert code == 1, out
+    assert "[obstacles" in out and "exited with code -9: stopping everything" in out
+    assert "[odometry ] " in out and "odometry stopped" in out  # the others were stopped cleanly
+
+
+def test_up_restart_brings_a_killed_service_back(up_port):
+    up = Proc(["up", "odometry", "obstacles", "--restart", "--router-port", str(up_port)])
+    try:
+        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+            assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 2, 20.0)
+            old = _pid_of(bus, "odometry")
+            os.kill(old, signal.SIGKILL)
+            time.sleep(0.5)
+            assert wait_until(lambda: ("k1", "odometry") in bus.alive_services(timeout=0.5), 20.0)
+            assert up.proc.poll() is None
+        out = up.stop(signal.SIGINT)
+    finally:
+        up.stop()
+    assert "restarting" in out
+    assert up.proc.returncode == 0, out
+
+
+def test_up_without_services_is_a_usage_error():
+    code, out = Proc(["up"]).wait()
+    assert code == 2 and "at least one service" in out
