@@ -187,6 +187,13 @@ def to_msgpack(schema_name: str, encoding: str, payload: bytes) -> bytes:
     return encode(from_dict(cls, data)) if cls is not None else pack(data)
 
 
+def read_metadata(path: str) -> dict[str, dict[str, str]]:
+    """The file's metadata records by name (later records of a name win); also for crashed files."""
+    with open(path, "rb") as f:
+        records = make_reader(f).iter_metadata() if is_finished(path) else Scan(f)
+        return {r.name: dict(r.metadata) for r in records if isinstance(r, Metadata)}
+
+
 def load_messages(path: str, keys: Iterable[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     """Decoded messages per key in log-time order; each dict also has ``_log_time`` [s].
 

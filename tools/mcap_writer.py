@@ -198,6 +198,15 @@ class Recorder:
         self._last_flush = self._clock()
         self._counts.saved = self._counts.messages
 
+    @property
+    def saved(self) -> int:
+        """Messages written out by the last flush (what a crash now would keep)."""
+        return self._counts.saved
+
+    @property
+    def messages(self) -> int:
+        return self._counts.messages
+
     def maybe_flush(self) -> bool:
         """Flush if ``flush_period`` has passed; call it when no samples arrive (e.g. on a queue timeout)."""
         with self._lock, self._guard("flushing"):
