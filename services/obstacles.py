@@ -7,11 +7,15 @@ its threshold (3000, 1000).
 Avoidance: a linear Braitenberg vehicle, ``wheel = cruise + sum_i w_i * s_i / 1023``,
 adapted from the Webots Khepera matrix (``braitenberg.c``, speed =
 sum w (1 - s/512)). Expanding that form gives a constant forward drive plus a
-gain of -2w per unit activation: a sensor excites the wheel on its own side and
-brakes the other one, so the robot turns away. Two changes: the Webots front
-pair (-7, 7 / 7, -6) cancels head-on, so here both front sensors brake both
-wheels (a wall ahead slows and then reverses the robot); and the cruise speed is
-moderate instead of saturated.
+gain of -2w per unit activation, here (left; right) wheel, sensors 0..7:
+(4 6 14 -14 -10 -8 1 1; -8 -10 -14 12 8 4 1 1). The sign pattern is kept: a
+sensor excites the wheel on its own side and brakes the other one, so the robot
+turns away, and the back pair pushes forward. Changes, checked in the
+simulator's arenas: the Webots front pair cancels head-on, so here both front
+sensors brake both wheels (a wall ahead slows, then reverses the robot); the
+90-degree pair only steers (+-3), so the robot keeps its speed in corridors
+barely wider than itself; the matrix is mirror-symmetric; the cruise speed is
+moderate (5) instead of saturated.
 
 A symmetric vehicle stalls facing a wall or a corner (left and right pulls
 cancel). Symmetry breaker: when the front is blocked (the strongest of sensors
@@ -35,8 +39,8 @@ from .core import Core
 IR_MAX = 1023  # Khepera IR units
 # Gains in wheel units per unit activation (s / 1023), per sensor 0..7 =
 # left 90, left 45, front-left, front-right, right 45, right 90, back-right, back-left.
-LEFT_WEIGHTS = (4.0, 6.0, 4.0, -14.0, -10.0, -8.0, 2.0, 2.0)
-RIGHT_WEIGHTS = (-8.0, -10.0, -14.0, 4.0, 6.0, 4.0, 2.0, 2.0)
+LEFT_WEIGHTS = (3.0, 6.0, 4.0, -14.0, -8.0, -3.0, 2.0, 2.0)
+RIGHT_WEIGHTS = (-3.0, -8.0, -14.0, 4.0, 6.0, 3.0, 2.0, 2.0)
 CCW, CW = 1, -1  # spin directions: CCW = left wheel back, right wheel forward
 
 
