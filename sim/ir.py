@@ -1,0 +1,98 @@
+"""IR proximity model of the Khepera I: ray cones against wall segments.
+
+Each sensor casts `len(ray_weights)` rays spread over +-cone_half_angle (Enki uses 3
+rays 15 deg apart, Michel's simulator 3 rays). A ray hitting a wall at range d is
+scored F(d * cos(a)) where a is the ray's angle off the sensor axis, so a wall
+perpendicular to the sensor at distance d reads exactly F(d) (the weights sum to 1).
+F interpolates the measured RoadNarrows table (value, mm) in sim/constants.py
+linearly; below 8 mm it saturates at 1023; past the last measured pair (80 @ 100 mm)
+it fades linearly to 0 over `taper_mm`, and is 0 beyond: the table's own last entry
+is (0, infinity), and the real robot's far reading is its ambient floor, modelled
+by the per-sensor offset below.
+
+Noise: each sensor has a fixed offset U(0, offset_max) drawn once per world seed
+(the real far-field floor differs per sensor: 20..150 in pykhepera's data), and
+each reading gets Gaussian noise of SD noise_abs + noise_rel * value. Values are
+clamped to 0..1023 and returned as ints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import constants as K
+from .geometry import SegmentSet
+
+
+@dataclass(frozen=True)
+class IrConfig:
+    cone_half_angle: float = 15.0  # [deg]
+    ray_weights: tuple[float, ...] = (0.25, 0.5, 0.25)
+    taper_mm: float = 10.0  # [mm] fade to 0 past the table's last distance
+    offset_max: float = 40.0  # [value] per-sensor fixed offset, U(0, offset_max)
+    noise_abs: float = 5.0  # [value] SD of per-reading noise
+    noise_rel: float = 0.03  # relative SD of per-reading noise
+    ambient_dark: float = float(K.AMBIENT_DARK)  # O command reading in the dark
+    ambient_sd: float = 5.0  # [value]
+
+
+def _curve(cfg: IrConfig) -> tuple[np.ndarray, np.ndarray]:
+    values, dists = K.IR_TABLE[:, 0], K.IR_TABLE[:, 1]
+    d = np.append(dists, dists[-1] + cfg.taper_mm)
+    v = np.append(values, 0.0)
+    return d, v
+
+
+class IrModel:
+    """Proximity readings for a body pose; `rng` draws offsets and noise."""
+
+    def __init__(self, config: IrConfig | None = None, rng: np.random.Generator | None = None):
+        self.config = cfg = config or IrConfig()
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self._d, self._v = _curve(cfg)
+        n_rays = len(cfg.ray_weights)
+        spread = np.radians(np.linspace(-cfg.cone_half_angle, cfg.cone_half_angle, n_rays))
+        if n_rays == 1:
+            spread = np.zeros(1)
+        poses = K.SENSOR_POSES_MM
+        ang = np.repeat(np.radians(poses[:, 2]), n_rays) + np.tile(spread, K.N_SENSORS)
+        origins = np.repeat(poses[:, :2] / 1000.0, n_rays, axis=0)  # [m] body frame
+        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        self._body_rays = np.vstack([origins, dirs])  # (2R, 2)
+        self._n_rays = n_rays
+        # range -> mm along the sensor axis
+        self._axis_mm = np.tile(np.cos(spread), K.N_SENSORS).reshape(K.N_SENSORS, n_rays) * 1000.0
+        self._w = np.asarray(cfg.ray_weights, dtype=float)
+        self.max_range = (self._d[-1] / 1000.0) / float(np.cos(spread).min())  # [m]
+        self.offsets = self.rng.uniform(0.0, cfg.offset_max, K.N_SENSORS)
+
+    def response(self, d_mm) -> np.ndarray:
+        """Noise-free reading for a perpendicular wall at d_mm from the sensor."""
+        return np.interp(np.asarray(d_mm, dtype=float), self._d, self._v, left=K.IR_MAX, right=0.0)
+
+    def ranges(self, pose, walls: SegmentSet) -> np.ndarray:
+        """Hit distance [m] of every ray (8, n_rays); inf for no hit."""
+        x, y, th = pose
+        c, s = np.cos(th), np.sin(th)
+        rays = self._body_rays @ np.array([[c, s], [-s, c]])
+        rays[: len(rays) // 2] += (x, y)
+        return walls.ray_hits(rays).reshape(K.N_SENSORS, self._n_rays)
+
+    def read(self, pose, walls: SegmentSet, noise: bool = True) -> np.ndarray:
+        """Proximity values (8,) ints 0..1023, in N-reply order."""
+        d = self.ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
+        value = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w
+        if noise:
+            cfg = self.config
+            sd = cfg.noise_abs + cfg.noise_rel * value
+            value = self.rng.normal(value + self.offsets, sd)
+        return np.minimum(np.maximum(value + 0.5, 0.0), K.IR_MAX + 0.5).astype(int)
+
+    def ambient(self, noise: bool = True) -> np.ndarray:
+        """Ambient light values (8,) ints: a dark room, no lamps are modelled."""
+        cfg = self.config
+        value = np.full(K.N_SENSORS, cfg.ambient_dark)
+        if noise:
+            value = value + self.rng.normal(0.0, cfg.ambient_sd, K.N_SENSORS)
+        return np.clip(np.rint(value), 0, K.IR_MAX).astype(int)

@@ -1,0 +1,274 @@
+"""The simulated Khepera I: differential drive on a 10 ms tick, collisions, encoders, IR.
+
+Pure and headless: `World(arena).reset()` then `step(left, right)` -> Observation.
+
+Motion: each 10 ms tick the motors turn the wheels by the commanded speed (pulses);
+the ground moves each wheel by that times a noisy factor (a fixed per-wheel scale
+error drawn per seed, times per-tick Gaussian slip). The body follows the exact arc
+of the two ground travels. Encoders count motor rotation, i.e. the commanded pulses,
+so free-running odometry drifts only by the slip noise.
+
+Collisions: the body is a disc of radius BODY_RADIUS. Motion is cut in sub-steps of
+at most `max_substep` so it cannot jump over a wall; a sub-step that would overlap a
+wall is projected out along the wall normal (the body slides along it) and never
+ends closer than the radius. While blocked the encoders report, per wheel, the
+travel the body really made along its heading plus `blocked_slip` of the remaining
+commanded rotation (KiKS: counters advance by 0.1-0.2 plus the fraction moved);
+`blocked_slip=1` means wheels spinning freely, 0 means encoders follow the body.
+A contact event is counted when a contact starts; it ends once the body is more than
+`contact_release` from every wall.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import constants as K
+from . import geometry as geo
+from .arena import Arena
+from .ir import IrConfig, IrModel
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    wheel_noise: float = 0.03  # SD of per-tick multiplicative ground-travel noise
+    wheel_bias: float = 0.005  # SD of the fixed per-wheel scale error (per seed)
+    blocked_slip: float = 0.15  # fraction of blocked rotation still counted
+    max_substep: float = 0.004  # [m] largest centre move checked for contact
+    contact_release: float = 0.001  # [m] clearance beyond the radius ending a contact
+
+
+@dataclass(frozen=True)
+class Observation:
+    time: float  # [s] simulated
+    proximity: np.ndarray  # (8,) ints 0..1023, N-reply order
+    encoders: tuple[int, int]  # [pulse] left, right
+    pose: tuple[float, float, float]  # x [m], y [m], theta [rad] arena frame
+    collided: bool  # a wall was touched during the step
+    speeds: tuple[int, int] = (0, 0)  # [pulse/10 ms] commanded
+
+
+class World:
+    """One simulated robot in an arena."""
+
+    def __init__(self, arena: Arena, *, seed=None, noise: bool = True, dt: float = 0.01,
+                 control_period: float = 0.1, wheel_limit: int = 10,
+                 motion: MotionConfig | None = None, ir: IrConfig | None = None):
+        self.arena = arena
+        self.noise = noise
+        self.dt = dt  # [s]
+        self.control_period = control_period  # [s]
+        self.wheel_limit = int(wheel_limit)  # [pulse/10 ms]
+        self.motion = motion or MotionConfig()
+        self.radius = K.BODY_RADIUS  # [m]
+        self.rng = np.random.default_rng(seed)
+        self.ir = IrModel(ir, self.rng)
+        bias = self.rng.normal(0.0, self.motion.wheel_bias, 2) if noise else np.zeros(2)
+        self.wheel_scale = 1.0 + bias
+        self._walls = geo.SegmentSet(arena.segments)
+        self._segs = self._walls.seg
+        self.reset()
+
+    # ---- state -----------------------------------------------------------
+    def reset(self, pose=None, *, keep_counters: bool = False) -> Observation:
+        """Place the robot (None = arena start), stop it; returns an observation."""
+        self.set_pose(*(pose if pose is not None else self.arena.start))
+        self._speeds = (0, 0)
+        self._in_contact = False
+        if not keep_counters:
+            self.ticks = 0
+            self.collisions = 0
+            self._enc = np.zeros(2)
+        self._touched = False
+        return self.observe()
+
+    @property
+    def time(self) -> float:
+        return self.ticks * self.dt  # [s]
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return (self._x, self._y, self._th)
+
+    def set_pose(self, x: float, y: float, theta: float = 0.0) -> None:
+        if not self.arena.is_free(x, y, self.radius - 1e-9):
+            raise ValueError(f"pose ({x:.3f}, {y:.3f}) overlaps a wall")
+        self._x, self._y, self._th = float(x), float(y), math.remainder(float(theta), 2 * math.pi)
+        self._clearance = float(self._walls.distances(np.array([[self._x, self._y]]))[0])  # [m]
+
+    @property
+    def encoders(self) -> tuple[int, int]:
+        return (int(round(self._enc[0])), int(round(self._enc[1])))
+
+    def set_encoders(self, left: int, right: int) -> None:
+        self._enc = np.array([float(left), float(right)])
+
+    @property
+    def speeds(self) -> tuple[int, int]:
+        return self._speeds
+
+    def set_speeds(self, left: int, right: int) -> None:
+        lim = self.wheel_limit
+        self._speeds = (max(-lim, min(lim, int(left))), max(-lim, min(lim, int(right))))
+
+    @property
+    def in_contact(self) -> bool:
+        return self._in_contact
+
+    def read_proximity(self) -> np.ndarray:
+        return self.ir.read(self.pose, self._walls, self.noise)
+
+    def ambient(self) -> np.ndarray:
+        return self.ir.ambient(self.noise)
+
+    def observe(self) -> Observation:
+        return Observation(time=self.time, proximity=self.read_proximity(), encoders=self.encoders,
+                           pose=self.pose, collided=self._touched, speeds=self._speeds)
+
+    # ---- dynamics --------------------------------------------------------
+    def step(self, left: int, right: int, duration: float | None = None) -> Observation:
+        """Drive at (left, right) pulses/10 ms for `duration` [s] (default: control period)."""
+        self.set_speeds(left, right)
+        self._touched = False
+        self.advance(self.control_period if duration is None else duration)
+        return self.observe()
+
+    def advance(self, duration: float) -> bool:
+        """Integrate the current speeds for `duration` [s] (whole ticks); True on contact."""
+        n = int(round(duration / self.dt))
+        if n <= 0:
+            return False
+        vl, vr = self._speeds
+        self.ticks += n
+        if vl == 0 and vr == 0:
+            return False
+        m = max(1, math.ceil(max(abs(vl), abs(vr)) * K.METRES_PER_PULSE / self.motion.max_substep))
+        cmd = np.array([vl, vr], dtype=float) * (K.METRES_PER_PULSE / m)  # [m] per sub-step
+        ground = np.repeat(self._ground_factors(n), m, axis=0) * cmd  # (n*m, 2) [m]
+        xs, ys, ths, dth, chord, mid = self._arcs(ground)
+        j = self._first_overlap(xs, ys, chord)
+        if j is None:
+            self._x, self._y = float(xs[-1]), float(ys[-1])
+            self._th = math.remainder(float(ths[-1]), 2 * math.pi)
+            self._enc += cmd * (len(ground) / K.METRES_PER_PULSE)
+            return False
+        if j > 0:
+            self._x, self._y, self._th = float(xs[j - 1]), float(ys[j - 1]), float(ths[j - 1])
+            self._enc += cmd * (j / K.METRES_PER_PULSE)
+        self._slow(ground[j:], cmd)
+        return True
+
+    def _ground_factors(self, n: int) -> np.ndarray:
+        if not self.noise:
+            return np.ones((n, 2))
+        return self.wheel_scale * (1.0 + self.rng.normal(0.0, self.motion.wheel_noise, (n, 2)))
+
+    def _arcs(self, ground: np.ndarray):
+        """Exact arc integration of per-sub-step wheel travels (S, 2) [m] from the pose."""
+        ds = 0.5 * (ground[:, 0] + ground[:, 1])
+        dth = (ground[:, 1] - ground[:, 0]) * (1.0 / K.WHEEL_BASE)
+        ths = self._th + np.cumsum(dth)
+        mid = ths - 0.5 * dth
+        h2 = dth * dth
+        chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))  # ds * sinc(dth / 2)
+        z = (self._x + 1j * self._y) + np.cumsum(chord * np.exp(1j * mid))
+        return z.real, z.imag, ths, dth, chord, mid
+
+    def _first_overlap(self, xs, ys, chord) -> int | None:
+        """Index of the first sub-step closer than the radius (or still in contact).
+
+        A point at path length s lies at least max(d0 - s, d1 - (L - s)) from the walls
+        (d0, d1: clearances at the ends, L: path length), so the whole path is clear
+        when (d0 + d1 - L) / 2 >= radius: one distance query in the common case.
+        """
+        r = self.radius
+        release = r + self.motion.contact_release
+        d1 = float(self._walls.distances(np.array([[xs[-1], ys[-1]]]))[0])
+        path = float(np.abs(chord).sum())
+        if 0.5 * (self._clearance + d1 - path) >= release:
+            self._in_contact = False
+            self._clearance = d1
+            return None
+        d = self._walls.distances(np.stack([xs, ys], axis=1))
+        if self._in_contact and np.all(d < release):
+            return 0  # still against the wall: resolve sub-step by sub-step
+        bad = np.flatnonzero(d < r)
+        if len(bad) == 0:
+            self._in_contact = False
+            self._clearance = d1
+            return None
+        return int(bad[0])
+
+    def _slow(self, ground: np.ndarray, cmd: np.ndarray) -> None:
+        """Sub-step by sub-step with contact resolution, in plain floats: only the
+        walls within reach of this path are checked."""
+        r, release = self.radius, self.radius + self.motion.contact_release
+        reach = release + float(np.abs(ground).max()) * len(ground) + 1e-6
+        near = self._near_segments(reach)
+        half_base, slip = 0.5 * K.WHEEL_BASE, self.motion.blocked_slip
+        cl, cr = float(cmd[0]), float(cmd[1])
+        x, y, th = self._x, self._y, self._th
+        for gl, gr in ground.tolist():
+            ds, dth = 0.5 * (gl + gr), (gr - gl) / K.WHEEL_BASE
+            mid = th + 0.5 * dth
+            h2 = dth * dth
+            chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
+            cx, cy = x + chord * math.cos(mid), y + chord * math.sin(mid)
+            nx, ny, dmin = _push_out(cx, cy, r, near)
+            if dmin is None:  # unresolvable corner: stay, only turn
+                nx, ny, dmin = x, y, 0.0
+            touched = dmin < r or (self._in_contact and dmin < release)
+            if touched:
+                along = (nx - x) * math.cos(mid) + (ny - y) * math.sin(mid)
+                ml, mr = along - dth * half_base, along + dth * half_base
+                self._enc[0] += (ml + slip * (cl - ml)) / K.METRES_PER_PULSE
+                self._enc[1] += (mr + slip * (cr - mr)) / K.METRES_PER_PULSE
+                if not self._in_contact:
+                    self.collisions += 1
+                self._touched = True
+            else:
+                self._enc[0] += cl / K.METRES_PER_PULSE
+                self._enc[1] += cr / K.METRES_PER_PULSE
+            self._in_contact = touched
+            x, y, th = nx, ny, th + dth
+        self._x, self._y, self._th = x, y, math.remainder(th, 2 * math.pi)
+        self._clearance = float(self._walls.distances(np.array([[x, y]]))[0])
+
+    def _near_segments(self, reach: float) -> list[tuple[float, float, float, float, float]]:
+        """Walls within `reach` [m] of the body centre as (x1, y1, dx, dy, 1/len^2)."""
+        _, _, d = geo.closest_points(np.array([self._x]), np.array([self._y]), self._segs)
+        out = []
+        for x1, y1, x2, y2 in self._segs[d[0] < reach].tolist():
+            dx, dy = x2 - x1, y2 - y1
+            out.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
+        return out
+
+
+def _nearest(x: float, y: float, near):
+    """(closest x, closest y, distance) over the given walls; (x, y, inf) if none."""
+    best = (x, y, math.inf)
+    for x1, y1, dx, dy, inv in near:
+        t = min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) * inv))
+        px, py = x1 + t * dx, y1 + t * dy
+        dist = math.hypot(x - px, y - py)
+        if dist < best[2]:
+            best = (px, py, dist)
+    return best
+
+
+def _push_out(x: float, y: float, r: float, near):
+    """Project a disc centre out of the walls, deepest first -> (x, y, distance before
+    the push, or the final clearance); distance None when it cannot be resolved."""
+    first = None
+    for _ in range(4):
+        px, py, dist = _nearest(x, y, near)
+        first = dist if first is None else first
+        if dist >= r:
+            return x, y, min(first, dist)
+        if dist < 1e-12:
+            return x, y, None
+        push = (r - dist) * (1.0 + 1e-9) + 1e-12
+        x, y = x + (x - px) / dist * push, y + (y - py) / dist * push
+    return x, y, None
