@@ -142,8 +142,10 @@ class KheperaLink:
         if self._ser is None:
             return
         if stop:
-            self.stop_wheels()
+            self.stop_wheels()  # may find the port broken, and close it
         ser, self._ser = self._ser, None
+        if ser is None:
+            return
         try:
             ser.close()
         except (serial.SerialException, OSError):

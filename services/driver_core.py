@@ -13,6 +13,8 @@ from __future__ import annotations
 import atexit
 import logging
 import math
+import time
+from collections.abc import Callable
 from numbers import Integral
 from typing import Any
 
@@ -42,17 +44,21 @@ class Backoff:
 
 
 class RateMeter:
-    """Exponential average of an event rate [Hz]."""
+    """Event rate [Hz] as 1 / the exponential average of the intervals (unbiased, unlike averaging 1/dt)."""
 
     def __init__(self, smoothing: float = RATE_SMOOTHING):
         self.smoothing = smoothing
-        self.hz = 0.0
+        self._interval = 0.0  # [s] average, 0 until two events
         self._last: float | None = None
+
+    @property
+    def hz(self) -> float:
+        return 1.0 / self._interval if self._interval > 0.0 else 0.0
 
     def tick(self, now: float) -> None:
         if self._last is not None and now > self._last:
-            rate = 1.0 / (now - self._last)
-            self.hz = rate if self.hz == 0.0 else self.hz + self.smoothing * (rate - self.hz)
+            dt = now - self._last
+            self._interval = dt if self._interval == 0.0 else self._interval + self.smoothing * (dt - self._interval)
         self._last = now
 
     def pause(self) -> None:
@@ -241,3 +247,20 @@ class DriverCore(Core):
             "cmd_clamped": self.clamped, "watchdog_stops": self.watchdog_stops,
             "wheels": list(self._sent) if self._sent else None, **self.link.counters(),
         }
+
+
+def measure_poll_rate(core: DriverCore, seconds: float = 2.0, clock: Callable[[], float] = time.monotonic,
+                      sleep: Callable[[float], None] = time.sleep) -> float:
+    """Tick ``core`` at its period for ``seconds`` as the runner does; the achieved poll rate [Hz].
+
+    A perf figure, not a test: at 38400 baud the N, H and D exchanges take about
+    25 ms of line time (11 bits per character), so a real robot tops out near 40 Hz.
+    """
+    start = clock()
+    polls = core.polls
+    now = start
+    while now - start < seconds:
+        core.on_tick(now)
+        sleep(max(0.0, core.tick_period - (clock() - now)))
+        now = clock()
+    return (core.polls - polls) / (now - start)

@@ -221,6 +221,14 @@ def test_vanishing_port_raises_port_lost_and_closes(robot):
         link.read_proximity()
 
 
+def test_close_survives_a_port_that_broke(robot):
+    link = make_link(robot)
+    link.open()
+    robot.present = False
+    link.close()  # the D,0,0 attempt finds the port gone: no exception
+    assert not link.is_open
+
+
 def test_missing_port_at_open(robot):
     robot.present = False
     with pytest.raises(PortNotFound, match="cannot open serial port 'fake'"):
