@@ -6,8 +6,8 @@ Odometry out (same stamp), ``srv/reset`` moves the origin to the current pose.
 
 Robustness rules, all counted in ``stats()``:
 - counter deltas are taken modulo 2^32 as signed, so a 32-bit wrap is a small step;
-- a counter reset (G,0,0, driver reconnect: both counters jump back near 0)
-  re-references without moving;
+- a counter reset (G,0,0, driver reconnect: both counters jump back near 0) or
+  a stamp going backwards (simulator reset) re-references without moving;
 - a jump faster than ``max_speed`` over the stamp gap is rejected (no
   Odometry published) and the next reading re-references;
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
@@ -95,9 +95,9 @@ class OdometryIntegrator:
         dl = counter_delta(left, ref[0])
         dr = counter_delta(right, ref[1])
         dt = stamp - ref[2]
-        if self._is_counter_reset(left, right, dl, dr):
+        if dt < 0.0 or self._is_counter_reset(left, right, dl, dr):
             self.resets += 1
-            log.info("wheel counters reset (%d, %d): re-referenced", left, right)
+            log.info("wheel counters or clock reset (%d, %d, %.3f s): re-referenced", left, right, stamp)
             return self._stand_still()
         m = self._m_per_pulse
         sl, sr = dl * m, dr * m

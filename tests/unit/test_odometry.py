@@ -156,3 +156,11 @@ def test_core_reset_request_moves_origin():
     second = bus.send(enc(600, 600, 0.6, 6))[0]
     assert second.x == pytest.approx(100 * M)
     assert bus.core.stats()["origin_resets"] == 1
+
+
+def test_stamp_going_back_rereferences():
+    integ = OdometryIntegrator()
+    before = drive(integ, (20, 20), 5)  # counters at 100, well inside the reset band
+    assert integ.update(30, 30, 0.0)[:3] == before[:3]
+    assert integ.resets == 1
+    assert integ.update(50, 50, 0.1)[0] == pytest.approx(before[0] + 20 * M)
