@@ -199,7 +199,7 @@ class DriverCore(Core):
         self._retry_at = None if now is None else now + self._backoff.next()
         what = "port lost" if state == "lost" else "robot not answering"
         when = "at the next tick" if now is None else f"in {self._retry_at - now:.1f} s"
-        log.warning("%s (%s), %s %s", what, exc, "reopening" if state == "lost" else "retrying", when)
+        log.warning("%s, %s %s (%s)", what, "reopening" if state == "lost" else "retrying", when, exc)
 
     def _recover(self, now: float) -> None:
         if self._down_since is None:
