@@ -1,0 +1,109 @@
+"""Configurations of the SOM-Q learner: every reading of the paper is a named option.
+
+``paper`` is the literal reading of sections 5-6; ``improved`` is the
+configuration that meets the bench targets. Each option's reason and
+measured effect is in ``docs/algorithm.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, replace
+
+CHOICES = {
+    "neighbourhood": ("von_neumann", "moore", "none"),
+    "eta_schedule": ("fixed", "visits"),
+    "update_target": ("probe", "performed"),
+    "growth": ("none", "rce"),
+    "reward": ("sign", "progress"),
+    "threshold_unit": ("mm", "m", "normalised"),
+    "exploration": ("uniform", "waypoints"),
+    "planning": ("none", "replay"),
+    "test_action": ("wa", "successor"),
+}
+
+
+@dataclass(frozen=True)
+class SomQConfig:
+    name: str = "paper"
+    rows: int = 16  # map height [neurons]
+    cols: int = 16  # map width [neurons]
+    # evaluation function d_j = sum_c w_c (x_c - W_c)^2 over p, d, g and (1 - Wq)
+    weight_p: float = 1.0
+    weight_d: float = 1.0
+    weight_g: float = 1.0
+    weight_q: float = 1.0
+    # Kohonen update of Wp, Wd, Wg, Wa
+    eta_winner: float = 0.34
+    eta_neighbour: float = 0.30
+    eta_schedule: str = "fixed"  # visits: eta / (1 + visits), floored at eta_min (a running mean)
+    eta_min: float = 0.02
+    neighbourhood: str = "von_neumann"  # grid neighbours at distance 1 (4) or the 8 around, or none
+    update_target: str = "probe"  # neuron updated: the probe's winner or the one nearest the performed (s, a)
+    growth: str = "none"  # rce: recruit a free neuron when no active one is within grow_radius
+    grow_radius: float = 0.02  # [m] position distance that recruits a neuron (growth = rce)
+    # Q-learning rule of Wq
+    beta: float = 0.6
+    gamma: float = 0.4
+    q_neighbours: bool = True  # Wq of the neighbours follows the Q rule too (Fig. 3c)
+    # reinforcement
+    reward: str = "sign"  # sign: -1 if the Manhattan distance grows by more than the threshold, else +1
+    reward_threshold: float = 0.02
+    threshold_unit: str = "mm"  # unit of the threshold and the distances it is compared with
+    # actions (normalised wheel speeds: 1.0 = wheel_scale Khepera units)
+    a_low: float = -0.2
+    a_high: float = 0.6
+    wheel_scale: float = 10.0  # [Khepera speed units] per normalised unit
+    wheel_limit: int = 10  # [Khepera speed units]
+    exploration: str = "uniform"  # uniform: a_rand per wheel per step; waypoints: steer to random points
+    explore_hold: int = 120  # [steps] longest pursuit of one exploration waypoint
+    avoid_in_test: bool = False  # obstacle avoidance also takes over in the test phase
+    # replay over the stored transitions (planning = replay)
+    planning: str = "none"
+    test_action: str = "wa"  # wa: the winner's stored action; successor: steer to the best next neuron
+    gamma_plan: float = 0.98  # discount per step_length of route [1]
+    step_length: float = 0.004  # [m] route length counted as one step by gamma_plan
+    goal_radius: float = 0.03  # [m] a neuron this close to the goal links to it directly
+    unknown_factor: float = 3.0  # cost multiplier of a straight move over unexplored ground
+    near_penalty: float = 2.0  # extra cost of entering a neuron where obstacles were near [per rate]
+    lookahead: float = 0.04  # [m] steer at the route point this far ahead
+    steer_speed: float = 0.6  # normalised forward speed of steering
+    steer_gain: float = 1.2  # [normalised wheel / rad]
+
+    def __post_init__(self):
+        for field, allowed in CHOICES.items():
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"SomQConfig.{field} = {getattr(self, field)!r}: expected one of {allowed}")
+        if self.rows < 1 or self.cols < 1:
+            raise ValueError("SomQConfig: the map needs at least one neuron")
+
+    @property
+    def size(self) -> int:
+        return self.rows * self.cols
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def fingerprint(self) -> str:
+        """Stable hash of every option (stored in saved maps)."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+PAPER = SomQConfig()
+
+IMPROVED = replace(
+    PAPER, name="improved",
+    weight_d=0.0, weight_g=0.0, weight_q=0.0,
+    eta_schedule="visits", neighbourhood="none", growth="rce",
+    exploration="waypoints", avoid_in_test=True,
+    planning="replay", test_action="successor",
+)
+
+CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, IMPROVED)}
+
+
+def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:
+    """A named copy of ``base`` with some options changed (for ablations)."""
+    return replace(base, name=name, **changes)

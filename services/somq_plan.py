@@ -1,0 +1,88 @@
+"""Pure helpers of the SOM-Q learner: steering, replay over stored transitions.
+
+Everything here works on plain arrays (positions in metres, the odometry
+frame) so the learner core stays small. ``plan_costs`` is the value backup
+("replay") of the improved configuration: Bellman sweeps of
+``cost_j = min_k (c_jk + cost_k)`` over the transitions the robot actually
+experienced between neurons, with a virtual goal node; the utility stored in
+``Wq`` is then ``gamma_plan ** (cost_j / step_length)``, i.e. the discounted
+value of reaching the goal (reward 1 there, 0 elsewhere) under the best known
+route through the map.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+INF = float("inf")
+
+
+def wrap(angle: float) -> float:
+    """Angle in (-pi, pi]. [rad]"""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def steer(x: float, y: float, theta: float, tx: float, ty: float, speed: float, gain: float) -> tuple[float, float]:
+    """Normalised wheel speeds (a1, a2) driving from pose (x, y, theta) towards (tx, ty).
+
+    Forward speed falls with the heading error (turn in place beyond 90 deg);
+    the turn is proportional to the heading error. [m], [rad]
+    """
+    err = wrap(math.atan2(ty - y, tx - x) - theta)
+    forward = speed * max(0.0, math.cos(err)) ** 2
+    turn = max(-speed, min(speed, gain * err))
+    return forward - turn, forward + turn
+
+
+def plan_costs(pos: np.ndarray, links: np.ndarray, active: np.ndarray, near_rate: np.ndarray,
+               goal: tuple[float, float], goal_radius: float, unknown_factor: float,
+               near_penalty: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cost-to-goal [m] of every neuron and its best successor (-1: the goal itself, -2: none).
+
+    ``pos`` (N, 2) neuron positions [m]; ``links`` (N, N) counts of experienced
+    transitions (symmetrised here: a differential drive can retrace a move);
+    ``near_rate`` (N,) fraction of visits in which an obstacle was near. An
+    edge into a neuron costs its length times ``1 + near_penalty * near_rate``.
+    Every neuron also links to the goal: at its distance if within
+    ``goal_radius``, else at ``unknown_factor`` times that (unexplored ground).
+    """
+    n = len(pos)
+    diff = pos[:, None, :] - pos[None, :, :]
+    length = np.sqrt((diff ** 2).sum(-1))
+    sym = (links + links.T) > 0
+    ok = sym & active[:, None] & active[None, :]
+    edge = np.where(ok, length * (1.0 + near_penalty * near_rate[None, :]), INF)
+    np.fill_diagonal(edge, INF)
+    to_goal = np.sqrt(((pos - np.asarray(goal)) ** 2).sum(-1))
+    direct = np.where(to_goal <= goal_radius, to_goal, unknown_factor * to_goal)
+    direct = np.where(active, direct, INF)
+    cost = direct.copy()
+    for _ in range(n):
+        via = (edge + cost[None, :]).min(axis=1)
+        new = np.minimum(direct, via)
+        if np.array_equal(new, cost):
+            break
+        cost = new
+    succ = np.argmin(edge + cost[None, :], axis=1)
+    via = edge[np.arange(n), succ] + cost[succ]
+    succ = np.where(direct <= via, -1, succ)
+    succ = np.where(np.isfinite(cost), succ, -2)
+    return cost, succ
+
+
+def lookahead_target(start: int, pos: np.ndarray, succ: np.ndarray, goal: tuple[float, float],
+                     here: tuple[float, float], distance: float) -> tuple[float, float]:
+    """Point to steer at: follow best successors from ``start`` until ``distance`` [m] from ``here``."""
+    node, seen = start, set()
+    target = tuple(pos[node])
+    while node >= 0 and node not in seen:
+        seen.add(node)
+        target = (float(pos[node, 0]), float(pos[node, 1]))
+        if math.dist(target, here) >= distance:
+            return target
+        node = int(succ[node])
+    if node == -1:
+        return goal
+    return target
