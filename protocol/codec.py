@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 import msgpack
 
 from .errors import ProtocolError
-from .fields import check, specs
+from .fields import checkers, specs
 
 T = TypeVar("T")
 MAX_PAYLOAD = 1 << 20  # bytes; nothing in the contract comes near it
@@ -19,22 +19,26 @@ def to_dict(msg: Any) -> dict[str, Any]:
     out = {}
     for name, _ in specs(type(msg)):
         v = getattr(msg, name)
-        out[name] = list(v) if isinstance(v, tuple) else v
+        out[name] = list(v) if type(v) is tuple else v
     return out
+
+
+def checked(cls: type, data: Any) -> dict[str, Any]:
+    """The validated, normalised field values of a wire map; unknown keys are ignored."""
+    if not isinstance(data, dict):
+        raise ProtocolError(f"expected a map, got {type(data).__name__}", schema=getattr(cls, "SCHEMA", ""))
+    values = {}
+    for name, required, check in checkers(cls):
+        if name in data:
+            values[name] = check(data[name])
+        elif required:
+            raise ProtocolError("missing", schema=getattr(cls, "SCHEMA", cls.__name__), field=name)
+    return values
 
 
 def from_dict(cls: type[T], data: Any) -> T:
     """Validate a wire map into ``cls``; unknown keys are ignored."""
-    schema = getattr(cls, "SCHEMA", cls.__name__)
-    if not isinstance(data, dict):
-        raise ProtocolError(f"expected a map, got {type(data).__name__}", schema=schema)
-    values = {}
-    for name, s in specs(cls):
-        if name in data:
-            values[name] = check(schema, name, s, data[name])
-        elif s.required:
-            raise ProtocolError("missing", schema=schema, field=name)
-    return cls(**values)
+    return cls(**checked(cls, data))
 
 
 def validate(msg: T) -> T:
@@ -42,9 +46,12 @@ def validate(msg: T) -> T:
     return from_dict(type(msg), to_dict(msg))
 
 
-def encode(msg: Any) -> bytes:
-    """Validate and pack a message or request to msgpack bytes."""
-    return pack(to_dict(validate(msg)))
+def encode(msg: Any, **override: Any) -> bytes:
+    """Validate and pack a message or request to msgpack bytes (``override`` replaces fields, e.g. seq)."""
+    data = to_dict(msg)
+    data.update(override)
+    values = checked(type(msg), data)
+    return pack({k: list(v) if isinstance(v, tuple) else v for k, v in values.items()})
 
 
 def unpack(payload: bytes | bytearray | memoryview) -> Any:

@@ -82,10 +82,11 @@ class Bus:
         """Validate, encode and put ``msg``; ``seq`` counts per key unless ``keep_seq``."""
         k = self.key_of(msg, key)
         with self._lock:
-            if not keep_seq:
-                msg = P.codec.replace(msg, seq=self._seq[k])
+            if keep_seq:
+                payload = P.encode(msg)
+            else:
+                payload = P.encode(msg, seq=self._seq[k])
                 self._seq[k] += 1
-            payload = P.encode(msg)
             pub = self._pubs.get(k)
             if pub is None:
                 pub = self._pubs[k] = self.session.declare_publisher(
