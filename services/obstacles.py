@@ -30,7 +30,7 @@ in place.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from khepera.protocol import Obstacle, Proximity
 
@@ -45,26 +45,30 @@ CCW, CW = 1, -1  # spin directions: CCW = left wheel back, right wheel forward
 
 
 @dataclass(frozen=True)
-class AvoiderConfig:
+class ObstacleConfig:
+    """Detection thresholds and the avoider's parameters (flat, so each can be ``--set``)."""
+
+    front_threshold: int = 3000  # [IR units] sum of sensors 0-5 (paper)
+    back_threshold: int = 1000  # [IR units] sum of sensors 6-7 (paper)
+    wheel_limit: int = 10  # [wheel units] avoidance outputs clamped to +-this
     left_weights: tuple[float, ...] = LEFT_WEIGHTS  # [wheel units] per unit activation, sensors 0..7
     right_weights: tuple[float, ...] = RIGHT_WEIGHTS  # [wheel units] per unit activation, sensors 0..7
     cruise: float = 5.0  # [wheel units] both wheels with nothing in sight
-    wheel_limit: int = 10  # [wheel units] outputs clamped to +-this
     enter_level: float = 0.35  # [activation] front blocked: spin if not turning clearly
     hard_level: float = 0.8  # [activation] front very close: spin whatever the vehicle does
     exit_level: float = 0.2  # [activation] front clear: back to the vehicle
     balance: float = 3.0  # [wheel units] |left - right| below this is "not turning clearly"
     side_margin: float = 0.15  # [activation] side difference below this is a tie: keep the last direction
     spin_speed: int = 5  # [wheel units] spin in place at (-d, +d) * spin_speed
-    first_turn: int = CCW  # direction of the first tie
+    first_turn: int = CCW  # direction of the first tie (CCW = 1, CW = -1)
 
-
-@dataclass(frozen=True)
-class ObstacleConfig:
-    front_threshold: int = 3000  # [IR units] sum of sensors 0-5 (paper)
-    back_threshold: int = 1000  # [IR units] sum of sensors 6-7 (paper)
-    wheel_limit: int = 10  # [wheel units] avoidance outputs clamped to +-this
-    avoider: AvoiderConfig = AvoiderConfig()
+    def __post_init__(self):
+        if len(self.left_weights) != 8 or len(self.right_weights) != 8:
+            raise ValueError("Braitenberg weights need one entry per sensor (8)")
+        if self.first_turn not in (CCW, CW):
+            raise ValueError(f"first_turn must be {CCW} (CCW) or {CW} (CW)")
+        if not self.exit_level < self.enter_level <= self.hard_level:
+            raise ValueError("need exit_level < enter_level <= hard_level")
 
 
 def _clamp(value: float, limit: int) -> int:
@@ -74,11 +78,10 @@ def _clamp(value: float, limit: int) -> int:
 class Avoider:
     """Braitenberg vehicle with a persistent spin for blocked fronts; ``__call__(values) -> (left, right)``."""
 
-    def __init__(self, config: AvoiderConfig = AvoiderConfig()):
+    def __init__(self, config: ObstacleConfig = ObstacleConfig()):
         self.config = config
         self._wl = tuple(w / IR_MAX for w in config.left_weights)
         self._wr = tuple(w / IR_MAX for w in config.right_weights)
-        assert len(self._wl) == len(self._wr) == 8, "Braitenberg weights need one entry per sensor (8)"
         self.reset()
 
     def reset(self) -> None:
@@ -123,7 +126,7 @@ class ObstacleDetector:
 
     def __init__(self, config: ObstacleConfig = ObstacleConfig()):
         self.config = config
-        self.avoider = Avoider(replace(config.avoider, wheel_limit=config.wheel_limit))
+        self.avoider = Avoider(config)
 
     def detect(self, values) -> tuple[bool, int, int, int, int]:
         front_sum = values[0] + values[1] + values[2] + values[3] + values[4] + values[5]

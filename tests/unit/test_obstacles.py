@@ -1,10 +1,8 @@
-from dataclasses import replace
-
 import pytest
 
 from khepera.protocol import Obstacle, Proximity, validate
 from khepera.services.core import FakeBus
-from khepera.services.obstacles import CCW, CW, Avoider, AvoiderConfig, ObstacleConfig, ObstacleCore, ObstacleDetector
+from khepera.services.obstacles import CCW, CW, Avoider, ObstacleConfig, ObstacleCore, ObstacleDetector
 
 CLEAR = (0,) * 8
 
@@ -78,7 +76,7 @@ def test_spin_away_from_the_more_activated_side():
 
 
 def test_first_tie_direction_configurable():
-    av = Avoider(AvoiderConfig(first_turn=CW))
+    av = Avoider(ObstacleConfig(first_turn=CW))
     av(reading(s2=900, s3=900))
     assert av.spin == CW
 
@@ -93,13 +91,14 @@ def test_outputs_clamped_to_limit():
 
 
 def test_spin_speed_clamped_to_limit():
-    av = Avoider(AvoiderConfig(spin_speed=8, wheel_limit=4))
+    av = Avoider(ObstacleConfig(spin_speed=8, wheel_limit=4))
     assert max(map(abs, av(reading(s2=1000, s3=1000)))) == 4
 
 
-def test_weights_must_cover_eight_sensors():
-    with pytest.raises(AssertionError):
-        Avoider(replace(AvoiderConfig(), left_weights=(1.0,) * 6))
+@pytest.mark.parametrize("bad", [{"left_weights": (1.0,) * 6}, {"first_turn": 0}, {"exit_level": 0.5}])
+def test_config_checked(bad):
+    with pytest.raises(ValueError):
+        ObstacleConfig(**bad)
 
 
 def test_core_publishes_one_obstacle_per_proximity():
