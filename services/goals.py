@@ -10,8 +10,8 @@ Goals come from a ``GoalSource``: a callable returning the next ``(x, y)``
 (odometry frame, metres) or None when there are no more. ``goal_list`` makes
 one from fixed points (``--goal X,Y``, a goal file read by ``load_goals``),
 ``random_goals`` from a ``sample_goal(rng) -> (x, y)`` callable (e.g. free
-space of the sim arena, converted to the odometry frame by the caller), so the
-core stays pure. ``srv/goal`` replaces the goal at any time.
+space of the sim arena, ``arena.random_free_point``, moved to the odometry
+frame with ``to_start_frame``), so the core stays pure. ``srv/goal`` replaces the goal at any time.
 
 Episodes: one per attempt at a goal, counted in odometry updates, with the
 odometry path length and the sim's contacts (``SimPose.collisions`` deltas; 0
@@ -58,15 +58,20 @@ AT_GOAL = ("next", "stop", "continue")
 class GoalConfig:
     tolerance: float = 0.03  # [m] reached when the odometry pose is closer than this
     at_goal: str = "next"  # after a success: "next", "stop" or "continue" (module docstring)
-    timeout_steps: int | None = None  # [odometry updates] per attempt; None: no timeout
+    timeout_steps: int = 0  # [odometry updates] per attempt; 0: no timeout
     republish_period: float = 1.0  # [s] latched republish of the current goal
     max_path_step: float = 0.2  # [m] a larger pose jump (odometry origin reset) adds no path length
     initial_phase: str = "learn"  # label of attempts before the first LearnerStep
 
     def __post_init__(self):
-        assert self.at_goal in AT_GOAL, f"at_goal must be one of {AT_GOAL}, got {self.at_goal!r}"
-        assert self.tolerance > 0, "tolerance must be > 0 [m]"
-        assert self.timeout_steps is None or self.timeout_steps > 0, "timeout_steps must be > 0 or None"
+        if self.at_goal not in AT_GOAL:
+            raise ValueError(f"at_goal must be one of {', '.join(AT_GOAL)}, got {self.at_goal!r}")
+        if not self.tolerance > 0:
+            raise ValueError("tolerance must be > 0 [m]")
+        if self.timeout_steps < 0:
+            raise ValueError("timeout_steps must be >= 0 (0: no timeout)")
+        if not self.republish_period > 0:
+            raise ValueError("republish_period must be > 0 [s]")
 
 
 def parse_goal(text: str) -> Point:
@@ -99,6 +104,13 @@ def _point(item) -> Point:
     if isinstance(item, dict):
         return parse_goal(f"{item['x']},{item['y']}")
     return parse_goal(",".join(str(v) for v in item))
+
+
+def to_start_frame(point: Point, start: tuple[float, float, float]) -> Point:
+    """An arena point in the odometry frame of a robot started at ``start`` = (x, y, theta) [m, m, rad]."""
+    dx, dy = point[0] - start[0], point[1] - start[1]
+    c, s = math.cos(start[2]), math.sin(start[2])
+    return c * dx + s * dy, -s * dx + c * dy
 
 
 def goal_list(points: Iterable[Point]) -> GoalSource:
@@ -188,7 +200,7 @@ class GoalCore(Core):
             self.attempt.path_length += step if step <= self.config.max_path_step else 0.0
         if math.hypot(pose[0] - self.goal.x, pose[1] - self.goal.y) < self.goal.tolerance:
             self._reached()
-        elif self.config.timeout_steps is not None and self.attempt.steps >= self.config.timeout_steps:
+        elif self.config.timeout_steps and self.attempt.steps >= self.config.timeout_steps:
             self._timed_out()
 
     def _on_sim_pose(self, msg: SimPose) -> None:

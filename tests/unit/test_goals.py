@@ -1,10 +1,13 @@
 import json
+import math
 
 import pytest
 
 from khepera.protocol import Episode, Goal, GoalRequest, LearnerStep, Odometry, SimPose, validate
 from khepera.services.core import FakeBus
-from khepera.services.goals import GoalConfig, GoalCore, goal_list, load_goals, parse_goal, random_goals
+from khepera.services.goals import (
+    GoalConfig, GoalCore, goal_list, load_goals, parse_goal, random_goals, to_start_frame,
+)
 
 
 def odo(x, y, stamp=0.0):
@@ -177,3 +180,14 @@ def test_parse_and_load_goals(tmp_path):
     (tmp_path / "g.toml").write_text("goals = [[0.1, 0.2], [-0.1, 0]]\n")
     for name in ("g.txt", "g.json", "g.toml"):
         assert load_goals(tmp_path / name) == [(0.1, 0.2), (-0.1, 0.0)]
+
+
+@pytest.mark.parametrize("bad", [{"at_goal": "halt"}, {"tolerance": 0.0}, {"timeout_steps": -1}, {"republish_period": 0}])
+def test_config_checked(bad):
+    with pytest.raises(ValueError):
+        GoalConfig(**bad)
+
+
+def test_to_start_frame():
+    assert to_start_frame((0.04, 0.14), (0.04, 0.04, math.pi / 2)) == pytest.approx((0.1, 0.0))
+    assert to_start_frame((0.26, 0.26), (0.04, 0.04, 0.0)) == pytest.approx((0.22, 0.22))
