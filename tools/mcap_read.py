@@ -208,3 +208,21 @@ def load_messages(path: str, keys: Iterable[str] | None = None) -> dict[str, lis
         data["_log_time"] = log_time * 1e-9
         out[key].append(data)
     return dict(out)
+
+
+def replay_plan(path: str, keys: Iterable[str] | None = None, rate: float = 1.0) -> Iterator[tuple[float, str, str, bytes]]:
+    """(offset [s] from the first message, scaled by 1 / ``rate``; key; schema name; wire msgpack bytes).
+
+    The publisher sleeps until its start time + offset, then puts. Payloads that cannot be
+    re-encoded (a corrupt json message) are skipped; raw msgpack is replayed as recorded.
+    """
+    if not rate > 0:
+        raise ValueError(f"rate must be > 0, got {rate}")
+    first = None
+    for log_time, key, schema_name, encoding, payload in iter_messages(path, keys):
+        first = log_time if first is None else first
+        try:
+            wire = to_msgpack(schema_name, encoding, payload)
+        except ProtocolError:
+            continue
+        yield (log_time - first) * 1e-9 / rate, key, schema_name, wire

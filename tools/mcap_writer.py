@@ -13,14 +13,12 @@ may call :meth:`Recorder.on_sample` directly; a single consumer thread is faster
 from __future__ import annotations
 
 import json as jsonlib
-import platform
-import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
@@ -28,13 +26,13 @@ from mcap.writer import CompressionType, Writer
 from khepera.protocol import BY_SCHEMA, Message, ProtocolError, from_dict, message_type, to_dict, unpack
 from khepera.protocol.jsonschema import json_schema
 
+from .mcap_meta import standard_metadata, strings  # noqa: F401 (standard_metadata: re-exported)
 from .mcap_read import JSON, MSGPACK, SeqGaps
 
 PROFILE = "khepera"
 LIBRARY = "khepera-somq recorder"
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 U64 = (1 << 64) - 1
-PACKAGES = ("khepera-somq", "eclipse-zenoh", "mcap", "msgpack", "numpy", "zstandard")
 
 
 class RecordError(Exception):
@@ -108,7 +106,7 @@ class Recorder:
             with self._guard("starting"):
                 self._writer.start(profile=PROFILE, library=LIBRARY)
                 for name, data in (metadata or {}).items():
-                    self._writer.add_metadata(name, _strings(data))
+                    self._writer.add_metadata(name, strings(data))
                 self._flush_now()
         except RecordError:
             self._finish()
@@ -222,7 +220,7 @@ class Recorder:
         """A metadata record (values turned to strings), written out at once."""
         with self._lock, self._guard("writing metadata"):
             if not self._error:
-                self._writer.add_metadata(name, _strings(data))
+                self._writer.add_metadata(name, strings(data))
                 self._flush_now()
 
     def close(self) -> RecordSummary:
@@ -242,10 +240,10 @@ class Recorder:
         try:
             if not self._error:
                 with self._guard("finishing"):
-                    self._writer.add_metadata("recording", _strings(self._recording_metadata()))
+                    self._writer.add_metadata("recording", strings(self._recording_metadata()))
                     self._writer.finish()
+                    self._writer.flush()  # finish() leaves the stream's buffer unflushed
                     self._counts.saved = self._counts.messages
-                    self._stream.flush()
         except RecordError:
             pass
         finally:
@@ -267,30 +265,19 @@ class Recorder:
         return RecordSummary(self.path, c.messages, dict(c.per_key), self._gaps.per_key(), c.invalid, c.unknown,
                              duration, c.saved, self._error)
 
-    def _guard(self, doing: str) -> _WriteGuard:
-        return _WriteGuard(self, doing)
-
-
-class _WriteGuard:
-    """Turns an OSError (disk full, I/O error) into a RecordError that says what was saved."""
-
-    def __init__(self, rec: Recorder, doing: str):
-        self.rec, self.doing = rec, doing
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, kind: type | None, exc: BaseException | None, tb: Any) -> bool:
-        if exc is None or not isinstance(exc, OSError):
-            return False
-        rec = self.rec
-        if self.doing == "starting":
-            rec._error = f"cannot write {rec.path}: {exc.strerror or exc}"
-            raise RecordError(rec._error) from None
-        rec._error = (f"{self.doing} {rec.path} failed: {exc.strerror or exc}. Recording stopped; "
-                      f"{rec._counts.saved} messages up to the last flush are in the file "
-                      f"(run `khepera recover {rec.path} OUT.mcap`).")
-        raise RecordError(rec._error, rec._summarise()) from None
+    @contextmanager
+    def _guard(self, doing: str) -> Iterator[None]:
+        """Turns an OSError (disk full, I/O error) into a RecordError that says what was saved."""
+        try:
+            yield
+        except OSError as exc:
+            why = exc.strerror or str(exc)
+            if doing == "starting":
+                self._error = f"cannot write {self.path}: {why}"
+                raise RecordError(self._error) from None
+            self._error = (f"{doing} {self.path} failed: {why}. Recording stopped; {self._counts.saved} messages "
+                           f"up to the last flush are in the file (run `khepera recover {self.path} OUT.mcap`).")
+            raise RecordError(self._error, self._summarise()) from None
 
 
 def _ns(stamp: float) -> int:
@@ -304,24 +291,3 @@ def _json_bytes(data: Any, msg: Message) -> bytes:
         return jsonlib.dumps(data, separators=(",", ":"), allow_nan=False).encode()
     except (TypeError, ValueError):
         return jsonlib.dumps(to_dict(msg), separators=(",", ":")).encode()
-
-
-def _strings(data: dict[str, Any]) -> dict[str, str]:
-    return {str(k): v if isinstance(v, str) else jsonlib.dumps(v) if isinstance(v, (dict, list)) else str(v)
-            for k, v in data.items()}
-
-
-def versions() -> dict[str, str]:
-    """Python, platform and package versions for the file metadata."""
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for name in PACKAGES:
-        try:
-            out[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
-def standard_metadata(robot: str, argv: list[str], **run: Any) -> dict[str, dict[str, str]]:
-    """``run`` (robot, command line, e.g. arena=...) and ``versions`` metadata records."""
-    return {"run": _strings({"robot": robot, "command": " ".join(argv), **run}), "versions": versions()}

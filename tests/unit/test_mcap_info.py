@@ -102,3 +102,18 @@ def test_load_messages_decodes_with_receive_time(recording):
     steps = loaded[key_ := "khepera/k1/learner/step"]
     assert list(loaded) == [key_] and len(steps) == 40
     assert steps[0]["_log_time"] == pytest.approx(T0 * 1e-9) and steps[-1]["phase"] == "test"
+
+
+def test_replay_plan_gives_wire_bytes_at_scaled_offsets(tmp_path, recording):
+    from khepera.tools.mcap_read import replay_plan
+
+    path, rows = recording
+    jpath = str(tmp_path / "j.mcap")
+    record(jpath, rows, json=True)
+    for p in (path, jpath):
+        plan = list(replay_plan(p, ["**/odometry"], rate=2.0))
+        want = [r for r in rows if r[0].endswith("odometry")]
+        assert [(k, s, b) for _, k, s, b in plan] == [(r[0], r[2], r[1]) for r in want]
+        assert [o for o, *_ in plan] == pytest.approx([(r[3] - want[0][3]) * 0.5e-9 for r in want])
+    with pytest.raises(ValueError, match="rate"):
+        next(replay_plan(path, rate=0))
