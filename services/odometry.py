@@ -13,8 +13,8 @@ Robustness rules, all counted in ``stats()``:
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
-The defaults (0.08 mm/pulse, 53 mm wheel base) are those of
-``facts/khepera.md`` and of the simulator.
+The defaults (0.08 mm/pulse, 53 mm wheel base, with their sources) come from
+``khepera.sim.constants``, so the odometry and the simulator cannot disagree.
 """
 
 from __future__ import annotations
@@ -24,14 +24,15 @@ import math
 from dataclasses import dataclass
 
 from khepera.protocol import Encoders, Odometry, ResetRequest
+from khepera.sim import constants as K
 
 from .core import Core
 
 log = logging.getLogger(__name__)
 
-MM_PER_PULSE = 0.08  # [mm / pulse] RN KheOdometerMmpt, pykhepera; the simulator uses it too
-WHEEL_BASE = 0.053  # [m] distance between the wheels (KiKS, pykhepera)
-MAX_SPEED = 1.0  # [m/s] 127 units ~ 1 m/s: faster is a glitch
+MM_PER_PULSE = K.MM_PER_PULSE  # [mm / pulse] 0.08, shared with the simulator
+WHEEL_BASE = K.WHEEL_BASE  # [m] 0.053, shared with the simulator
+MAX_SPEED = K.SPEED_MAX * K.METRES_PER_SECOND_PER_UNIT  # [m/s] 127 units = 1.016 m/s: faster is a glitch
 _WRAP = 1 << 32
 _HALF = 1 << 31
 
