@@ -186,7 +186,7 @@ class Recorder:
         c.last_ns = max(c.last_ns, recv_ns)
 
     def _maybe_flush(self) -> bool:
-        if self._clock() - self._last_flush < self._flush_ns:
+        if 0 <= self._clock() - self._last_flush < self._flush_ns:  # a clock that jumped back flushes too
             return False
         self._flush_now()
         return True

@@ -24,6 +24,10 @@ SENSOR_NAMES = ("0 left 90°", "1 left 45°", "2 front-left", "3 front-right", "
                 "6 back-right", "7 back-left")
 
 
+class PlotError(Exception):
+    """The plots cannot be written (e.g. the output directory is a file)."""
+
+
 def _plt() -> Any:
     import matplotlib
 
@@ -138,9 +142,10 @@ def plot_trajectory(path: str, *, arena: Any = None, truth: np.ndarray | None = 
     if truth is not None and len(truth):
         _phase_line(ax, np.asarray(truth), truth_phase, {"lw": 1.5, "zorder": 4}, "ground truth")
     if odometry is not None and len(odometry):
-        style = {"lw": 1.0, "ls": "--", "zorder": 3, "alpha": 0.85}
-        if truth is not None and len(truth):
-            style["color"], odometry_phase = "tab:green", None
+        style = {"lw": 1.3, "zorder": 3}
+        if truth is not None and len(truth):  # dashed in one colour under the ground truth
+            style.update(color="tab:green", ls="--", lw=1.0, alpha=0.85)
+            odometry_phase = None
         _phase_line(ax, np.asarray(odometry), odometry_phase, style, "odometry")
     if start is not None:
         ax.plot(*start[:2], "o", ms=9, color="tab:green", mec="black", zorder=5, label="start")
@@ -269,7 +274,10 @@ def _trajectory(by: dict[str, list[dict[str, Any]]], arena: Any, out: str) -> st
 
 def plot_recording(path: str, out_dir: str, arena: Any = None) -> list[str]:
     """Fig. 4, trajectory, proximity and wheel PNGs of a recording (those it has data for)."""
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        raise PlotError(f"cannot create the output directory {out_dir}: {exc.strerror or exc}") from None
     by = _by_suffix(load_messages(path))
     arena = _resolve_arena(arena, path)
     t0 = min((m[0]["_log_time"] for m in by.values() if m), default=0.0)

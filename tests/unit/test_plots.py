@@ -87,3 +87,12 @@ def _close_figures():
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+def test_output_directory_that_is_a_file(tmp_path):
+    from khepera.tools.plots import PlotError
+
+    (tmp_path / "f").write_text("")
+    record(str(tmp_path / "e.mcap"), [])
+    with pytest.raises(PlotError, match="cannot create"):
+        plot_recording(str(tmp_path / "e.mcap"), str(tmp_path / "f"))
