@@ -2,7 +2,12 @@
 
 Detection (paper, section 5): the sums of the front sensors 0-5 and of the
 back sensors 6-7; the robot is ``near`` an obstacle when either sum exceeds
-its threshold (3000, 1000).
+its threshold (3000, 1000). The paper's robot reads 1023 at about 2 cm; the
+simulator's IR table (RoadNarrows calibration) reads 1023 only at 8 mm, so
+there a front sum of 3000 means a wall head-on within about 5 mm and a wall at
+the side never reaches it: with random actions the robot touches walls about
+12 times per 1000 steps in the paper arena. Thresholds of (1500, 700) bring
+that to about 1 (the avoider then drives about 18 % of the steps).
 
 Avoidance: a linear Braitenberg vehicle, ``wheel = cruise + sum_i w_i * s_i / 1023``,
 adapted from the Webots Khepera matrix (``braitenberg.c``, speed =
