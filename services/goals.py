@@ -240,12 +240,10 @@ class GoalCore(Core):
         if mode == "next":
             self._next_goal()
 
-    def _next_goal(self) -> bool:
+    def _next_goal(self) -> None:
         point = self.source()
-        if point is None:
-            return False
-        self._set_goal(self._new_id(), point[0], point[1], self.config.tolerance)
-        return True
+        if point is not None:
+            self._set_goal(self._new_id(), point[0], point[1], self.config.tolerance)
 
     def _new_id(self) -> int:
         return 0 if self.goal is None else self.goal.id + 1
