@@ -71,3 +71,17 @@ def test_long_wander_in_paper_arena_has_few_contacts():
         cells.add((int(obs.pose[0] / 0.02), int(obs.pose[1] / 0.02)))
     assert world.collisions <= 2
     assert len(cells) >= 25  # it keeps moving through the maze, not stuck in one place
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("pose, out", [
+    ((0.11, 0.25, 0.0), lambda x, y: x < 0.07 or y < 0.17),  # nose to the bar, dead end west of it
+    ((0.19, 0.25, math.pi), lambda x, y: x > 0.23 or y < 0.17),  # the dead end east of the bar
+])
+def test_leaves_dead_end_of_paper_arena(seed, pose, out):
+    arena = arena_mod.load_arena("paper")
+    left = None
+    for k, (obs, _, world) in enumerate(drive(arena, pose, 100, seed)):
+        if left is None and out(*obs.pose[:2]):
+            left = k
+    assert left is not None and world.collisions <= 1
