@@ -96,8 +96,10 @@ class Bus:
             self.counters[k]["published"] += 1
         return payload
 
-    def put_raw(self, key: str, payload: bytes, encoding: str | None = None) -> None:
-        self.session.put(key, payload, encoding=zenoh.Encoding(encoding) if encoding else None)
+    def put_raw(self, key: str, payload: bytes, encoding: str | None = None, *, schema: str | None = None) -> None:
+        """Put bytes as they are (replay, tests); ``schema`` gives them the msgpack encoding of that schema."""
+        enc = zenoh.Encoding(P.MSGPACK).with_schema(schema) if schema else zenoh.Encoding(encoding) if encoding else None
+        self.session.put(key, payload, encoding=enc)
 
     # -- subscribing --------------------------------------------------------
     def subscribe(self, cls: type[P.Message], callback: Callable[[P.Message, str], None], *,

@@ -53,8 +53,8 @@ def build(cls: type, base: Any = None, params_file: str | None = None, sets: tup
         raise click.BadParameter(f"unknown parameter(s) {', '.join(sorted(unknown))}", param_hint="--params")
     try:
         return dataclasses.replace(config, **values)
-    except (TypeError, ValueError) as exc:
-        raise click.BadParameter(str(exc), param_hint="--set") from None
+    except (TypeError, ValueError, AssertionError) as exc:
+        raise click.BadParameter(str(exc) or "invalid value", param_hint="--set") from None
 
 
 def params_options(fn):

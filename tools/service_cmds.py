@@ -44,3 +44,137 @@ def obstacles(zopts, params_file, sets, front_threshold, back_threshold) -> None
     config = build(ObstacleConfig, None, params_file, sets)
     overrides = {k: v for k, v in (("front_threshold", front_threshold), ("back_threshold", back_threshold)) if v is not None}
     serve(ObstacleCore(dataclasses.replace(config, **overrides)), zopts)
+
+
+@click.command("sim")
+@zenoh_options
+@params_options
+@click.option("--arena", default=None, help="Shipped arena (paper, open, wall, maze) or a .toml/.json/.map file.")
+@click.option("--seed", type=int, default=None, help="Seed of noise and offsets [0].")
+@click.option("--lockstep/--realtime", default=None,
+              help="Advance one control period per wheel command (default), or follow the wall clock.")
+@click.option("--rate", type=click.FloatRange(min=0.1, max=1000), default=None, help="Real-time publish rate [Hz].")
+@click.option("--no-noise", is_flag=True, help="Ideal sensors and wheels.")
+@click.option("--cmd-timeout", type=click.FloatRange(min=0.01), default=None, help="Wheel watchdog [s] [0.5].")
+@click.option("--pty", "pty_link", default=None, metavar="PATH",
+              help="Serve the Khepera serial protocol on a pseudo-terminal linked at PATH (the driver then "
+                   "publishes the sensors; the sim publishes only sim/pose).")
+def sim(zopts, params_file, sets, arena, seed, lockstep, rate, no_noise, cmd_timeout, pty_link) -> None:
+    """The simulated Khepera I: publishes sensors and sim/pose, obeys cmd/wheels."""
+    from khepera.sim.service import SimConfig
+
+    given = {"arena": arena, "seed": seed, "lockstep": lockstep, "rate": rate, "cmd_timeout": cmd_timeout,
+             "noise": False if no_noise else None}
+    config = build(SimConfig, SimConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    if pty_link:
+        from khepera.sim.pty_service import run_pty
+
+        return run_pty(config, zopts, pty_link)
+    from khepera.sim.service import SimCore
+
+    try:
+        core = SimCore(config)
+    except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
+        raise click.BadParameter(f"cannot load the arena: {exc}", param_hint="--arena") from None
+    serve(core, zopts)
+
+
+def _goal_source(goal, goals_file, arena, random_goals, seed):
+    """The goal source of the options: --goal points, a goal file, the arena's goal, or random free points."""
+    from khepera.services import goals as G
+
+    points = [G.parse_goal(g) for g in goal]
+    if goals_file:
+        points += G.load_goals(goals_file)
+    if arena is None:
+        if random_goals:
+            raise click.UsageError("--random needs --arena (free space is read from the arena)")
+        return G.goal_list(points)
+    from khepera.sim.arena import load_arena
+
+    a = load_arena(arena)
+    if random_goals:
+        def sample(rng):
+            return G.to_start_frame(a.random_free_point(rng, 0.04), a.start)
+
+        return G.random_goals(sample, seed=seed)
+    return G.goal_list(points or [G.to_start_frame(a.goal, a.start)])
+
+
+@click.command("goals")
+@zenoh_options
+@params_options
+@click.option("--goal", multiple=True, metavar="X,Y", help="A goal in the odometry frame [m] (repeatable: in order).")
+@click.option("--goals-file", type=click.Path(exists=True, dir_okay=False), help="Goals, one 'x,y' per line.")
+@click.option("--arena", default=None, help="Take the arena's goal (or, with --random, its free space), "
+                                            "in the odometry frame of its start pose.")
+@click.option("--random", "random_goals", is_flag=True, help="Endless random goals in the arena's free space.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--tolerance", type=click.FloatRange(min=0.0, min_open=True), default=None, help="[m] [0.03]")
+@click.option("--at-goal", type=click.Choice(["next", "stop", "continue"]), default=None,
+              help="What happens once a goal is reached [next].")
+def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed, tolerance, at_goal) -> None:
+    """Hold the goal (latched), decide when it is reached, publish episodes."""
+    from khepera.services.goals import GoalConfig, GoalCore
+
+    given = {"tolerance": tolerance, "at_goal": at_goal}
+    config = build(GoalConfig, GoalConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    try:
+        source = _goal_source(goal, goals_file, arena, random_goals, seed)
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.BadParameter(str(exc)) from None
+    serve(GoalCore(config, source), zopts)
+
+
+@click.command("learner")
+@zenoh_options
+@params_options
+@click.option("--config", "somq_config", default=None, help="SOM-Q configuration: paper or improved [improved].")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
+              help="Map file: loaded at start if it exists, saved on request, periodically and on exit.")
+@click.option("--phase", type=click.Choice(["learn", "test"]), default=None, help="Starting phase [learn].")
+@click.option("--learn-steps", type=click.IntRange(min=0), default=None, help="Stop after N learning steps (0: never).")
+@click.option("--test-steps", type=click.IntRange(min=0), default=None, help="Stop after N test steps (0: never).")
+@click.option("--seed", type=int, default=None)
+@click.option("--autosave", "autosave_period", type=click.FloatRange(min=0.1), default=None, help="[s] [30]")
+def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps, test_steps, seed,
+            autosave_period) -> None:
+    """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
+    from khepera.services.learner import LearnerConfig, LearnerCore
+    from khepera.services.somq_store import MapFileError
+
+    given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
+             "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period}
+    config = build(LearnerConfig, LearnerConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    try:
+        core = LearnerCore(config)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+    except MapFileError as exc:
+        raise click.ClickException(f"refusing the map: {exc}") from None
+    serve(core, zopts)
+
+
+@click.command("driver")
+@zenoh_options
+@params_options
+@click.option("--port", required=True, help="Serial port or pyserial URL (/dev/ttyUSB0, socket://host:port).")
+@click.option("--baud", type=int, default=None, help="[bit/s] [38400]")
+@click.option("--poll-hz", type=click.FloatRange(min=0.1, max=200), default=None, help="N and H polls per second [20].")
+@click.option("--cmd-timeout", type=click.FloatRange(min=0.01), default=None, help="Wheel watchdog [s] [0.5].")
+@click.option("--wheel-limit", type=click.IntRange(1, 127), default=None, help="|speed| limit [10].")
+def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_limit) -> None:
+    """Drive a Khepera I over its serial link: cmd/wheels -> D; N, H -> sensors."""
+    from khepera.services.driver import DriverConfig, PortNotFound
+    from khepera.services.driver_core import DriverCore
+
+    given = {"port": port, "baud": baud, "poll_hz": poll_hz, "cmd_timeout": cmd_timeout, "wheel_limit": wheel_limit}
+    config = build(DriverConfig, DriverConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    core = DriverCore(config)
+    try:
+        firmware = core.connect()
+    except PortNotFound as exc:
+        click.echo(f"Error: {exc}", err=True)
+        raise SystemExit(2) from None
+    click.echo(f"driver: {port} at {config.baud} baud, 8N2; firmware {firmware or '(not answering yet)'}", err=True)
+    serve(core, zopts)

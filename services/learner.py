@@ -1,0 +1,185 @@
+"""The SOM-Q learner as a service: odometry + obstacle + goal in, cmd/wheels + learner/step out.
+
+The learner acts once per observation: when an ``odometry`` and an
+``obstacle`` message with the same stamp have both arrived (the sim and the
+driver stamp proximity and encoders of one reading alike). It follows the
+goal manager's ``goal``: with no goal, or a cancelled one, it does not act;
+in the test phase a reached goal stops it (zero wheels, once). A budget of
+steps per phase (``learn_steps``, ``test_steps``; 0 = none) stops it the
+same way until ``srv/phase`` starts a phase again, which is how ``khepera
+demo`` sequences the paper's experiment.
+
+The map is saved atomically on ``srv/save``, every ``autosave_period``
+seconds while learning, and on exit, when a map file is configured; a map
+file that exists at start is loaded, and a corrupt or foreign one is refused.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+from khepera.protocol import (
+    Goal, LearnerStep, LoadRequest, Message, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
+)
+
+from .core import Core, ServiceError
+from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ
+from .somq_store import MapFileError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    config: str = "improved"  # SomQ configuration (services/somq_config.py)
+    seed: int = 0
+    map_path: str = ""  # load at start if it exists; save here
+    autosave_period: float = 30.0  # [s] while learning, when map_path is set
+    phase: str = "learn"
+    learn_steps: int = 0  # stop after this many learning steps (0: never)
+    test_steps: int = 0  # stop after this many test steps (0: never)
+    bounds: tuple[float, float, float, float] = DEFAULT_BOUNDS  # [m] odometry-frame workspace, for scaling
+    source: str = "learner"
+
+
+class LearnerCore(Core):
+    name = "learner"
+    inputs = (Odometry, Obstacle, Goal)
+
+    def __init__(self, config: LearnerConfig = LearnerConfig()):
+        if config.config not in CONFIGS:
+            raise ValueError(f"unknown learner configuration {config.config!r}; known: {', '.join(CONFIGS)}")
+        if config.phase not in ("learn", "test"):
+            raise ValueError(f"phase must be learn or test, not {config.phase!r}")
+        self.config = config
+        self.tick_period = config.autosave_period if config.map_path else None
+        self.somq = self._initial_map()
+        self.phase = config.phase
+        self.step = 0
+        self.goal: Goal | None = None
+        self.odom: Odometry | None = None
+        self.obst: Obstacle | None = None
+        self.last_stamp = -math.inf
+        self.halted = False  # budget spent or goal reached in test: wheels stopped
+        self.dirty = False
+        self.counts = {"steps": 0, "saves": 0, "unpaired": 0}
+
+    def _initial_map(self) -> SomQ:
+        c = self.config
+        if c.map_path and os.path.exists(c.map_path):
+            somq = SomQ.load(c.map_path, CONFIGS[c.config])  # MapFileError: refused, nothing half-loaded
+            log.info("loaded the map %s", c.map_path)
+            return somq
+        return SomQ(CONFIGS[c.config], seed=c.seed, bounds=c.bounds)
+
+    # ---- inputs -----------------------------------------------------------
+    def on_message(self, msg: Message, now: float) -> list[Message]:
+        if isinstance(msg, Goal):
+            return self._on_goal(msg)
+        if isinstance(msg, Odometry):
+            self.odom = msg
+        else:
+            self.obst = msg
+        if self.odom is None or self.obst is None or abs(self.odom.stamp - self.obst.stamp) > 1e-6:
+            return []
+        if self.odom.stamp <= self.last_stamp:
+            self.counts["unpaired"] += 1
+            return []
+        self.last_stamp = self.odom.stamp
+        return self._act(self.odom, self.obst)
+
+    def _on_goal(self, goal: Goal) -> list[Message]:
+        changed = self.goal is None or goal.id != self.goal.id or (goal.x, goal.y) != (self.goal.x, self.goal.y)
+        self.goal = goal
+        if changed:
+            self.somq.reset_episode()
+        if goal.status == "reached" and self.phase == "test":
+            return self._halt(goal.stamp)
+        return []
+
+    def _budget(self) -> int:
+        return self.config.learn_steps if self.phase == "learn" else self.config.test_steps
+
+    def _act(self, odom: Odometry, obst: Obstacle) -> list[Message]:
+        goal = self.goal
+        if self.halted or goal is None or goal.status == "cancelled":
+            return []
+        if goal.status == "reached" and self.phase == "test":
+            return self._halt(odom.stamp)
+        res = self.somq.act(odom.x, odom.y, odom.theta, goal.x, goal.y, obst.near, obst.avoid_left,
+                            obst.avoid_right, self.phase)
+        q = res.q if math.isfinite(res.q) else 0.0
+        step = LearnerStep(stamp=odom.stamp, phase=self.phase, step=self.step, reward=float(res.reward), q=q,
+                           winner=int(res.winner), action=tuple(res.action), avoiding=bool(res.avoiding),
+                           discounted_return=float(res.discounted_return), goal_id=goal.id)
+        self.step += 1
+        self.counts["steps"] += 1
+        self.dirty = self.dirty or self.phase == "learn"
+        out: list[Message] = [WheelCommand(stamp=odom.stamp, left=res.left, right=res.right, source=self.config.source),
+                              step]
+        if self._budget() and self.step >= self._budget():
+            log.info("%s phase: %d steps done, stopping the wheels", self.phase, self.step)
+            out += self._halt(odom.stamp)
+        return out
+
+    def _halt(self, stamp: float) -> list[Message]:
+        if self.halted:
+            return []
+        self.halted = True
+        return [WheelCommand(stamp=stamp, left=0, right=0, source=self.config.source)]
+
+    # ---- ticks and requests -------------------------------------------------
+    def on_tick(self, now: float) -> list[Message]:
+        if self.dirty:
+            try:
+                self._save(self.config.map_path)
+            except ServiceError as exc:
+                log.error("autosave failed: %s", exc)
+        return []
+
+    def on_stop(self, now: float) -> list[Message]:
+        if self.config.map_path and self.dirty:
+            self._save(self.config.map_path)
+        return [WheelCommand(stamp=self.last_stamp if math.isfinite(self.last_stamp) else 0.0, left=0, right=0,
+                             source=self.config.source)]
+
+    def _save(self, path: str) -> str:
+        if not path:
+            raise ServiceError("no map file: give a path or start the learner with --map FILE")
+        try:
+            self.somq.save(path)
+        except OSError as exc:
+            raise ServiceError(f"cannot save the map to {path}: {exc}") from None
+        self.dirty = False
+        self.counts["saves"] += 1
+        return path
+
+    def requests(self):
+        return {PhaseRequest: self._phase, SaveRequest: self._save_request, LoadRequest: self._load_request}
+
+    def _phase(self, req: PhaseRequest) -> dict:
+        if req.phase:
+            self.phase, self.step, self.halted = req.phase, 0, False
+            self.somq.reset_episode()
+            log.info("phase: %s", self.phase)
+        return {"phase": self.phase, "step": self.step}
+
+    def _save_request(self, req: SaveRequest) -> dict:
+        return {"path": self._save(req.path or self.config.map_path)}
+
+    def _load_request(self, req: LoadRequest) -> dict:
+        path = req.path or self.config.map_path
+        if not path:
+            raise ServiceError("no map file: give a path or start the learner with --map FILE")
+        try:
+            self.somq = SomQ.load(path, CONFIGS[self.config.config])
+        except (MapFileError, OSError) as exc:
+            raise ServiceError(str(exc)) from None
+        self.somq.reset_episode()
+        return {"path": path}
+
+    def stats(self) -> dict:
+        return {**self.counts, "phase": self.phase, "step": self.step, "halted": self.halted}

@@ -1,0 +1,181 @@
+"""``khepera record | replay | info | recover | plot``: MCAP recordings of a running stack."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import sys
+import threading
+import time
+
+import click
+
+from khepera.tools.zopts import zenoh_options
+
+log = logging.getLogger("khepera.record")
+
+
+def schema_of(encoding: str) -> str | None:
+    """``application/msgpack;khepera.Proximity/1`` -> ``khepera.Proximity/1``."""
+    _, sep, schema = encoding.partition(";")
+    return schema or None if sep else None
+
+
+class RecordSession:
+    """Subscribes to ``keys`` and feeds one Recorder from one thread (nothing dropped: unbounded queue)."""
+
+    def __init__(self, bus, recorder, keys: tuple[str, ...]):
+        self.bus, self.recorder = bus, recorder
+        self.inbox: queue.Queue = queue.Queue()
+        self.alive: set[str] = set()
+        for k in keys:
+            bus.subscribe_raw(k, lambda key, payload, enc, recv: self.inbox.put((key, payload, enc, recv)))
+        bus.watch_alive(lambda key, up: self.alive.add(key) if up else None)
+        bus.alive("recorder")
+
+    def drain(self, timeout: float) -> int:
+        """Write what arrived (waiting up to ``timeout`` for the first); flush when due."""
+        n = 0
+        try:
+            item = self.inbox.get(timeout=timeout)
+            while True:
+                key, payload, enc, recv = item
+                self.recorder.on_sample(key, payload, schema_of(enc), recv)
+                n += 1
+                item = self.inbox.get_nowait()
+        except queue.Empty:
+            pass
+        self.recorder.maybe_flush()
+        return n
+
+    def run(self, stop: threading.Event, duration: float | None) -> None:
+        deadline = None if duration is None else time.monotonic() + duration
+        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            self.drain(0.1)
+
+    def finish(self):
+        self.drain(0.3)
+        self.recorder.add_metadata("services", {k: "seen alive" for k in sorted(self.alive)})
+        return self.recorder.close()
+
+
+@click.command("record")
+@zenoh_options
+@click.argument("out", type=click.Path(dir_okay=False))
+@click.option("--keys", multiple=True, default=("khepera/**",), show_default=True,
+              help="Key expressions to record (repeatable).")
+@click.option("--json", "as_json", is_flag=True, help="Transcode to json + jsonschema (Foxglove can plot it).")
+@click.option("--compression", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
+@click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="Stop after this many seconds.")
+@click.option("--arena", default=None, help="Arena name to store in the metadata (for plots).")
+def record(zopts, out, keys, as_json, compression, duration, arena) -> None:
+    """Record every sample of KEYS to OUT.mcap until Ctrl-C (or --duration)."""
+    from khepera.services.runtime import Bus, install_stop_handlers
+    from khepera.tools.mcap_meta import standard_metadata
+    from khepera.tools.mcap_writer import Recorder, RecordError
+
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    meta = standard_metadata(zopts.robot, sys.argv, **({"arena": arena} if arena else {}))
+    try:
+        recorder = Recorder(out, json=as_json, metadata=meta, compression=compression)
+    except RecordError as exc:
+        raise click.ClickException(str(exc)) from None
+    try:
+        bus = Bus(zopts, service="recorder")
+    except ConnectionError as exc:
+        recorder.close()
+        raise click.ClickException(str(exc)) from None
+    with bus:
+        session = RecordSession(bus, recorder, tuple(keys))
+        log.info("recording %s to %s (%s)", ", ".join(keys), out, "json" if as_json else "msgpack")
+        try:
+            session.run(stop, duration)
+        except RecordError as exc:
+            raise click.ClickException(str(exc)) from None
+        finally:
+            summary = session.finish()
+    click.echo(summary.format(), err=True)
+
+
+@click.command("replay")
+@zenoh_options
+@click.argument("path", type=click.Path(exists=True, dir_okay=False))
+@click.option("--rate", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+              help="Speed factor of the original timing.")
+@click.option("--keys", multiple=True, help="Only these key expressions (repeatable).")
+@click.option("--loop", is_flag=True, help="Start again at the end, until Ctrl-C.")
+def replay(zopts, path, rate, keys, loop) -> None:
+    """Republish a recording onto zenoh with its original timing (scaled by --rate)."""
+    from khepera.services.runtime import Bus, install_stop_handlers
+    from khepera.tools.mcap_read import replay_plan
+
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    with Bus(zopts, service="replay") as bus:
+        bus.alive("replay")
+        stop.wait(0.5)  # let subscribers match
+        sent = 0
+        while not stop.is_set():
+            t0 = time.monotonic()
+            try:
+                for offset, key, schema, wire in replay_plan(path, keys or None, rate):
+                    if stop.wait(max(0.0, t0 + offset - time.monotonic())):
+                        break
+                    bus.put_raw(key, wire, schema=schema)
+                    sent += 1
+            except (ValueError, OSError) as exc:
+                raise click.ClickException(f"cannot replay {path}: {exc}") from None
+            if not loop:
+                break
+        time.sleep(0.1)
+    click.echo(f"replayed {sent} message(s) from {path}", err=True)
+
+
+@click.command("info")
+@click.argument("path", type=click.Path(exists=True, dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(path, as_json) -> None:
+    """Summarise a recording: duration, channels, counts, rates, sequence gaps, metadata."""
+    import json
+
+    from khepera.tools.mcap_info import format_info
+    from khepera.tools.mcap_info import info as read_info
+
+    try:
+        data = read_info(path)
+    except (ValueError, OSError) as exc:
+        raise click.ClickException(f"{path}: {exc}") from None
+    click.echo(json.dumps(data, indent=2, default=str) if as_json else format_info(data))
+
+
+@click.command("recover")
+@click.argument("src", type=click.Path(exists=True, dir_okay=False))
+@click.argument("dst", type=click.Path(dir_okay=False))
+def recover(src, dst) -> None:
+    """Rebuild a finished, indexed MCAP file from one a crash left unfinished."""
+    from khepera.tools.mcap_recover import RecoverError
+    from khepera.tools.mcap_recover import recover as do_recover
+
+    try:
+        report = do_recover(src, dst)
+    except RecoverError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(report.format())
+
+
+@click.command("plot")
+@click.argument("path", type=click.Path(exists=True, dir_okay=False))
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default="plots", show_default=True)
+@click.option("--arena", default=None, help="Arena to draw [from the recording's metadata].")
+def plot(path, out_dir, arena) -> None:
+    """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files."""
+    from khepera.tools.plots import PlotError, plot_recording
+
+    try:
+        files = plot_recording(path, out_dir, arena)
+    except (PlotError, ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from None
+    for f in files:
+        click.echo(f)
