@@ -86,7 +86,7 @@ class IrModel:
         if noise:
             cfg = self.config
             sd = cfg.noise_abs + cfg.noise_rel * value
-            value = self.rng.normal(value + self.offsets, sd)
+            value = value + self.offsets + self.rng.standard_normal(K.N_SENSORS) * sd
         return np.minimum(np.maximum(value + 0.5, 0.0), K.IR_MAX + 0.5).astype(int)
 
     def ambient(self, noise: bool = True) -> np.ndarray:

@@ -31,10 +31,14 @@ from .arena import Arena
 from .ir import IrConfig, IrModel
 
 
+CHUNK_TICKS = 100  # ticks integrated per batch
+INV_BASE = 1.0 / K.WHEEL_BASE  # [1/m]
+
+
 @dataclass(frozen=True)
 class MotionConfig:
     wheel_noise: float = 0.03  # SD of per-tick multiplicative ground-travel noise
-    wheel_bias: float = 0.005  # SD of the fixed per-wheel scale error (per seed)
+    wheel_bias: float = 0.002  # SD of the fixed per-wheel scale error (per seed)
     blocked_slip: float = 0.15  # fraction of blocked rotation still counted
     max_substep: float = 0.004  # [m] largest centre move checked for contact
     contact_release: float = 0.001  # [m] clearance beyond the radius ending a contact
@@ -80,7 +84,7 @@ class World:
         if not keep_counters:
             self.ticks = 0
             self.collisions = 0
-            self._enc = np.zeros(2)
+            self._enc = [0.0, 0.0]  # [pulse] motor rotation, fractional while blocked
         self._touched = False
         return self.observe()
 
@@ -103,7 +107,7 @@ class World:
         return (int(round(self._enc[0])), int(round(self._enc[1])))
 
     def set_encoders(self, left: int, right: int) -> None:
-        self._enc = np.array([float(left), float(right)])
+        self._enc = [float(left), float(right)]
 
     @property
     def speeds(self) -> tuple[int, int]:
@@ -140,43 +144,43 @@ class World:
         n = int(round(duration / self.dt))
         if n <= 0:
             return False
-        vl, vr = self._speeds
         self.ticks += n
-        if vl == 0 and vr == 0:
-            return False
+        touched = False
+        while n > 0 and self._speeds != (0, 0):
+            k = min(n, CHUNK_TICKS)
+            n -= k
+            touched |= self._advance_ticks(k)
+        return touched
+
+    def _advance_ticks(self, n: int) -> bool:
+        vl, vr = self._speeds
         m = max(1, math.ceil(max(abs(vl), abs(vr)) * K.METRES_PER_PULSE / self.motion.max_substep))
-        cmd = np.array([vl, vr], dtype=float) * (K.METRES_PER_PULSE / m)  # [m] per sub-step
-        ground = np.repeat(self._ground_factors(n), m, axis=0) * cmd  # (n*m, 2) [m]
-        xs, ys, ths, dth, chord, mid = self._arcs(ground)
-        j = self._first_overlap(xs, ys, chord)
+        cmd = (vl * K.METRES_PER_PULSE / m, vr * K.METRES_PER_PULSE / m)  # [m] per sub-step
+        ground = self._ground(n, m, cmd)
+        xs, ys, ths, path = _integrate(self._x, self._y, self._th, ground)
+        j = self._first_overlap(xs, ys, path)
         if j is None:
-            self._x, self._y = float(xs[-1]), float(ys[-1])
-            self._th = math.remainder(float(ths[-1]), 2 * math.pi)
-            self._enc += cmd * (len(ground) / K.METRES_PER_PULSE)
+            self._x, self._y = xs[-1], ys[-1]
+            self._th = math.remainder(ths[-1], 2 * math.pi)
+            self._enc[0] += vl * n  # exact: motor rotation
+            self._enc[1] += vr * n
             return False
         if j > 0:
-            self._x, self._y, self._th = float(xs[j - 1]), float(ys[j - 1]), float(ths[j - 1])
-            self._enc += cmd * (j / K.METRES_PER_PULSE)
+            self._x, self._y, self._th = xs[j - 1], ys[j - 1], ths[j - 1]
+            self._enc[0] += cmd[0] * j / K.METRES_PER_PULSE
+            self._enc[1] += cmd[1] * j / K.METRES_PER_PULSE
         self._slow(ground[j:], cmd)
         return True
 
-    def _ground_factors(self, n: int) -> np.ndarray:
+    def _ground(self, n: int, m: int, cmd) -> list:
+        """Ground travel of each wheel per sub-step [m]: commanded x noisy factor."""
         if not self.noise:
-            return np.ones((n, 2))
-        return self.wheel_scale * (1.0 + self.rng.normal(0.0, self.motion.wheel_noise, (n, 2)))
+            return [cmd] * (n * m)
+        mean = self.wheel_scale * cmd
+        g = (self.rng.standard_normal((n, 2)) * (mean * self.motion.wheel_noise) + mean).tolist()
+        return g if m == 1 else [t for t in g for _ in range(m)]
 
-    def _arcs(self, ground: np.ndarray):
-        """Exact arc integration of per-sub-step wheel travels (S, 2) [m] from the pose."""
-        ds = 0.5 * (ground[:, 0] + ground[:, 1])
-        dth = (ground[:, 1] - ground[:, 0]) * (1.0 / K.WHEEL_BASE)
-        ths = self._th + np.cumsum(dth)
-        mid = ths - 0.5 * dth
-        h2 = dth * dth
-        chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))  # ds * sinc(dth / 2)
-        z = (self._x + 1j * self._y) + np.cumsum(chord * np.exp(1j * mid))
-        return z.real, z.imag, ths, dth, chord, mid
-
-    def _first_overlap(self, xs, ys, chord) -> int | None:
+    def _first_overlap(self, xs, ys, path: float) -> int | None:
         """Index of the first sub-step closer than the radius (or still in contact).
 
         A point at path length s lies at least max(d0 - s, d1 - (L - s)) from the walls
@@ -186,12 +190,11 @@ class World:
         r = self.radius
         release = r + self.motion.contact_release
         d1 = float(self._walls.distances(np.array([[xs[-1], ys[-1]]]))[0])
-        path = float(np.abs(chord).sum())
         if 0.5 * (self._clearance + d1 - path) >= release:
             self._in_contact = False
             self._clearance = d1
             return None
-        d = self._walls.distances(np.stack([xs, ys], axis=1))
+        d = self._walls.distances(np.array([xs, ys]).T)
         if self._in_contact and np.all(d < release):
             return 0  # still against the wall: resolve sub-step by sub-step
         bad = np.flatnonzero(d < r)
@@ -201,21 +204,17 @@ class World:
             return None
         return int(bad[0])
 
-    def _slow(self, ground: np.ndarray, cmd: np.ndarray) -> None:
+    def _slow(self, ground: list, cmd: tuple[float, float]) -> None:
         """Sub-step by sub-step with contact resolution, in plain floats: only the
         walls within reach of this path are checked."""
         r, release = self.radius, self.radius + self.motion.contact_release
-        reach = release + float(np.abs(ground).max()) * len(ground) + 1e-6
+        reach = release + max(max(abs(gl), abs(gr)) for gl, gr in ground) * len(ground) + 1e-6
         near = self._near_segments(reach)
         half_base, slip = 0.5 * K.WHEEL_BASE, self.motion.blocked_slip
-        cl, cr = float(cmd[0]), float(cmd[1])
+        cl, cr = cmd
         x, y, th = self._x, self._y, self._th
-        for gl, gr in ground.tolist():
-            ds, dth = 0.5 * (gl + gr), (gr - gl) / K.WHEEL_BASE
-            mid = th + 0.5 * dth
-            h2 = dth * dth
-            chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
-            cx, cy = x + chord * math.cos(mid), y + chord * math.sin(mid)
+        for gl, gr in ground:
+            cx, cy, th_next, _, mid, dth = _arc(x, y, th, gl, gr)
             nx, ny, dmin = _push_out(cx, cy, r, near)
             if dmin is None:  # unresolvable corner: stay, only turn
                 nx, ny, dmin = x, y, 0.0
@@ -232,7 +231,7 @@ class World:
                 self._enc[0] += cl / K.METRES_PER_PULSE
                 self._enc[1] += cr / K.METRES_PER_PULSE
             self._in_contact = touched
-            x, y, th = nx, ny, th + dth
+            x, y, th = nx, ny, th_next
         self._x, self._y, self._th = x, y, math.remainder(th, 2 * math.pi)
         self._clearance = float(self._walls.distances(np.array([[x, y]]))[0])
 
@@ -244,6 +243,28 @@ class World:
             dx, dy = x2 - x1, y2 - y1
             out.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
         return out
+
+
+def _arc(x: float, y: float, th: float, gl: float, gr: float):
+    """One exact arc from wheel travels [m] -> (x, y, theta, chord, mid heading, dtheta)."""
+    ds, dth = 0.5 * (gl + gr), (gr - gl) * INV_BASE
+    mid = th + 0.5 * dth
+    h2 = dth * dth
+    chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))  # ds * sinc(dth / 2)
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), th + dth, chord, mid, dth
+
+
+def _integrate(x: float, y: float, th: float, ground: list):
+    """Chain of arcs -> (xs, ys, thetas, path length [m])."""
+    xs, ys, ths = [], [], []
+    path = 0.0
+    for gl, gr in ground:
+        x, y, th, chord, _, _ = _arc(x, y, th, gl, gr)
+        xs.append(x)
+        ys.append(y)
+        ths.append(th)
+        path += abs(chord)
+    return xs, ys, ths, path
 
 
 def _nearest(x: float, y: float, near):
