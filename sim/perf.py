@@ -20,7 +20,7 @@ def measure(seconds: float = 2.0, arena: str = "paper", seed: int = 0, noise: bo
                   control_period=control_period)
     rng = np.random.default_rng(seed)
     cmds = rng.integers(-wheel_limit, wheel_limit + 1, (4096, 2)).tolist()
-    steps, t0 = 0, time.perf_counter()
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
     while True:
         for left, right in cmds[:256]:
             world.step(left, right)
@@ -29,8 +29,10 @@ def measure(seconds: float = 2.0, arena: str = "paper", seed: int = 0, noise: bo
         wall = time.perf_counter() - t0
         if wall >= seconds:
             break
+    cpu = time.process_time() - c0
     return {"arena": arena, "steps": steps, "sim_s": world.time, "wall_s": wall,
             "realtime_factor": world.time / wall, "step_us": 1e6 * wall / steps,
+            "cpu_realtime_factor": world.time / cpu,  # less sensitive to a shared CPU
             "collisions": world.collisions}
 
 
@@ -42,8 +44,9 @@ def realtime_factor(seconds: float = 2.0, **kwargs) -> float:
 def main() -> None:
     for arena in ("paper", "open", "maze"):
         r = measure(2.0, arena=arena)
-        print(f"{arena:6} real-time factor {r['realtime_factor']:7.0f}x "
-              f"({r['step_us']:.0f} us per 100 ms step, {r['collisions']} contacts)")
+        print(f"{arena:6} real-time factor {r['realtime_factor']:6.0f}x wall, "
+              f"{r['cpu_realtime_factor']:6.0f}x CPU ({r['step_us']:.0f} us per 100 ms step, "
+              f"{r['collisions']} contacts)")
 
 
 if __name__ == "__main__":

@@ -185,10 +185,15 @@ class World:
 
         A point at path length s lies at least max(d0 - s, d1 - (L - s)) from the walls
         (d0, d1: clearances at the ends, L: path length), so the whole path is clear
-        when (d0 + d1 - L) / 2 >= radius: one distance query in the common case.
+        when (d0 + d1 - L) / 2 >= radius: at most one distance query in the common
+        case, none while d0 - L >= radius (`_clearance` is then a lower bound).
         """
         r = self.radius
         release = r + self.motion.contact_release
+        if self._clearance - path >= release:  # no query: keep a lower bound
+            self._in_contact = False
+            self._clearance -= path
+            return None
         d1 = float(self._walls.distances(np.array([[xs[-1], ys[-1]]]))[0])
         if 0.5 * (self._clearance + d1 - path) >= release:
             self._in_contact = False
@@ -258,8 +263,15 @@ def _integrate(x: float, y: float, th: float, ground: list):
     """Chain of arcs -> (xs, ys, thetas, path length [m])."""
     xs, ys, ths = [], [], []
     path = 0.0
-    for gl, gr in ground:
-        x, y, th, chord, _, _ = _arc(x, y, th, gl, gr)
+    cos, sin = math.cos, math.sin
+    for gl, gr in ground:  # _arc inlined: this loop is the hot path
+        dth = (gr - gl) * INV_BASE
+        h2 = dth * dth
+        chord = 0.5 * (gl + gr) * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
+        mid = th + 0.5 * dth
+        x += chord * cos(mid)
+        y += chord * sin(mid)
+        th += dth
         xs.append(x)
         ys.append(y)
         ths.append(th)
