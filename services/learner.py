@@ -43,6 +43,7 @@ class LearnerConfig:
     test_steps: int = 0  # stop after this many test steps (0: never)
     bounds: tuple[float, float, float, float] = DEFAULT_BOUNDS  # [m] odometry-frame workspace, for scaling
     source: str = "learner"
+    wait: bool = False  # start halted: act only once srv/phase starts a phase
 
 
 class LearnerCore(Core):
@@ -63,7 +64,7 @@ class LearnerCore(Core):
         self.odom: Odometry | None = None
         self.obst: Obstacle | None = None
         self.last_stamp = -math.inf
-        self.halted = False  # budget spent or goal reached in test: wheels stopped
+        self.halted = config.wait  # budget spent, goal reached in test, or waiting for srv/phase
         self.dirty = False
         self.counts = {"steps": 0, "saves": 0, "unpaired": 0}
 

@@ -165,7 +165,8 @@ class Bus:
         key_expr = P.key(type(request), self.robot)
         target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
         replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,
-                                   encoding=encoding_of(type(request)))
+                                   encoding=encoding_of(type(request)),
+                                   consolidation=zenoh.ConsolidationMode.NONE)  # servers reply on one key
         out = []
         for reply in replies:
             if reply.ok is None:

@@ -79,6 +79,16 @@ def sim(zopts, params_file, sets, arena, seed, lockstep, rate, no_noise, cmd_tim
     serve(core, zopts)
 
 
+def _floats(text: str, n: int, hint: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise click.BadParameter(f"{text!r} is not {n} comma-separated numbers", param_hint=hint)
+    return values
+
+
 def _goal_source(goal, goals_file, arena, random_goals, seed):
     """The goal source of the options: --goal points, a goal file, the arena's goal, or random free points."""
     from khepera.services import goals as G
@@ -137,14 +147,18 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
 @click.option("--test-steps", type=click.IntRange(min=0), default=None, help="Stop after N test steps (0: never).")
 @click.option("--seed", type=int, default=None)
 @click.option("--autosave", "autosave_period", type=click.FloatRange(min=0.1), default=None, help="[s] [30]")
+@click.option("--bounds", default=None, metavar="XMIN,YMIN,XMAX,YMAX",
+              help="Workspace in the odometry frame [m], for scaling the map's inputs [-0.3,-0.3,0.3,0.3].")
+@click.option("--wait", is_flag=True, help="Do not act until srv/phase starts a phase.")
 def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps, test_steps, seed,
-            autosave_period) -> None:
+            autosave_period, bounds, wait) -> None:
     """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
     from khepera.services.learner import LearnerConfig, LearnerCore
     from khepera.services.somq_store import MapFileError
 
     given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
-             "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period}
+             "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
+             "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
     config = build(LearnerConfig, LearnerConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
     try:
         core = LearnerCore(config)
