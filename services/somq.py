@@ -70,7 +70,7 @@ class SomQ:
         n = config.size
         self.weights = self._initial_weights(n)
         self.visits = np.zeros(n, dtype=np.int64)
-        self.near_hits = np.zeros(n, dtype=np.int64)
+        self.near_hits = np.zeros(n)  # accumulated obstacle signal per neuron (see obstacle_signal)
         self.links = np.zeros((n, n), dtype=np.int32)
         self.active = np.full(n, config.growth == "none")
         self._nb = _neighbours(config.rows, config.cols, config.neighbourhood)
@@ -98,6 +98,8 @@ class SomQ:
         self.discounted_return = 0.0
         self._waypoint = None
         self._waypoint_age = 0
+        self._hold = 0
+        self._avoid_events = 0
 
     # ---------------------------------------------------------------- scaling
     def situation(self, x, y, theta, gx, gy) -> np.ndarray:
@@ -150,35 +152,86 @@ class SomQ:
                 self._learn(s, r)
         self.discounted_return = self.config.gamma * self.discounted_return + r
         j = self.winner(s)
-        avoiding = bool(near) and (phase == "learn" or self.config.avoid_in_test)
+        avoiding = self._avoiding(near, avoid_left, avoid_right) and (
+            phase == "learn" or self.config.avoid_in_test)
+        if not avoiding and self._hold and phase == "test":
+            self._hold = 0
         if avoiding:
             a = (avoid_left / self.config.wheel_scale, avoid_right / self.config.wheel_scale)
         elif phase == "learn":
-            a = self._explore(s, x, y, theta)
+            a = self._repel(self._explore(s, x, y, theta), avoid_left, avoid_right)
         else:
             a = self._exploit(j, s, x, y, theta)
-        self._pending = (s, a, j, bool(near))
+            if self.config.test_action == "successor":
+                a = self._repel(a, avoid_left, avoid_right)
+        self._pending = (s, a, j, self._obstacle_signal(near, avoiding, avoid_left, avoid_right))
         q = float(self.weights[j, Q]) if j >= 0 else float("nan")
         left, right = (self._wheel(v) for v in a)
         return StepResult(left, right, r, q, j, (float(a[0]), float(a[1])), avoiding, self.discounted_return)
+
+    def _avoiding(self, near: bool, left: int, right: int) -> bool:
+        """Obstacle avoidance in control: near, cautious, or within avoid_hold steps of either."""
+        if near or self._cautious(left, right):
+            if self._hold == 0:
+                self._avoid_events += 1
+            self._hold = self.config.avoid_hold + 1
+        if self._hold > 0:
+            self._hold -= 1
+            return True
+        return False
+
+    def _obstacle_signal(self, near: bool, avoiding: bool, left: int, right: int) -> float:
+        """How much this step says 'obstacle close' (0..1), accumulated per neuron for route costs."""
+        c = self.config
+        if c.obstacle_signal == "near":
+            return float(near)
+        if c.obstacle_signal == "avoiding":
+            return float(avoiding)
+        dev = abs(left - c.avoid_cruise) + abs(right - c.avoid_cruise)
+        return min(1.0, dev / c.signal_scale)
+
+    def _cautious(self, left: int, right: int) -> bool:
+        """The avoidance vehicle turns hard or brakes: an obstacle is close though not yet 'near'."""
+        c = self.config
+        return (c.caution_turn > 0 and abs(left - right) >= c.caution_turn) or left + right <= c.caution_sum
 
     def _wheel(self, a: float) -> int:
         lim = self.config.wheel_limit
         return max(-lim, min(lim, int(round(a * self.config.wheel_scale))))
 
     # ---------------------------------------------------------------- actions
+    def _repel(self, a, left: int, right: int) -> tuple[float, float]:
+        """Add the avoidance vehicle's deviation from its free cruise (a Braitenberg repulsion field)."""
+        c = self.config
+        if c.repulsion == 0:
+            return a
+        k = c.repulsion / c.wheel_scale
+        return (max(-1.0, min(1.0, a[0] + k * (left - c.avoid_cruise))),
+                max(-1.0, min(1.0, a[1] + k * (right - c.avoid_cruise))))
+
     def _explore(self, s, x, y, theta) -> tuple[float, float]:
         c = self.config
-        if c.exploration == "uniform":
+        if c.exploration == "uniform":  # the paper's a_rand: no repulsion (repulsion = 0 there)
             a1, a2 = self.rng.uniform(c.a_low, c.a_high, 2)
             return float(a1), float(a2)
         here = np.array([x, y])
         if (self._waypoint is None or self._waypoint_age >= c.explore_hold
-                or np.linalg.norm(self._waypoint - here) < 0.02):
-            self._waypoint = self.metres(self.rng.uniform(0, 1, 2))
-            self._waypoint_age = 0
+                or np.linalg.norm(self._waypoint - here) < 0.02
+                or (c.waypoint_avoids and self._avoid_events >= c.waypoint_avoids)):
+            self._waypoint = self._new_waypoint()
+            self._waypoint_age = self._avoid_events = 0
         self._waypoint_age += 1
         return somq_plan.steer(x, y, theta, *self._waypoint, c.steer_speed, c.steer_gain)
+
+    def _new_waypoint(self) -> np.ndarray:
+        """Uniform in the workspace, or (novelty) the candidate farthest from every active neuron. [m]"""
+        c = self.config
+        if c.exploration == "waypoints" or not self.active.any():
+            return self.metres(self.rng.uniform(0, 1, 2))
+        cand = self.metres(self.rng.uniform(0, 1, (c.explore_candidates, 2)))
+        pos = self.metres(self.weights[self.active][:, P])
+        gap = np.sqrt(((cand[:, None, :] - pos[None, :, :]) ** 2).sum(-1)).min(axis=1)
+        return cand[int(np.argmax(gap))]
 
     def _exploit(self, j, s, x, y, theta) -> tuple[float, float]:
         c = self.config
@@ -192,7 +245,7 @@ class SomQ:
             target = goal
         else:
             target = somq_plan.lookahead_target(j, self.metres(self.weights[:, P]), self._succ, goal, (x, y),
-                                                c.lookahead)
+                                                c.lookahead, c.chord_tolerance)
         return somq_plan.steer(x, y, theta, *target, c.steer_speed, c.steer_gain)
 
     # ---------------------------------------------------------------- learning

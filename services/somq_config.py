@@ -18,8 +18,9 @@ CHOICES = {
     "growth": ("none", "rce"),
     "reward": ("sign", "progress"),
     "threshold_unit": ("mm", "m", "normalised"),
-    "exploration": ("uniform", "waypoints"),
+    "exploration": ("uniform", "waypoints", "novelty"),
     "planning": ("none", "replay"),
+    "obstacle_signal": ("near", "avoiding", "repulsion"),
     "test_action": ("wa", "successor"),
 }
 
@@ -58,7 +59,16 @@ class SomQConfig:
     wheel_limit: int = 10  # [Khepera speed units]
     exploration: str = "uniform"  # uniform: a_rand per wheel per step; waypoints: steer to random points
     explore_hold: int = 120  # [steps] longest pursuit of one exploration waypoint
+    explore_candidates: int = 8  # novelty: random points drawn, the farthest from every neuron is chosen
     avoid_in_test: bool = False  # obstacle avoidance also takes over in the test phase
+    caution_turn: float = 0.0  # [wheel units] avoidance turning |l - r| at least this also takes over (0: off)
+    caution_sum: float = -99.0  # [wheel units] avoidance forward l + r at most this also takes over
+    avoid_hold: int = 0  # [steps] avoidance keeps control this long after the obstacle was last sensed
+    repulsion: float = 0.0  # gain on the avoidance vehicle's deviation from avoid_cruise, added to steering
+    avoid_cruise: float = 5.0  # [wheel units] the avoidance vehicle's output with nothing in sight
+    obstacle_signal: str = "near"  # per-visit obstacle measure: near flag, avoidance in control, or repulsion
+    signal_scale: float = 12.0  # [wheel units] repulsion |l - c| + |r - c| counted as a full obstacle signal
+    waypoint_avoids: int = 0  # exploration: a new waypoint after this many avoidance takeovers (0: never)
     # replay over the stored transitions (planning = replay)
     planning: str = "none"
     test_action: str = "wa"  # wa: the winner's stored action; successor: steer to the best next neuron
@@ -68,6 +78,7 @@ class SomQConfig:
     unknown_factor: float = 3.0  # cost multiplier of a straight move over unexplored ground
     near_penalty: float = 2.0  # extra cost of entering a neuron where obstacles were near [per rate]
     lookahead: float = 0.04  # [m] steer at the route point this far ahead
+    chord_tolerance: float = 1.0  # [m] ... if the straight line there stays this close to the route
     steer_speed: float = 0.6  # normalised forward speed of steering
     steer_gain: float = 1.2  # [normalised wheel / rad]
 
@@ -95,10 +106,14 @@ PAPER = SomQConfig()
 
 IMPROVED = replace(
     PAPER, name="improved",
-    weight_d=0.0, weight_g=0.0, weight_q=0.0,
-    eta_schedule="visits", neighbourhood="none", growth="rce",
-    exploration="waypoints", avoid_in_test=True,
-    planning="replay", test_action="successor",
+    # the map: a growing position map (RCE-like), running-mean updates, no grid neighbourhood
+    weight_d=0.0, weight_g=0.0, weight_q=0.0, eta_schedule="visits", neighbourhood="none", growth="rce",
+    # exploration: novelty waypoints with a repulsion field, early avoidance (caution) with a hold
+    exploration="novelty", explore_hold=60, waypoint_avoids=3, repulsion=0.5,
+    caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # utilities: replay (value backup) over the experienced transitions, routes away from obstacles
+    planning="replay", obstacle_signal="repulsion", near_penalty=5.0,
+    test_action="successor", lookahead=0.06, chord_tolerance=0.005,
 )
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, IMPROVED)}

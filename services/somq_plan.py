@@ -72,17 +72,39 @@ def plan_costs(pos: np.ndarray, links: np.ndarray, active: np.ndarray, near_rate
     return cost, succ
 
 
-def lookahead_target(start: int, pos: np.ndarray, succ: np.ndarray, goal: tuple[float, float],
-                     here: tuple[float, float], distance: float) -> tuple[float, float]:
-    """Point to steer at: follow best successors from ``start`` until ``distance`` [m] from ``here``."""
-    node, seen = start, set()
-    target = tuple(pos[node])
-    while node >= 0 and node not in seen:
-        seen.add(node)
-        target = (float(pos[node, 0]), float(pos[node, 1]))
-        if math.dist(target, here) >= distance:
-            return target
+def _off_chord(points, a, b) -> float:
+    """Largest distance [m] of ``points`` from the segment a-b."""
+    ax, ay = a
+    vx, vy = b[0] - ax, b[1] - ay
+    ll = vx * vx + vy * vy
+    worst = 0.0
+    for px, py in points:
+        t = 0.0 if ll < 1e-18 else min(1.0, max(0.0, ((px - ax) * vx + (py - ay) * vy) / ll))
+        worst = max(worst, math.hypot(px - (ax + t * vx), py - (ay + t * vy)))
+    return worst
+
+
+def route(start: int, succ: np.ndarray, limit: int = 64) -> list[int]:
+    """Neurons from ``start`` along best successors; ends with -1 when the goal is reached."""
+    out, node = [], start
+    while node >= 0 and node not in out and len(out) < limit:
+        out.append(node)
         node = int(succ[node])
     if node == -1:
-        return goal
+        out.append(-1)
+    return out
+
+
+def lookahead_target(start: int, pos: np.ndarray, succ: np.ndarray, goal: tuple[float, float],
+                     here: tuple[float, float], distance: float, tolerance: float = INF) -> tuple[float, float]:
+    """Point to steer at: the farthest route point within ``distance`` [m] of ``here`` whose chord
+    from ``here`` passes within ``tolerance`` [m] of every route point before it (no corner cutting).
+    The winner itself is skipped: the robot is already in its cell."""
+    nodes = route(start, succ)
+    points = [tuple(goal) if n == -1 else (float(pos[n, 0]), float(pos[n, 1])) for n in nodes]
+    target = points[min(1, len(points) - 1)]  # at least the next neuron (the winner is where we are)
+    for k in range(2, len(points)):
+        if math.dist(points[k], here) > distance or _off_chord(points[1:k], here, points[k]) > tolerance:
+            break
+        target = points[k]
     return target

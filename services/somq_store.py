@@ -95,9 +95,11 @@ def _check_arrays(path, arrays: dict, n: int) -> None:
         raise MapFileError(f"{path}: weights contain NaN or infinity")
     if arrays["active"].dtype != bool:
         raise MapFileError(f"{path}: active mask is not boolean")
-    for key in ("visits", "near_hits", "links"):
+    for key in ("visits", "links"):
         if arrays[key].dtype.kind not in "iu" or (arrays[key] < 0).any():
             raise MapFileError(f"{path}: {key} must be non-negative integers")
+    if not np.isfinite(arrays["near_hits"]).all() or (arrays["near_hits"] < 0).any():
+        raise MapFileError(f"{path}: near_hits must be finite and non-negative")
 
 
 def load_map(cls, path, config: SomQConfig | None = None):

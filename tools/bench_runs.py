@@ -42,6 +42,16 @@ def planned(name: str, start: tuple, goal: tuple, radius: float) -> tuple:
     return tuple(planner.shortest_path(arena_of(name), start, goal, radius))
 
 
+def follow_path(name: str, start, goal) -> tuple:
+    """The planner baseline's route: the shortest path with the largest margin (up to FOLLOW_MARGIN) that exists."""
+    for margin in (FOLLOW_MARGIN, FOLLOW_MARGIN / 2, 0.0):
+        try:
+            return planned(name, tuple(start), tuple(goal), BODY_RADIUS + margin)
+        except ValueError:
+            continue
+    raise ValueError(f"no path from {start} to {goal} in {name!r}")
+
+
 def lstar(name: str, start, goal) -> float:
     """Shortest collision-free path length [m] for the robot's radius."""
     return planner.path_length(planned(name, tuple(start), tuple(goal), BODY_RADIUS))
@@ -57,8 +67,7 @@ def make_policy(task: Task, arena, start, goal):
     if task.policy == "tabq":
         return baselines.TabularQ(seed, bounds=bounds)
     if task.policy == "planner":
-        path = planned(task.arena, tuple(start), tuple(goal), BODY_RADIUS + FOLLOW_MARGIN)
-        return baselines.PurePursuit([to_frame(start, p) for p in path])
+        return baselines.PurePursuit([to_frame(start, p) for p in follow_path(task.arena, start, goal)])
     config = task.config or CONFIGS[task.policy]
     return SomQ(config, seed=seed, bounds=bounds)
 
