@@ -60,7 +60,7 @@ class Bus:
         try:
             self.session = zenoh.open(build_config(opts))
         except zenoh.ZError as exc:
-            where = ", ".join(opts.connect) or "tcp/127.0.0.1:7447"
+            where = ", ".join(opts.settings().get("connect/endpoints", [])) or "the configured endpoints"
             raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
                                   "start one with `khepera router` or use `khepera up`") from None
         self.counters: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))

@@ -89,6 +89,18 @@ def _floats(text: str, n: int, hint: str) -> tuple[float, ...]:
     return values
 
 
+def _wait_for_path(port: str, seconds: float) -> None:
+    """A device path (not a URL) that does not exist yet gets ``seconds`` to appear."""
+    import os
+    import time
+
+    if "://" in port:
+        return
+    deadline = time.monotonic() + seconds
+    while not os.path.exists(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
 def _goal_source(goal, goals_file, arena, random_goals, seed):
     """The goal source of the options: --goal points, a goal file, the arena's goal, or random free points."""
     from khepera.services import goals as G
@@ -177,13 +189,16 @@ def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps,
 @click.option("--poll-hz", type=click.FloatRange(min=0.1, max=200), default=None, help="N and H polls per second [20].")
 @click.option("--cmd-timeout", type=click.FloatRange(min=0.01), default=None, help="Wheel watchdog [s] [0.5].")
 @click.option("--wheel-limit", type=click.IntRange(1, 127), default=None, help="|speed| limit [10].")
-def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_limit) -> None:
+@click.option("--wait-for-port", type=click.FloatRange(min=0.0), default=5.0, show_default=True,
+              help="Seconds to wait for a device path to appear (a pty still starting) before giving up.")
+def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_limit, wait_for_port) -> None:
     """Drive a Khepera I over its serial link: cmd/wheels -> D; N, H -> sensors."""
     from khepera.services.driver import DriverConfig, PortNotFound
     from khepera.services.driver_core import DriverCore
 
     given = {"port": port, "baud": baud, "poll_hz": poll_hz, "cmd_timeout": cmd_timeout, "wheel_limit": wheel_limit}
     config = build(DriverConfig, DriverConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    _wait_for_path(port, wait_for_port)
     core = DriverCore(config)
     try:
         firmware = core.connect()
