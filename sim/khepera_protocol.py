@@ -52,7 +52,7 @@ class KheperaProtocol:
         self.profile = (20, 64, 20, 64)  # vL, aL, vR, aR (kMatlab defaults)
         self.target: tuple[int, int] | None = None  # position mode when set
         self._measured = (0, 0)  # [pulse/10 ms] over the last tick
-        self._lock = threading.Lock()
+        self.lock = threading.RLock()  # held while a command runs; share it to touch the world
         self._last = clock() if clock else 0.0
         self._pending = 0.0  # [s] not yet simulated
 
@@ -116,7 +116,7 @@ class KheperaProtocol:
             return PROTOCOL_ERROR
         if len(args) != N_ARGS[letter]:
             return PROTOCOL_ERROR
-        with self._lock:
+        with self.lock:
             self.sync()
             values = getattr(self, f"_cmd_{letter}")(*args)
         if values is None:

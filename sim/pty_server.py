@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import select
+import signal
 import socket
 import threading
 import time
@@ -230,11 +231,35 @@ class SocketServer(_Server):
                     return
 
 
-def serve_forever(server: _Server) -> None:
-    """Run a server until Ctrl-C (for `khepera sim --pty`)."""
-    with server:
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
+def serve(arena: str = "paper", *, link: str | None = None, port: int | None = None,
+          seed: int | None = None, noise: bool = True, wheel_limit: int = 127,
+          echo=print) -> None:
+    """`khepera sim --pty`: the robot on a pty (and on TCP if `port` is given) until
+    Ctrl-C. The wheel limit defaults to the hardware's +-127."""
+    from .arena import load_arena
+
+    world = World(load_arena(arena), seed=seed, noise=noise, wheel_limit=wheel_limit)
+    protocol = KheperaProtocol(world)
+    servers: list[_Server] = [PtyServer(protocol, link=link)]
+    if port is not None:
+        servers.append(SocketServer(protocol, port=port))
+    for srv in servers:
+        srv.start()
+    pty = servers[0]
+    echo(f"khepera sim: arena {arena!r} on {pty.path}" + (f" (link {link})" if link else ""))
+    if port is not None:
+        echo(f"khepera sim: also on {servers[1].url}")
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for srv in servers:
+            srv.stop()
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
