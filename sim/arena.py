@@ -35,6 +35,10 @@ class Arena:
     description: str = ""
     meta: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        object.__setattr__(self, "_walls", geo.SegmentSet(self.segments))
+        object.__setattr__(self, "_polys", geo.PolygonSet(self.polygons))
+
     @property
     def size(self) -> tuple[float, float]:
         xmin, ymin, xmax, ymax = self.bounds
@@ -44,16 +48,15 @@ class Arena:
         """Distance [m] from the point to the nearest wall (0 inside an obstacle)."""
         if self.inside_obstacle(x, y):
             return 0.0
-        return float(geo.point_distances(np.array([x]), np.array([y]), self.segments)[0])
+        return float(self._walls.distances(np.array([[x, y]]))[0])
 
     def inside_obstacle(self, x, y):
         """True where (x, y) lies inside an obstacle polygon or outside the bounds."""
+        shape = np.shape(np.broadcast(np.asarray(x), np.asarray(y)))
+        px, py = (np.broadcast_to(v, shape).ravel() for v in (x, y))
         xmin, ymin, xmax, ymax = self.bounds
-        out = (np.asarray(x) < xmin) | (np.asarray(x) > xmax)
-        out = out | (np.asarray(y) < ymin) | (np.asarray(y) > ymax)
-        for poly in self.polygons:
-            out = out | geo.point_in_polygon(x, y, poly)
-        return out
+        out = (px < xmin) | (px > xmax) | (py < ymin) | (py > ymax) | self._polys.contains(px, py)
+        return out.reshape(shape) if shape else bool(out[0])
 
     def is_free(self, x: float, y: float, radius: float = 0.0) -> bool:
         """Can a disc of `radius` [m] centred at (x, y) stand here?"""
@@ -82,9 +85,11 @@ class Arena:
         cy = ymin + (np.arange(ny) + 0.5) * resolution
         gx, gy = np.meshgrid(cx, cy)
         px, py = gx.ravel(), gy.ravel()
-        dist = np.concatenate([geo.point_distances(px[i:i + 4096], py[i:i + 4096], self.segments)
-                               for i in range(0, len(px), 4096)])
-        blocked = (dist < inflate) | self.inside_obstacle(px, py)
+        pts = np.stack([px, py], axis=1)
+        chunks = range(0, len(pts), 2048)
+        dist = np.concatenate([self._walls.distances(pts[i:i + 2048]) for i in chunks])
+        inside = np.concatenate([self.inside_obstacle(px[i:i + 2048], py[i:i + 2048]) for i in chunks])
+        blocked = (dist < inflate) | inside
         return blocked.reshape(ny, nx), (xmin, ymin), resolution
 
 

@@ -91,6 +91,35 @@ def point_in_polygon(px: np.ndarray, py: np.ndarray, poly: np.ndarray) -> np.nda
     return inside
 
 
+class PolygonSet:
+    """Many polygons for fast batched point-inside tests (even-odd rule per polygon)."""
+
+    def __init__(self, polygons):
+        polys = [np.asarray(p, dtype=float).reshape(-1, 2) for p in polygons]
+        self.n = len(polys)
+        if self.n == 0:
+            return
+        a = np.vstack([np.roll(p, 1, axis=0) for p in polys])
+        b = np.vstack(polys)
+        self.xa, self.ya, self.xb, self.yb = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
+        dy = self.yb - self.ya
+        self.slope = np.where(dy != 0, (self.xb - self.xa) / np.where(dy != 0, dy, 1.0), 0.0)
+        ids = np.repeat(np.arange(self.n), [len(p) for p in polys])
+        self.onehot = (ids[:, None] == np.arange(self.n)).astype(float)  # (E, K)
+
+    def contains(self, px, py) -> np.ndarray:
+        """True where a point (P,) lies inside any polygon -> (P,)."""
+        px = np.atleast_1d(np.asarray(px, dtype=float))
+        py = np.atleast_1d(np.asarray(py, dtype=float))
+        if self.n == 0:
+            return np.zeros(px.shape, dtype=bool)
+        y = py[:, None]
+        crosses = (self.ya > y) != (self.yb > y)
+        xint = self.xa + (y - self.ya) * self.slope
+        hits = (crosses & (px[:, None] < xint)).astype(float) @ self.onehot
+        return (hits.astype(int) % 2 == 1).any(axis=1)
+
+
 def polygon_segments(poly: np.ndarray) -> np.ndarray:
     """Closed polygon (K, 2) -> its K edges as segments (K, 4)."""
     nxt = np.roll(poly, -1, axis=0)
