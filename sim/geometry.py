@@ -4,32 +4,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def closest_points(px: np.ndarray, py: np.ndarray, seg: np.ndarray):
-    """Closest points on every segment to every point.
-
-    px, py: arrays of shape (P,). Returns (cx, cy, dist) each of shape (P, N).
-    """
-    x1, y1 = seg[:, 0], seg[:, 1]
-    dx, dy = seg[:, 2] - x1, seg[:, 3] - y1
-    ll = dx * dx + dy * dy
-    ll = np.where(ll > 0.0, ll, 1.0)
-    rx = px[:, None] - x1
-    ry = py[:, None] - y1
-    t = np.clip((rx * dx + ry * dy) / ll, 0.0, 1.0)
-    cx = x1 + t * dx
-    cy = y1 + t * dy
-    ex = px[:, None] - cx
-    ey = py[:, None] - cy
-    return cx, cy, np.sqrt(ex * ex + ey * ey)
-
-
-def point_distances(px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
-    """Distance from each point (P,) to the nearest segment -> (P,)."""
-    if len(seg) == 0:
-        return np.full(np.shape(px), np.inf)
-    return closest_points(np.atleast_1d(px), np.atleast_1d(py), seg)[2].min(axis=1)
-
-
 class SegmentSet:
     """Wall segments with their line frames precomputed, for fast batched queries.
 
@@ -51,14 +25,18 @@ class SegmentSet:
         self.matrix = np.hstack([nrm.T, tan.T])  # (2, 2N)
         self.offset = np.concatenate([(nrm * seg[:, :2]).sum(1), (tan * mid).sum(1)])
 
+    def segment_distances(self, pts: np.ndarray) -> np.ndarray:
+        """Distance from each point (P, 2) to each segment -> (P, N)."""
+        x = pts @ self.matrix - self.offset
+        perp = x[:, : self.n]
+        excess = np.maximum(np.abs(x[:, self.n:]) - self.half, 0.0)
+        return np.sqrt(perp * perp + excess * excess)
+
     def distances(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to the nearest segment -> (P,)."""
         if self.n == 0:
             return np.full(len(pts), np.inf)
-        x = pts @ self.matrix - self.offset
-        perp = x[:, : self.n]
-        excess = np.maximum(np.abs(x[:, self.n:]) - self.half, 0.0)
-        return np.sqrt((perp * perp + excess * excess).min(axis=1))
+        return self.segment_distances(pts).min(axis=1)
 
     def ray_hits(self, rays: np.ndarray) -> np.ndarray:
         """Range along each ray to the first hit, inf if none.
@@ -74,21 +52,6 @@ class SegmentSet:
         along = x[:r, n:] + t * x[r:, n:]  # offset from the segment midpoint
         hit = (np.abs(along) <= self.half) & (t >= 0.0)
         return np.where(hit, t, np.inf).min(axis=1)
-
-
-def point_in_polygon(px: np.ndarray, py: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Even-odd rule; px, py any shape, poly (K, 2). Returns a bool array."""
-    px = np.asarray(px, dtype=float)
-    py = np.asarray(py, dtype=float)
-    inside = np.zeros(np.broadcast(px, py).shape, dtype=bool)
-    xs, ys = poly[:, 0], poly[:, 1]
-    for i in range(len(poly)):
-        xa, ya, xb, yb = xs[i - 1], ys[i - 1], xs[i], ys[i]
-        crosses = (ya > py) != (yb > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xint = xa + (py - ya) * (xb - xa) / (yb - ya)
-        inside ^= crosses & (px < xint)
-    return inside
 
 
 class PolygonSet:

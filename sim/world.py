@@ -242,9 +242,9 @@ class World:
 
     def _near_segments(self, reach: float) -> list[tuple[float, float, float, float, float]]:
         """Walls within `reach` [m] of the body centre as (x1, y1, dx, dy, 1/len^2)."""
-        _, _, d = geo.closest_points(np.array([self._x]), np.array([self._y]), self._segs)
+        d = self._walls.segment_distances(np.array([[self._x, self._y]]))[0]
         out = []
-        for x1, y1, x2, y2 in self._segs[d[0] < reach].tolist():
+        for x1, y1, x2, y2 in self._segs[d < reach].tolist():
             dx, dy = x2 - x1, y2 - y1
             out.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
         return out
