@@ -250,13 +250,16 @@ class SomQ:
 
     # ---------------------------------------------------------------- learning
     def _learn(self, s2: np.ndarray, r: float) -> None:
+        """Fig. 3: Wq' from the probe (p', d', g, q = 1), then Kohonen on (p, d, g, a) and the Q rule on Wq."""
         c = self.config
         s, a, j, near = self._pending
         x = s.copy()
         x[A] = a
         if c.update_target == "performed":
             j = self._nearest_performed(x)
-        recruited = c.growth == "rce" and self._recruit_if_far(x)
+        k = self.winner(s2) if c.planning == "none" else -1
+        q_next = float(self.weights[k, Q]) if k >= 0 else 0.0
+        recruited = self._recruit_if_far(x) if c.growth == "rce" else -1
         if recruited >= 0:
             j = recruited
         elif j < 0:
@@ -264,8 +267,7 @@ class SomQ:
         else:
             self._kohonen(j, x)
         if c.planning == "none":
-            k = self.winner(s2)
-            self._q_update(j, r, float(self.weights[k, Q]) if k >= 0 else 0.0)
+            self._q_update(j, r, q_next)
         self.visits[j] += 1
         self.near_hits[j] += near
         if self._last_neuron >= 0 and self._last_neuron != j:
