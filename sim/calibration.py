@@ -84,16 +84,31 @@ def square_path_error(noise: bool = True, seed: int = 0) -> dict:
     }
 
 
+def square_path_stats(seeds=range(20)) -> dict:
+    """Median / mean / max of the noisy square-path errors over seeds."""
+    runs = [square_path_error(True, s) for s in seeds]
+    out = {}
+    for key in ("final_error_m", "heading_error_deg"):
+        v = np.array([r[key] for r in runs])
+        out[key] = {"median": float(np.median(v)), "mean": float(v.mean()), "max": float(v.max())}
+    return out
+
+
 def main() -> None:
     print("IR sensor 2 facing a wall: d [mm], table, sim (noise off), sim mean, sd (noise on)")
     ds = [5, 8, 10, 15, 20, 30, 40, 50, 60, 80, 100, 110]
     for off, on in zip(ir_curve(ds, noise=False), ir_curve(ds, noise=True)):
         print(f"{off[0]:6.0f} {off[1]:7.1f} {off[2]:7.0f} {on[2]:8.1f} {on[3]:6.1f}")
     print("1 m square path, encoder odometry vs ground truth")
-    for noise, seed in [(False, 0), (True, 0), (True, 1), (True, 2), (True, 3), (True, 4)]:
+    for noise, seed in [(False, 0), (True, 0), (True, 1), (True, 2)]:
         r = square_path_error(noise, seed)
         print(f"noise={noise!s:5} seed={seed} final {1000 * r['final_error_m']:7.2f} mm "
               f"max {1000 * r['max_error_m']:7.2f} mm heading {r['heading_error_deg']:6.2f} deg")
+    stats = square_path_stats()
+    pos, head = stats["final_error_m"], stats["heading_error_deg"]
+    print(f"20 seeds: final error median {1000 * pos['median']:.1f} mm, mean "
+          f"{1000 * pos['mean']:.1f} mm, max {1000 * pos['max']:.1f} mm; heading median "
+          f"{head['median']:.2f} deg, max {head['max']:.2f} deg")
 
 
 if __name__ == "__main__":

@@ -100,6 +100,7 @@ class World:
         if not self.arena.is_free(x, y, self.radius - 1e-9):
             raise ValueError(f"pose ({x:.3f}, {y:.3f}) overlaps a wall")
         self._x, self._y, self._th = float(x), float(y), math.remainder(float(theta), 2 * math.pi)
+        self._in_contact = False
         self._clearance = float(self._walls.distances(np.array([[self._x, self._y]]))[0])  # [m]
 
     @property
