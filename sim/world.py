@@ -29,10 +29,10 @@ from . import constants as K
 from . import geometry as geo
 from .arena import Arena
 from .ir import IrConfig, IrModel
+from .motion import arc, integrate, push_out
 
 
 CHUNK_TICKS = 100  # ticks integrated per batch
-INV_BASE = 1.0 / K.WHEEL_BASE  # [1/m]
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ class World:
         m = max(1, math.ceil(max(abs(vl), abs(vr)) * K.METRES_PER_PULSE / self.motion.max_substep))
         cmd = (vl * K.METRES_PER_PULSE / m, vr * K.METRES_PER_PULSE / m)  # [m] per sub-step
         ground = self._ground(n, m, cmd)
-        xs, ys, ths, path = _integrate(self._x, self._y, self._th, ground)
+        xs, ys, ths, path = integrate(self._x, self._y, self._th, ground)
         j = self._first_overlap(xs, ys, path)
         if j is None:
             self._x, self._y = xs[-1], ys[-1]
@@ -220,8 +220,8 @@ class World:
         cl, cr = cmd
         x, y, th = self._x, self._y, self._th
         for gl, gr in ground:
-            cx, cy, th_next, _, mid, dth = _arc(x, y, th, gl, gr)
-            nx, ny, dmin = _push_out(cx, cy, r, near)
+            cx, cy, th_next, _, mid, dth = arc(x, y, th, gl, gr)
+            nx, ny, dmin = push_out(cx, cy, r, near)
             if dmin is None:  # unresolvable corner: stay, only turn
                 nx, ny, dmin = x, y, 0.0
             touched = dmin < r or (self._in_contact and dmin < release)
@@ -249,60 +249,3 @@ class World:
             dx, dy = x2 - x1, y2 - y1
             out.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
         return out
-
-
-def _arc(x: float, y: float, th: float, gl: float, gr: float):
-    """One exact arc from wheel travels [m] -> (x, y, theta, chord, mid heading, dtheta)."""
-    ds, dth = 0.5 * (gl + gr), (gr - gl) * INV_BASE
-    mid = th + 0.5 * dth
-    h2 = dth * dth
-    chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))  # ds * sinc(dth / 2)
-    return x + chord * math.cos(mid), y + chord * math.sin(mid), th + dth, chord, mid, dth
-
-
-def _integrate(x: float, y: float, th: float, ground: list):
-    """Chain of arcs -> (xs, ys, thetas, path length [m])."""
-    xs, ys, ths = [], [], []
-    path = 0.0
-    cos, sin = math.cos, math.sin
-    for gl, gr in ground:  # _arc inlined: this loop is the hot path
-        dth = (gr - gl) * INV_BASE
-        h2 = dth * dth
-        chord = 0.5 * (gl + gr) * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
-        mid = th + 0.5 * dth
-        x += chord * cos(mid)
-        y += chord * sin(mid)
-        th += dth
-        xs.append(x)
-        ys.append(y)
-        ths.append(th)
-        path += abs(chord)
-    return xs, ys, ths, path
-
-
-def _nearest(x: float, y: float, near):
-    """(closest x, closest y, distance) over the given walls; (x, y, inf) if none."""
-    best = (x, y, math.inf)
-    for x1, y1, dx, dy, inv in near:
-        t = min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) * inv))
-        px, py = x1 + t * dx, y1 + t * dy
-        dist = math.hypot(x - px, y - py)
-        if dist < best[2]:
-            best = (px, py, dist)
-    return best
-
-
-def _push_out(x: float, y: float, r: float, near):
-    """Project a disc centre out of the walls, deepest first -> (x, y, distance before
-    the push, or the final clearance); distance None when it cannot be resolved."""
-    first = None
-    for _ in range(4):
-        px, py, dist = _nearest(x, y, near)
-        first = dist if first is None else first
-        if dist >= r:
-            return x, y, min(first, dist)
-        if dist < 1e-12:
-            return x, y, None
-        push = (r - dist) * (1.0 + 1e-9) + 1e-12
-        x, y = x + (x - px) / dist * push, y + (y - py) / dist * push
-    return x, y, None

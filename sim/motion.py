@@ -1,0 +1,68 @@
+"""Plain-float kinematics and contact helpers for the World's hot loops.
+
+Wheel travels are in metres; `near` walls are tuples (x1, y1, dx, dy, 1/len^2).
+"""
+from __future__ import annotations
+
+import math
+
+from . import constants as K
+
+INV_BASE = 1.0 / K.WHEEL_BASE  # [1/m]
+
+
+def arc(x: float, y: float, th: float, gl: float, gr: float):
+    """One exact arc from wheel travels [m] -> (x, y, theta, chord, mid heading, dtheta)."""
+    ds, dth = 0.5 * (gl + gr), (gr - gl) * INV_BASE
+    mid = th + 0.5 * dth
+    h2 = dth * dth
+    chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))  # ds * sinc(dth / 2)
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), th + dth, chord, mid, dth
+
+
+def integrate(x: float, y: float, th: float, ground: list):
+    """Chain of arcs -> (xs, ys, thetas, path length [m])."""
+    xs, ys, ths = [], [], []
+    path = 0.0
+    cos, sin = math.cos, math.sin
+    for gl, gr in ground:  # arc() inlined: this loop is the hot path
+        dth = (gr - gl) * INV_BASE
+        h2 = dth * dth
+        chord = 0.5 * (gl + gr) * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
+        mid = th + 0.5 * dth
+        x += chord * cos(mid)
+        y += chord * sin(mid)
+        th += dth
+        xs.append(x)
+        ys.append(y)
+        ths.append(th)
+        path += abs(chord)
+    return xs, ys, ths, path
+
+
+def nearest(x: float, y: float, near):
+    """(closest x, closest y, distance) over the given walls; (x, y, inf) if none."""
+    best = (x, y, math.inf)
+    for x1, y1, dx, dy, inv in near:
+        t = min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) * inv))
+        px, py = x1 + t * dx, y1 + t * dy
+        dist = math.hypot(x - px, y - py)
+        if dist < best[2]:
+            best = (px, py, dist)
+    return best
+
+
+def push_out(x: float, y: float, r: float, near):
+    """Project a disc centre out of the walls, deepest first -> (x, y, distance before
+    the push, or the final clearance); distance None when it cannot be resolved."""
+    first = None
+    for _ in range(4):
+        px, py, dist = nearest(x, y, near)
+        first = dist if first is None else first
+        if dist >= r:
+            return x, y, min(first, dist)
+        if dist < 1e-12:
+            return x, y, None
+        push = (r - dist) * (1.0 + 1e-9) + 1e-12
+        x, y = x + (x - px) / dist * push, y + (y - py) / dist * push
+    return x, y, None
