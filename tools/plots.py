@@ -113,8 +113,24 @@ def _draw_arena(ax: Any, arena: Any) -> None:
     ax.set_ylim(ymin - pad, ymax + pad)
 
 
+JUMP = 0.02  # [m] a larger step between two poses is a reset (teleport), not motion: the line breaks there
+
+
+def break_jumps(xy: np.ndarray, phases: Sequence[str] | None = None) -> tuple[np.ndarray, Sequence[str] | None]:
+    """``xy`` with a NaN row before every jump longer than JUMP (and ``phases`` kept aligned)."""
+    xy = np.asarray(xy, dtype=float)
+    jumps = np.flatnonzero(np.hypot(*np.diff(xy, axis=0).T) > JUMP) + 1 if len(xy) > 1 else np.array([], int)
+    if not len(jumps):
+        return xy, phases
+    xy = np.insert(xy, jumps, np.nan, axis=0)
+    if phases is not None:
+        phases = list(np.insert(np.asarray(phases, dtype=object), jumps, np.asarray(phases, dtype=object)[jumps]))
+    return xy, phases
+
+
 def _phase_line(ax: Any, xy: np.ndarray, phases: Sequence[str] | None, style: dict, label: str) -> None:
     """A path drawn in runs of one phase colour; ``phases`` None draws it in one colour."""
+    xy, phases = break_jumps(xy, phases)
     if phases is None:
         ax.plot(xy[:, 0], xy[:, 1], label=label, **style)
         return

@@ -96,3 +96,16 @@ def test_output_directory_that_is_a_file(tmp_path):
     record(str(tmp_path / "e.mcap"), [])
     with pytest.raises(PlotError, match="cannot create"):
         plot_recording(str(tmp_path / "e.mcap"), str(tmp_path / "f"))
+
+
+def test_trajectory_lines_break_at_resets():
+    import numpy as np
+
+    from khepera.tools.plots import break_jumps
+
+    xy = np.array([[0.0, 0.0], [0.005, 0.0], [0.2, 0.2], [0.205, 0.2]])
+    out, phases = break_jumps(xy, ["learn", "learn", "test", "test"])
+    assert np.isnan(out[2]).all() and len(out) == 5
+    assert phases == ["learn", "learn", "test", "test", "test"]
+    same, _ = break_jumps(xy[:2])
+    assert len(same) == 2
