@@ -66,6 +66,9 @@ class IrModel:
         self._w = np.asarray(cfg.ray_weights, dtype=float)
         self.max_range = (self._d[-1] / 1000.0) / float(np.cos(spread).min())  # [m]
         self.offsets = self.rng.uniform(0.0, cfg.offset_max, K.N_SENSORS)
+        self._last_key: tuple | None = None
+        self._last_walls: SegmentSet | None = None
+        self._last = np.zeros(K.N_SENSORS)
 
     def response(self, d_mm) -> np.ndarray:
         """Noise-free reading for a perpendicular wall at d_mm from the sensor."""
@@ -79,10 +82,18 @@ class IrModel:
         rays[: len(rays) // 2] += (x, y)
         return walls.ray_hits(rays).reshape(K.N_SENSORS, self._n_rays)
 
+    def clean(self, pose, walls: SegmentSet) -> np.ndarray:
+        """Noise-free values (8,) as floats; the last pose's result is reused."""
+        key = tuple(pose)
+        if key != self._last_key or walls is not self._last_walls:
+            d = self.ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
+            self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w
+            self._last_key, self._last_walls = key, walls
+        return self._last
+
     def read(self, pose, walls: SegmentSet, noise: bool = True) -> np.ndarray:
         """Proximity values (8,) ints 0..1023, in N-reply order."""
-        d = self.ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
-        value = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w
+        value = self.clean(pose, walls)
         if noise:
             cfg = self.config
             sd = cfg.noise_abs + cfg.noise_rel * value
