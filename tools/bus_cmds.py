@@ -28,14 +28,21 @@ def _bus(zopts) -> Bus:
 @click.option("--all-robots", is_flag=True, help="List every robot's services, not only --robot's.")
 @click.option("--timeout", default=1.0, show_default=True, help="Seconds to wait for liveliness replies.")
 @click.option("--watch", is_flag=True, help="Keep running and print services as they come and go.")
-def ps(zopts, all_robots: bool, timeout: float, watch: bool) -> None:
+@click.option("--stats", "with_stats", is_flag=True, help="Also show each service's counters (from stats/<service>).")
+def ps(zopts, all_robots: bool, timeout: float, watch: bool, with_stats: bool) -> None:
     """List the live services (their liveliness tokens <ns>/alive/<service>)."""
     robot = "*" if all_robots else zopts.robot
     with _bus(zopts) as bus:
         if not watch:
+            stats: dict[str, P.Stats] = {}
+            if with_stats:
+                bus.subscribe(P.Stats, lambda m, k: stats.__setitem__(k, m), key=f"khepera/{robot}/stats/*")
             rows = bus.alive_services(robot, timeout=timeout)
+            if with_stats:
+                time.sleep(1.2)  # stats come once a second
             for r, service in rows:
-                click.echo(f"{r}\t{service}")
+                st = stats.get(f"khepera/{r}/stats/{service}")
+                click.echo(f"{r}\t{service}" + (f"\t{_stats_line(st)}" if st else ""))
             if not rows:
                 click.echo("no live services", err=True)
             return
@@ -43,6 +50,17 @@ def ps(zopts, all_robots: bool, timeout: float, watch: bool) -> None:
         install_stop_handlers(stop)
         bus.watch_alive(lambda key, up: click.echo(f"{'+' if up else '-'} {key}"), robot)
         stop.wait()
+
+
+def _stats_line(st: P.Stats) -> str:
+    c = dict(st.counters)
+    keys = c.pop("keys", {}) or {}
+    total = {k: sum(int(v.get(k, 0)) for v in keys.values() if isinstance(v, dict))
+             for k in ("received", "invalid", "published")}
+    extra = {k: v for k, v in c.items() if k not in ("pid", "host") and not isinstance(v, (dict, list))}
+    shown = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in list(extra.items())[:8])
+    return (f"pid {c.get('pid')}@{c.get('host')}  in {total['received']} (invalid {total['invalid']}) "
+            f"out {total['published']}  {shown}")
 
 
 def _jsonable(msg: P.Message) -> dict:
