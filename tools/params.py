@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import tomllib
 from typing import Any
 
@@ -30,6 +31,36 @@ def _convert(name: str, current: Any, text: str) -> Any:
     return text
 
 
+def _number_ok(kind: type, v: Any) -> bool:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return isinstance(v, int) if kind is int else math.isfinite(v)
+
+
+def _checked(name: str, current: Any, value: Any) -> Any:
+    """A value (from --params or --set) of the type of the field's current value; NaN and inf refused."""
+    if current is None:
+        return value
+    if isinstance(current, str):
+        ok = isinstance(value, str)
+    elif isinstance(current, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(current, (int, float)):
+        ok = _number_ok(type(current), value)
+        value = float(value) if ok and isinstance(current, float) else value
+    elif isinstance(current, (tuple, list)):
+        kind = type(current[0]) if current else None
+        ok = isinstance(value, (tuple, list)) and (
+            kind not in (int, float) or all(_number_ok(kind, v) for v in value))
+        value = tuple(float(v) if kind is float else v for v in value) if ok else value
+    else:
+        ok = True
+    if not ok:
+        raise click.BadParameter(f"{name}: {value!r} is not a valid {type(current).__name__}",
+                                 param_hint="--params / --set")
+    return value
+
+
 def build(cls: type, base: Any = None, params_file: str | None = None, sets: tuple[str, ...] = ()) -> Any:
     """``base`` (or ``cls()``) with the file's then the --set values applied, type-checked."""
     config = base if base is not None else cls()
@@ -38,23 +69,24 @@ def build(cls: type, base: Any = None, params_file: str | None = None, sets: tup
     if params_file:
         with open(params_file, "rb") as f:
             try:
-                values.update(tomllib.load(f))
+                loaded = tomllib.load(f)
             except tomllib.TOMLDecodeError as exc:
                 raise click.BadParameter(f"{params_file}: {exc}", param_hint="--params") from None
+        values.update({k: _checked(k, getattr(config, k), v) if k in names else v for k, v in loaded.items()})
     for item in sets:
         key, sep, text = item.partition("=")
         if not sep:
             raise click.BadParameter(f"{item!r} is not key=value", param_hint="--set")
         if key not in names:
             raise click.BadParameter(f"unknown parameter {key!r}; known: {', '.join(sorted(names))}", param_hint="--set")
-        values[key] = _convert(key, getattr(config, key), text)
+        values[key] = _checked(key, getattr(config, key), _convert(key, getattr(config, key), text))
     unknown = set(values) - names
     if unknown:
         raise click.BadParameter(f"unknown parameter(s) {', '.join(sorted(unknown))}", param_hint="--params")
     try:
         return dataclasses.replace(config, **values)
     except (TypeError, ValueError, AssertionError) as exc:
-        raise click.BadParameter(str(exc) or "invalid value", param_hint="--set") from None
+        raise click.BadParameter(str(exc) or "invalid value", param_hint="--params / --set") from None
 
 
 def params_options(fn):

@@ -13,6 +13,18 @@ import click
 from khepera.tools.zopts import zenoh_options
 
 log = logging.getLogger("khepera.record")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def require_mcap(path: str) -> None:
+    """A clear error for a file that is not an MCAP recording (readers would just see no messages)."""
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise click.ClickException(f"cannot read {path}: {exc.strerror or exc}") from None
+    if magic != MCAP_MAGIC:
+        raise click.ClickException(f"{path} is not an MCAP recording ({'empty' if not magic else 'bad magic'})")
 
 
 def schema_of(encoding: str) -> str | None:
@@ -111,6 +123,7 @@ def replay(zopts, path, rate, keys, loop) -> None:
     from khepera.services.runtime import Bus, install_stop_handlers
     from khepera.tools.mcap_read import replay_plan
 
+    require_mcap(path)
     stop = threading.Event()
     install_stop_handlers(stop)
     with Bus(zopts, service="replay") as bus:
@@ -173,9 +186,20 @@ def plot(path, out_dir, arena) -> None:
     """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files."""
     from khepera.tools.plots import PlotError, plot_recording
 
+    require_mcap(path)
+    if arena is not None:
+        from khepera.sim.arena import load_arena
+
+        try:
+            arena = load_arena(arena)  # named by the user: an unknown one is an error, not a silent omission
+        except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
+            raise click.BadParameter(f"cannot load the arena: {exc}", param_hint="--arena") from None
     try:
         files = plot_recording(path, out_dir, arena)
     except (PlotError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
+    if not files:
+        raise click.ClickException(f"{path}: nothing to plot (no learner/step, sim/pose, odometry, "
+                                   "sensors/proximity or cmd/wheels messages)")
     for f in files:
         click.echo(f)
