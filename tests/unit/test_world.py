@@ -104,7 +104,8 @@ ARENAS = {n: load_arena(n) for n in ARENA_NAMES}
 
 @settings(max_examples=40, deadline=None)
 @given(name=st.sampled_from(ARENA_NAMES), seed=st.integers(0, 10_000),
-       cmds=st.lists(st.tuples(st.integers(-127, 127), st.integers(-127, 127)),
+       cmds=st.lists(st.tuples(st.integers(-127, 127), st.integers(-127, 127),
+                               st.sampled_from([0.01, 0.1, 0.5, 3.0])),
                      min_size=1, max_size=8))
 def test_never_penetrates_a_wall(name, seed, cmds):
     arena = ARENAS[name]
@@ -112,8 +113,8 @@ def test_never_penetrates_a_wall(name, seed, cmds):
     w = World(arena, seed=seed, wheel_limit=127)
     x, y = arena.random_free_point(rng, margin=R)
     w.reset((x, y, rng.uniform(-math.pi, math.pi)))
-    for left, right in cmds:
-        obs = w.step(left, right, duration=0.5)
+    for left, right, duration in cmds:
+        obs = w.step(left, right, duration=duration)
         assert arena.clearance(*obs.pose[:2]) >= R - 1e-9
         assert not arena.inside_obstacle(*obs.pose[:2])
 
