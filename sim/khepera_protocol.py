@@ -150,11 +150,11 @@ class KheperaProtocol:
         return ()
 
     def _cmd_G(self, left, right):
-        self.world.set_encoders(left, right)
+        self.world.set_encoders(_int32(left), _int32(right))
         return ()
 
     def _cmd_H(self):
-        return self.world.encoders
+        return tuple(_int32(v) for v in self.world.encoders)
 
     def _cmd_J(self, vl, al, vr, ar):
         if min(vl, vr) < 0:
@@ -184,3 +184,8 @@ class KheperaProtocol:
 
     def _cmd_O(self):
         return tuple(int(v) for v in self.world.ambient())
+
+
+def _int32(value: int) -> int:
+    """The robot's position counters are signed 32-bit and wrap."""
+    return (value + 2**31) % 2**32 - 2**31

@@ -72,6 +72,10 @@ def test_counters_set_and_read(rig):
     proto, _, _ = rig
     assert proto.handle(b"G,100,-200\n") == b"g\r\n"
     assert proto.handle(b"H\n") == b"h,100,-200\r\n"
+    proto.handle(b"G,2147483647,-2147483648\n")
+    assert proto.handle(b"H\n") == b"h,2147483647,-2147483648\r\n"
+    proto.handle(b"G,2147483648,0\n")
+    assert proto.handle(b"H\n") == b"h,-2147483648,0\r\n"
 
 
 def test_proximity_and_ambient(rig):
