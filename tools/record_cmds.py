@@ -36,14 +36,14 @@ def schema_of(encoding: str) -> str | None:
 class RecordSession:
     """Subscribes to ``keys`` and feeds one Recorder from one thread (nothing dropped: unbounded queue)."""
 
-    def __init__(self, bus, recorder, keys: tuple[str, ...]):
+    def __init__(self, bus, recorder, keys: tuple[str, ...], name: str = "recorder"):
         self.bus, self.recorder = bus, recorder
         self.inbox: queue.Queue = queue.Queue()
         self.alive: set[str] = set()
         for k in keys:
             bus.subscribe_raw(k, lambda key, payload, enc, recv: self.inbox.put((key, payload, enc, recv)))
         bus.watch_alive(lambda key, up: self.alive.add(key) if up else None)
-        bus.alive("recorder")
+        bus.alive(name)
 
     def drain(self, timeout: float) -> int:
         """Write what arrived (waiting up to ``timeout`` for the first); flush when due."""
@@ -81,7 +81,8 @@ class RecordSession:
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many seconds.")
 @click.option("--arena", default=None, help="Arena name to store in the metadata (for plots).")
-def record(zopts, out, keys, as_json, compression, duration, arena) -> None:
+@click.option("--name", default="recorder", show_default=True, help="Service name (liveliness) of this recorder.")
+def record(zopts, out, keys, as_json, compression, duration, arena, name) -> None:
     """Record every sample of KEYS to OUT.mcap until Ctrl-C (or --duration)."""
     from khepera.services.runtime import Bus, install_stop_handlers
     from khepera.tools.mcap_meta import standard_metadata
@@ -100,7 +101,7 @@ def record(zopts, out, keys, as_json, compression, duration, arena) -> None:
         recorder.close()
         raise click.ClickException(str(exc)) from None
     with bus:
-        session = RecordSession(bus, recorder, tuple(keys))
+        session = RecordSession(bus, recorder, tuple(keys), name)
         log.info("recording %s to %s (%s)", ", ".join(keys), out, "json" if as_json else "msgpack")
         try:
             session.run(stop, duration)

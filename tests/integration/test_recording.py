@@ -1,0 +1,81 @@
+"""Recording a real stack: both encodings read back without gaps, SIGKILL + recover, replay into echo, plots."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from khepera import protocol as P
+from khepera.services.runtime import Bus
+from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.tools.mcap_info import info
+from khepera.tools.mcap_read import iter_messages
+from tests.integration.conftest import Proc, wait_until
+
+pytestmark = pytest.mark.integration
+
+
+def _summary(path):
+    with open(path, "rb") as f:
+        return make_reader(f).get_summary()
+
+
+def test_record_recover_replay_plot(tmp_path, spawn, router):
+    a, b, c = tmp_path / "a.mcap", tmp_path / "b.mcap", tmp_path / "c.mcap"
+    spawn("sim", "--realtime", "--rate", "50", "--arena", "open")
+    spawn("odometry")
+    spawn("obstacles")
+    recorders = [spawn("record", str(a), "--arena", "open", "--name", "rec-a"),
+                 spawn("record", str(b), "--json", "--name", "rec-b")]
+    killed = spawn("record", str(c), "--name", "rec-c")
+    with Bus(ZenohOptions(connect=(router,))) as bus:
+        assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 6, 20.0)
+        for i in range(60):  # 3 s of wheel commands at 20 Hz
+            bus.publish(P.WheelCommand(stamp=time.time(), left=3, right=4, source="test"))
+            time.sleep(0.05)
+        killed.proc.send_signal(signal.SIGKILL)
+        kill_ns = time.time_ns()
+        time.sleep(1.0)
+    outs = [r.stop(signal.SIGINT) for r in recorders]
+    for path, out in zip((a, b), outs):
+        summary = _summary(path)
+        assert summary is not None and summary.statistics.message_count > 500, out
+        assert info(str(path))["gaps"] == 0, out
+        assert "0 missing" in out
+    encodings = {ch.message_encoding for ch in _summary(b).channels.values()}
+    assert "json" in encodings
+
+    recovered = tmp_path / "c-recovered.mcap"
+    code, out = Proc(["recover", str(c), str(recovered)]).wait()
+    assert code == 0, out
+    saved = sum(1 for _ in iter_messages(str(recovered)))
+    expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - 1_300_000_000)
+    assert saved >= expected > 100, f"recovered {saved}, {expected} were older than a second before the kill"
+
+    port = free_port()
+    other = f"tcp/127.0.0.1:{port}"
+    replay_router = Proc(["router", "--listen", other])
+    try:
+        time.sleep(1.0)
+        echo = Proc(["echo", "--connect", other, "sensors/encoders", "--json", "--count", "5"])
+        time.sleep(1.0)
+        replayer = Proc(["replay", "--connect", other, str(a), "--keys", "khepera/*/sensors/encoders", "--rate", "5"])
+        code, out = echo.wait(timeout=30)
+        replayer.stop()
+    finally:
+        replay_router.stop()
+    assert code == 0, out
+    echoed = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    original = {m["seq"]: m for m in (P.to_dict(P.decode(P.Encoders, p)) for _, k, _, _, p in
+                                       iter_messages(str(a), ["khepera/*/sensors/encoders"]))}
+    for e in echoed:
+        assert {k: v for k, v in e.items() if k != "key"} == original[e["seq"]]
+
+    code, out = Proc(["plot", str(a), "-o", str(tmp_path / "plots")]).wait(timeout=60)
+    assert code == 0, out
+    pngs = sorted((tmp_path / "plots").glob("*.png"))
+    assert {p.name for p in pngs} >= {"trajectory.png", "proximity.png"} and all(p.stat().st_size > 10_000 for p in pngs)
