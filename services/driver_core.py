@@ -214,7 +214,7 @@ class DriverCore(Core):
         try:
             if not self.link.is_open:
                 self.link.open()
-            self.firmware = self.link.handshake(retries=0)
+            self.firmware = self.link.handshake(retries=1)  # a replugged robot may print its banner first
         except LinkError as exc:
             if isinstance(exc, PortLost) or not self.link.is_open:
                 self.link.close(stop=False)
