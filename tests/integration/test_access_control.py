@@ -1,0 +1,209 @@
+"""Attacks on the shipped multi-host configuration (tools/zenoh/), on loopback only.
+
+A TLS router with mutual TLS, a user/password dictionary and the access-control
+policy runs on ``tls/127.0.0.1:<free port>`` with certificates made in a tmp dir
+by ``tools/zenoh/make-test-certs.sh``. Each case records what happened in the
+"attacks" table of docs/reliability.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from khepera import protocol as P
+from khepera.services.runtime import Bus
+from khepera.services.zconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, free_port, port_is_free
+from khepera.tools.certs import IDENTITIES, make_test_certs, passwords
+from khepera.tools.up import wait_for_port
+from tests import reliability
+from tests.integration.conftest import Proc, wait_until
+
+pytestmark = pytest.mark.integration
+HERE = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory) -> Path:
+    return make_test_certs(tmp_path_factory.mktemp("certs"), IDENTITIES + ("intruder",))
+
+
+@pytest.fixture(scope="module")
+def tls_router(certs):
+    """The shipped router config, listening on loopback only; yields the endpoint clients use."""
+    port = free_port()
+    proc = Proc(["router", "--zenoh-config", str(certs / "router.json5"), "--listen", f"tls/127.0.0.1:{port}"])
+    assert wait_for_port("127.0.0.1", port, 15.0), proc.stop()
+    yield f"tls/127.0.0.1:{port}"
+    proc.stop()
+
+
+def as_identity(certs: Path, endpoint: str, who: str, **cfg) -> ZenohOptions:
+    """Options of a client using ``who``'s shipped config; ``cfg`` overrides keys (``a__b`` is ``a/b``)."""
+    extra = {"connect/timeout_ms": 1000, **{k.replace("__", "/"): v for k, v in cfg.items()}}
+    return ZenohOptions(connect=(endpoint,), config_file=str(certs / f"{who}.json5"),
+                        extra=tuple((k, json.dumps(v)) for k, v in extra.items()))
+
+
+def refused(opts: ZenohOptions) -> tuple[bool, str]:
+    try:
+        Bus(opts).close()
+    except ConnectionError as exc:
+        return True, str(exc).split(";")[0]
+    return False, "the session opened"
+
+
+def test_the_authorised_identity_connects(certs, tls_router):
+    with Bus(as_identity(certs, tls_router, "learner")) as bus:
+        assert bus.session.zid()
+
+
+@pytest.mark.parametrize("case", ["no client certificate", "certificate from another CA", "plain tcp to the TLS port"])
+def test_a_client_without_our_certificate_cannot_connect(case, certs, tls_router, tmp_path):
+    if case == "no client certificate":
+        opts = as_identity(certs, tls_router, "learner", transport__link__tls__enable_mtls=False,
+                           transport__link__tls__connect_certificate=None, transport__link__tls__connect_private_key=None)
+    elif case == "certificate from another CA":
+        other = make_test_certs(tmp_path / "other", ("learner",))
+        opts = as_identity(certs, tls_router, "learner",
+                           transport__link__tls__connect_certificate=str(other / "learner.pem"),
+                           transport__link__tls__connect_private_key=str(other / "learner-key.pem"))
+    else:
+        opts = as_identity(certs, tls_router, "learner", connect__endpoints=[tls_router.replace("tls/", "tcp/")])
+    ok, outcome = refused(opts)
+    reliability.record("attacks", f"connect: {case}", "refused" if ok else outcome, ok)
+    assert ok, outcome
+
+
+@pytest.mark.parametrize("case", ["wrong password", "another user's password", "unknown user"])
+def test_a_client_with_a_wrong_password_cannot_connect(case, certs, tls_router):
+    pw = passwords(certs)
+    user, password = {"wrong password": ("learner", "not-the-password"),
+                      "another user's password": ("learner", pw["odometry"]),
+                      "unknown user": ("mallory", "x")}[case]
+    ok, outcome = refused(as_identity(certs, tls_router, "learner", transport__auth__usrpwd__user=user,
+                                      transport__auth__usrpwd__password=password))
+    reliability.record("attacks", f"connect: {case} (valid certificate)", "refused" if ok else outcome, ok)
+    assert ok, outcome
+
+
+@pytest.fixture(scope="module")
+def tls_sim(certs, tls_router):
+    """A real-time sim with the ``sim`` identity; yields (watcher bus as ``recorder``, poses, sim stats)."""
+    sim = Proc(["sim", "--zenoh-config", str(certs / "sim.json5"), "--connect", tls_router,
+                "--realtime", "--rate", "20", "--arena", "open", "--no-noise"])
+    poses: list[P.SimPose] = []
+    stats: list[P.Stats] = []
+    with Bus(as_identity(certs, tls_router, "recorder")) as bus:
+        bus.subscribe(P.SimPose, lambda m, k: poses.append(m))
+        bus.subscribe(P.Stats, lambda m, k: stats.append(m), key=P.stats_key("sim"))
+        assert wait_until(lambda: poses and stats, 20.0), sim.stop()
+        yield bus, poses, stats
+    sim.stop()
+
+
+def _wheels_received(stats: list[P.Stats]) -> int:
+    keys = stats[-1].counters.get("keys", {})
+    return int(keys.get(P.key(P.WheelCommand), {}).get("received", 0))
+
+
+def _drive(opts: ZenohOptions, who: str, seconds: float = 1.0) -> None:
+    with Bus(opts) as bus:
+        time.sleep(0.3)  # let the router match the sim's subscriber
+        for _ in range(int(seconds * 20)):
+            bus.publish(P.WheelCommand(stamp=time.time(), left=8, right=8, source=who))
+            time.sleep(0.05)
+
+
+def _moved(poses: list[P.SimPose], since: P.SimPose) -> float:
+    return math.hypot(poses[-1].x - since.x, poses[-1].y - since.y)  # [m]
+
+
+DRIVERS = {  # case: (config identity, overrides, may drive)
+    "odometry identity": ("odometry", {}, False),
+    "authenticated identity outside the policy": ("intruder", {}, False),
+    "learner certificate with odometry's password": ("learner", {"user": "odometry"}, False),
+    "learner identity (control)": ("learner", {}, True),
+    "operator identity (control)": ("operator", {}, True),
+}
+
+
+@pytest.mark.parametrize("case", list(DRIVERS))
+def test_only_the_learner_and_operator_may_drive(case, certs, tls_router, tls_sim):
+    who, over, allowed = DRIVERS[case]
+    bus, poses, stats = tls_sim
+    cfg = {}
+    if "user" in over:
+        cfg = {"transport__auth__usrpwd__user": over["user"],
+               "transport__auth__usrpwd__password": passwords(certs)[over["user"]]}
+    time.sleep(1.0)  # past the sim's watchdog: any earlier command has stopped
+    start, received = poses[-1], _wheels_received(stats)
+    _drive(as_identity(certs, tls_router, who, **cfg), who)
+    if allowed:
+        wait_until(lambda: _moved(poses, start) > 0.01, 5.0)
+    n = len(stats)
+    wait_until(lambda: len(stats) > n + 1, 5.0)  # a stats message counted after the commands
+    moved, got = _moved(poses, start), _wheels_received(stats) - received
+    outcome = f"robot moved {moved * 1000:.1f} mm, sim received {got} of 20 commands"
+    ok = (moved > 0.01 and got > 0) if allowed else (moved < 1e-6 and got == 0)
+    reliability.record("attacks", f"put cmd/wheels: {case}", outcome, ok)
+    assert ok, outcome
+
+
+def test_other_identities_may_not_spoof_sensors(certs, tls_router, tls_sim):
+    bus, poses, stats = tls_sim
+    seen: list[P.Proximity] = []
+    bus.subscribe(P.Proximity, lambda m, k: seen.append(m) if m.values == (1023,) * 8 else None)
+    with Bus(as_identity(certs, tls_router, "learner")) as fake:
+        time.sleep(0.3)
+        for _ in range(10):
+            fake.publish(P.Proximity(stamp=time.time(), values=(1023,) * 8))
+            time.sleep(0.05)
+    time.sleep(0.5)
+    outcome = f"{len(seen)} of 10 spoofed proximity messages delivered"
+    reliability.record("attacks", "put sensors/proximity: learner identity", outcome, not seen)
+    assert not seen, outcome
+
+
+# -- the default configuration -------------------------------------------------------------------------------------
+
+def test_the_default_options_listen_on_loopback_only():
+    assert DEFAULT_ENDPOINT == f"tcp/127.0.0.1:{DEFAULT_PORT}"
+    for mode in ("client", "peer", "router"):
+        s = ZenohOptions(mode=mode, connect=("tcp/127.0.0.1:1",)).settings()
+        assert all("127.0.0.1" in e for e in s["listen/endpoints"]), (mode, s)
+        assert s["scouting/multicast/enabled"] is False
+
+
+def _default_run(env: dict) -> subprocess.CompletedProcess:
+    """``khepera router`` with no flags, a default client and a default peer; their sockets as JSON."""
+    argv = [sys.executable, str(HERE / "default_sockets.py")]
+    if os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip"):
+        # a private network namespace: port 7447 is free there whatever else runs on this machine
+        argv = ["unshare", "--net", "sh", "-c", 'ip link set lo up && exec "$@"', "sh", *argv]
+    elif not port_is_free(DEFAULT_PORT):
+        pytest.skip(f"port {DEFAULT_PORT} is in use and no network namespace is available")
+    return subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env)
+
+
+def test_the_default_router_client_and_peer_listen_on_loopback_only():
+    env = {k: v for k, v in os.environ.items() if k != "KHEPERA_CONNECT"}
+    done = _default_run(env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    exposed = {who: [s for s in socks if s["listening"] and not s["loopback"]] for who, socks in found.items()}
+    listening = {who: sorted(f"{s['proto']} {s['addr']}:{s['port']}" for s in socks if s["listening"])
+                 for who, socks in found.items()}
+    ok = not any(exposed.values()) and any("127.0.0.1:7447" in s for s in listening["router"])
+    outcome = "; ".join(f"{who}: {', '.join(v) or 'none'}" for who, v in listening.items())
+    reliability.record("attacks", "default configuration: listening sockets", outcome, ok,
+                       "router with no flags, client and peer with default options")
+    assert ok, (exposed, listening)
