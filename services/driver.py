@@ -11,8 +11,9 @@ reconnecting) is ``DriverCore`` in ``driver_core.py``.
 
 from __future__ import annotations
 
-import errno
 import logging
+import os
+import re
 import time
 from collections import deque
 from collections.abc import Callable
@@ -26,8 +27,6 @@ from .khepera_wire import SPEED, LineBuffer, WireError, encode_command, parse_re
 log = logging.getLogger("khepera.driver")
 
 READ_SLICE = 0.02  # [s] longest single blocking read, so a reply deadline is kept to within it
-_MISSING_ERRNOS = {errno.ENOENT, errno.ENODEV, errno.ENXIO, errno.ECONNREFUSED}
-_MISSING_TEXT = ("No such file", "No such device", "Connection refused", "Name or service not known")
 
 
 @dataclass(frozen=True)
@@ -69,7 +68,10 @@ class PortLost(LinkError):
 
 
 class PortNotFound(LinkError):
-    """The port does not exist (or the URL is invalid / refused) when first opened."""
+    """The port cannot be opened: missing, refused, an invalid URL, no permission.
+
+    Fatal (exit code 2) only at the first open; while reconnecting it means "still down".
+    """
 
     def __init__(self, port: str, reason: object):
         self.port = port
@@ -93,10 +95,13 @@ def open_serial(config: DriverConfig) -> serial.SerialBase:
     )
 
 
-def _is_missing(exc: BaseException) -> bool:
-    if isinstance(exc, (FileNotFoundError, ValueError)):
-        return True
-    return getattr(exc, "errno", None) in _MISSING_ERRNOS or any(t in str(exc) for t in _MISSING_TEXT)
+def _reason(exc: BaseException) -> str:
+    """``No such file or directory`` rather than pyserial's doubled "could not open port ...: [Errno 2] ..."."""
+    code = getattr(exc, "errno", None)
+    found = re.search(r"\[Errno (\d+)\]", str(exc))
+    if code is None and found:
+        code = int(found.group(1))
+    return os.strerror(code) if isinstance(code, int) else str(exc)
 
 
 COUNTERS = ("tx", "rx", "garbled", "timeouts", "resyncs", "stale", "failures", "reconnects")
@@ -125,14 +130,12 @@ class KheperaLink:
         return self._ser is not None
 
     def open(self) -> None:
-        """Open the port; ``PortNotFound`` if it does not exist, ``PortLost`` on another failure."""
+        """Open the port (``PortNotFound`` if it cannot be) and drop any input waiting there."""
         self.close(stop=False)
         try:
             self._ser = self._opener(self.config)
         except (serial.SerialException, OSError, ValueError) as exc:
-            if _is_missing(exc):
-                raise PortNotFound(self.config.port, exc) from None
-            raise PortLost(f"cannot open {self.config.port!r}: {exc}") from None
+            raise PortNotFound(self.config.port, _reason(exc)) from None
         self.reconnects += self._opened_before
         self._opened_before = True
         self._flush()  # a reset banner or replies to a previous session

@@ -235,10 +235,16 @@ def test_missing_port_at_open(robot):
         make_link(robot).open()
 
 
-@pytest.mark.parametrize("port", ["/dev/does-not-exist-khepera", "socket://127.0.0.1:1", "nosuchscheme://x"])
-def test_real_pyserial_missing_ports_are_port_not_found(port):
-    with pytest.raises(PortNotFound):
+@pytest.mark.parametrize("port, reason", [
+    ("/dev/does-not-exist-khepera", "No such file or directory"), ("socket://127.0.0.1:1", "Connection refused"),
+    ("nosuchscheme://x", "invalid URL"), ("/", "Is a directory"),
+])
+def test_real_pyserial_unopenable_ports_are_one_clear_error(port, reason):
+    with pytest.raises(PortNotFound) as info:
         KheperaLink(DriverConfig(port=port)).open()
+    text = str(info.value)
+    assert text.startswith(f"cannot open serial port {port!r}: {reason}") and text.endswith("(check --port)")
+    assert "[Errno" not in text
 
 
 def test_open_serial_uses_8n2():
