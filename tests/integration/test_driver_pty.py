@@ -8,11 +8,16 @@ the protocol records every command line the robot received.
 
 from __future__ import annotations
 
+import signal
+import socket
+import subprocess
+import sys
 import time
 
 import pytest
+import zenoh
 
-from khepera.protocol import Encoders, Proximity, WheelCommand, validate
+from khepera.protocol import Encoders, Proximity, WheelCommand, encode, key, validate
 from khepera.services.core import FakeBus
 from khepera.services.driver import DriverConfig, KheperaLink, LinkError, PortNotFound
 from khepera.services.driver_core import DriverCore, measure_poll_rate
@@ -213,3 +218,45 @@ def test_socket_url_works_too():
 def test_missing_port_is_port_not_found(tmp_path):
     with pytest.raises(PortNotFound, match="check --port"):
         DriverCore(DriverConfig(port=str(tmp_path / "no-robot"))).connect()
+
+
+def free_endpoint() -> str:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def driver_process(port: str, endpoint: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "khepera.tools.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def test_missing_port_exits_2_with_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "driver", "--port", str(tmp_path / "none"),
+                           "--wait-for-port", "0"], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"cannot open serial port {str(tmp_path / 'none')!r}: No such file" in lines[0]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_driver_process_stops_the_wheels_on_signal(robot, signum):
+    endpoint = free_endpoint()
+    proc = driver_process(str(robot.link), endpoint)
+    conf = zenoh.Config()
+    for k, v in (("mode", '"peer"'), ("connect/endpoints", f'["{endpoint}"]'), ("scouting/multicast/enabled", "false")):
+        conf.insert_json5(k, v)
+    try:
+        with zenoh.open(conf) as session:
+            deadline = time.monotonic() + 20.0
+            while robot.world.speeds != (10, -4) and time.monotonic() < deadline:
+                session.put(key(WheelCommand), encode(WheelCommand(left=50, right=-4, source="test")))
+                time.sleep(0.05)
+        assert robot.world.speeds == (10, -4)  # clamped to the default limit of 10
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out
+    assert robot.world.speeds == (0, 0) and robot.received[-1] == b"D,0,0"
+    assert "D,0,0 confirmed" in out
