@@ -24,6 +24,7 @@ class SegmentSet:
         mid = 0.5 * (seg[:, :2] + seg[:, 2:])
         self.matrix = np.hstack([nrm.T, tan.T])  # (2, 2N)
         self.offset = np.concatenate([(nrm * seg[:, :2]).sum(1), (tan * mid).sum(1)])
+        self.hmatrix = np.vstack([self.matrix, -self.offset])  # (3, 2N), homogeneous
 
     def segment_distances(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to each segment -> (P, N)."""
@@ -41,15 +42,15 @@ class SegmentSet:
     def ray_hits(self, rays: np.ndarray) -> np.ndarray:
         """Range along each ray to the first hit, inf if none.
 
-        rays: (2R, 2), the R origins stacked over the R unit directions -> (R,).
+        rays: (2R, 3) homogeneous, the R origins (x, y, 1) stacked over the R
+        *negated* unit directions (-ux, -uy, 0), which saves operations -> (R,).
         """
         r, n = len(rays) // 2, self.n
         if n == 0:
             return np.full(r, np.inf)
-        x = rays @ self.matrix
-        x[:r] -= self.offset
-        t = -x[:r, :n] / (x[r:, :n] + 1e-300)  # along the ray
-        along = x[:r, n:] + t * x[r:, n:]  # offset from the segment midpoint
+        x = rays @ self.hmatrix  # origins: (n.o - c, T.o - m); dirs: (-n.u, -T.u)
+        t = x[:r, :n] / (x[r:, :n] + 1e-300)  # along the ray
+        along = x[:r, n:] - t * x[r:, n:]  # offset from the segment midpoint
         hit = (np.abs(along) <= self.half) & (t >= 0.0)
         return np.where(hit, t, np.inf).min(axis=1)
 

@@ -17,6 +17,7 @@ clamped to 0..1023 and returned as ints.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,7 +60,9 @@ class IrModel:
         ang = np.repeat(np.radians(poses[:, 2]), n_rays) + np.tile(spread, K.N_SENSORS)
         origins = np.repeat(poses[:, :2] / 1000.0, n_rays, axis=0)  # [m] body frame
         dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        self._body_rays = np.vstack([origins, dirs])  # (2R, 2)
+        ones = np.ones((len(ang), 1))
+        # homogeneous rows: origins (x, y, 1) over negated directions (-ux, -uy, 0)
+        self._body_rays = np.vstack([np.hstack([origins, ones]), np.hstack([-dirs, 0 * ones])])
         self._n_rays = n_rays
         # range -> mm along the sensor axis
         self._axis_mm = np.tile(np.cos(spread), K.N_SENSORS).reshape(K.N_SENSORS, n_rays) * 1000.0
@@ -77,9 +80,8 @@ class IrModel:
     def ranges(self, pose, walls: SegmentSet) -> np.ndarray:
         """Hit distance [m] of every ray (8, n_rays); inf for no hit."""
         x, y, th = pose
-        c, s = np.cos(th), np.sin(th)
-        rays = self._body_rays @ np.array([[c, s], [-s, c]])
-        rays[: len(rays) // 2] += (x, y)
+        c, s = math.cos(th), math.sin(th)
+        rays = self._body_rays @ np.array([[c, s, 0.0], [-s, c, 0.0], [x, y, 1.0]])
         return walls.ray_hits(rays).reshape(K.N_SENSORS, self._n_rays)
 
     def clean(self, pose, walls: SegmentSet) -> np.ndarray:
