@@ -246,7 +246,7 @@ class SomQ:
         else:
             target = somq_plan.lookahead_target(j, self.metres(self.weights[:, P]), self._succ, goal, (x, y),
                                                 c.lookahead, c.chord_tolerance)
-        return somq_plan.steer(x, y, theta, *target, c.steer_speed, c.steer_gain)
+        return somq_plan.steer(x, y, theta, *target, c.steer_speed, c.steer_gain, c.steer_power)
 
     # ---------------------------------------------------------------- learning
     def _learn(self, s2: np.ndarray, r: float) -> None:

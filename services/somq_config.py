@@ -75,12 +75,13 @@ class SomQConfig:
     gamma_plan: float = 0.98  # discount per step_length of route [1]
     step_length: float = 0.004  # [m] route length counted as one step by gamma_plan
     goal_radius: float = 0.03  # [m] a neuron this close to the goal links to it directly
-    unknown_factor: float = 3.0  # cost multiplier of a straight move over unexplored ground
+    unknown_factor: float = 10.0  # cost multiplier of a straight move over unexplored ground
     near_penalty: float = 2.0  # extra cost of entering a neuron where obstacles were near [per rate]
     lookahead: float = 0.04  # [m] steer at the route point this far ahead
     chord_tolerance: float = 1.0  # [m] ... if the straight line there stays this close to the route
     steer_speed: float = 0.6  # normalised forward speed of steering
     steer_gain: float = 1.2  # [normalised wheel / rad]
+    steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
 
     def __post_init__(self):
         for field, allowed in CHOICES.items():

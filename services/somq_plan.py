@@ -24,14 +24,15 @@ def wrap(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
-def steer(x: float, y: float, theta: float, tx: float, ty: float, speed: float, gain: float) -> tuple[float, float]:
+def steer(x: float, y: float, theta: float, tx: float, ty: float, speed: float, gain: float,
+          power: float = 2.0) -> tuple[float, float]:
     """Normalised wheel speeds (a1, a2) driving from pose (x, y, theta) towards (tx, ty).
 
-    Forward speed falls with the heading error (turn in place beyond 90 deg);
+    Forward speed falls with the heading error as cos^power (turn in place beyond 90 deg);
     the turn is proportional to the heading error. [m], [rad]
     """
     err = wrap(math.atan2(ty - y, tx - x) - theta)
-    forward = speed * max(0.0, math.cos(err)) ** 2
+    forward = speed * max(0.0, math.cos(err)) ** power
     turn = max(-speed, min(speed, gain * err))
     return forward - turn, forward + turn
 
