@@ -138,7 +138,10 @@ class KheperaLink:
             raise PortNotFound(self.config.port, _reason(exc)) from None
         self.reconnects += self._opened_before
         self._opened_before = True
-        self._flush()  # a reset banner or replies to a previous session
+        try:
+            self._flush()  # a reset banner or replies to a previous session
+        except PortLost as exc:
+            raise PortNotFound(self.config.port, exc) from None
 
     def close(self, stop: bool = True) -> None:
         """Close the port, first stopping the wheels (best effort) if ``stop``."""

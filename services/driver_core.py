@@ -145,6 +145,8 @@ class DriverCore(Core):
     # --- tick ----------------------------------------------------------------
 
     def on_tick(self, now: float) -> list[Message]:
+        if self.state in ("stopped", "failed"):
+            return []
         if self.state == "new":
             self.connect()
         if self.state != "up":

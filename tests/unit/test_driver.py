@@ -338,6 +338,7 @@ def test_on_stop_sends_stop_and_closes(robot):
     assert core.on_stop(0.1) == []
     assert robot.received[-1] == b"D,0,0" and robot.speeds == (0, 0)
     assert not core.link.is_open
+    assert bus.tick(0.2) == [] and len(robot.opens) == 1  # a late tick does not reopen
 
 
 def test_garbled_replies_do_not_interrupt_the_stream(robot):
