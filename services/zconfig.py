@@ -3,7 +3,10 @@
 Defaults keep everything on this machine: client mode, connecting to the
 router on ``tcp/127.0.0.1:7447`` (``khepera router`` / ``khepera up``), no
 listening socket, multicast scouting off. A zenoh JSON5 file
-(``--zenoh-config``) is taken as it is, and flags given on the command line are
+(``--zenoh-config``) is taken as it is, except that what it leaves unset of
+``connect/endpoints`` (client), ``listen/endpoints`` and
+``scouting/multicast/enabled`` gets the defaults above (zenoh's own listen on
+every interface and scout by multicast); flags given on the command line are
 laid over it.
 """
 
@@ -82,9 +85,25 @@ def build_config(opts: ZenohOptions):
     import zenoh
 
     conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    for key, value in opts.settings().items():
+    settings = {**file_gaps(conf, opts.mode), **opts.settings()} if opts.config_file else opts.settings()
+    for key, value in settings.items():
         conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+def file_gaps(conf, mode: str) -> dict[str, object]:
+    """The defaults for what a config file leaves to zenoh: the local router (or ``KHEPERA_CONNECT``) for a
+    client, loopback listening and no multicast (zenoh's own listen on every interface and scout)."""
+    import zenoh
+
+    out: dict[str, object] = {}
+    if mode == "client" and not json.loads(conf.get_json("connect/endpoints")):
+        out["connect/endpoints"] = list(default_connect())
+    if conf.get_json("listen/endpoints") == zenoh.Config().get_json("listen/endpoints"):
+        out["listen/endpoints"] = {"client": [], "peer": ["tcp/127.0.0.1:0"], "router": [DEFAULT_ENDPOINT]}[mode]
+    if json.loads(conf.get_json("scouting/multicast/enabled")) is None:
+        out["scouting/multicast/enabled"] = False
+    return out
 
 
 def free_port(host: str = "127.0.0.1") -> int:

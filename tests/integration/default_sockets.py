@@ -1,6 +1,7 @@
-"""Run ``khepera router`` with no flags, then a default client and a default peer session; print their
-sockets as JSON ({who: [{proto, addr, port, listening, loopback}]}). Used by test_access_control.py,
-inside a private network namespace when it can be."""
+"""Run ``khepera router`` with no flags, then a default client and a default peer session; again with a
+config file (argv[1]) that sets neither listen nor scouting. Print their sockets as JSON
+({who: [{proto, addr, port, listening, loopback}]}). Used by test_access_control.py, inside a private
+network namespace when it can be."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import sys
 import time
 
 TCP_LISTEN, UDP_UNCONNECTED = "0A", "07"
+BARE = sys.argv[1] if len(sys.argv) > 1 else ""  # a config file that sets neither listen nor scouting
 
 
 def _addr(hexaddr: str) -> tuple[str, int]:
@@ -60,20 +62,22 @@ def main() -> None:
     from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, build_config
     from khepera.tools.up import wait_for_port
 
-    router = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli", "router"], stdout=subprocess.DEVNULL)
     found = {}
-    try:
-        if not wait_for_port("127.0.0.1", DEFAULT_PORT, 15.0):
-            raise SystemExit("the default router did not come up on 127.0.0.1:7447")
-        for mode in ("client", "peer"):
-            session = zenoh.open(build_config(ZenohOptions(mode=mode)))
-            time.sleep(0.5)
-            found[mode] = sockets_of(os.getpid())
-            session.close()
-        found["router"] = sockets_of(router.pid)
-    finally:
-        router.terminate()
-        router.wait(10)
+    for label, extra in (("", []), (" with a config file", ["--zenoh-config", BARE])):
+        router = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli", "router", *extra],
+                                  stdout=subprocess.DEVNULL)
+        try:
+            if not wait_for_port("127.0.0.1", DEFAULT_PORT, 15.0):
+                raise SystemExit(f"the default router{label} did not come up on 127.0.0.1:{DEFAULT_PORT}")
+            for mode in ("client", "peer"):
+                session = zenoh.open(build_config(ZenohOptions(mode=mode, config_file=extra[-1] if extra else None)))
+                time.sleep(0.5)
+                found[mode + label] = sockets_of(os.getpid())
+                session.close()
+            found["router" + label] = sockets_of(router.pid)
+        finally:
+            router.terminate()
+            router.wait(10)
     print(json.dumps(found))
 
 

@@ -21,7 +21,8 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, free_port, port_is_free
+from khepera.services.zconfig import (DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, build_config, free_port,
+                                      port_is_free)
 from khepera.tools.certs import IDENTITIES, make_test_certs, passwords
 from khepera.tools.up import wait_for_port
 from tests import reliability
@@ -183,9 +184,25 @@ def test_the_default_options_listen_on_loopback_only():
         assert s["scouting/multicast/enabled"] is False
 
 
-def _default_run(env: dict) -> subprocess.CompletedProcess:
+BARE_CONFIG = '{ queries_default_timeout: 5000 }'  # sets neither listen, connect nor scouting
+
+
+def test_a_config_file_without_listen_or_scouting_stays_on_loopback(tmp_path):
+    bare = tmp_path / "bare.json5"
+    bare.write_text(BARE_CONFIG)
+    for mode, listen in (("client", []), ("peer", ["tcp/127.0.0.1:0"]), ("router", [DEFAULT_ENDPOINT])):
+        conf = build_config(ZenohOptions(mode=mode, config_file=str(bare), connect=("tcp/127.0.0.1:1",)))
+        assert json.loads(conf.get_json("listen/endpoints")) == listen
+        assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    everywhere = tmp_path / "everywhere.json5"
+    everywhere.write_text('{ listen: { endpoints: ["tcp/0.0.0.0:0"] } }')
+    conf = build_config(ZenohOptions(mode="peer", config_file=str(everywhere)))
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/0.0.0.0:0"], "a file's own listen is kept"
+
+
+def _default_run(env: dict, bare: Path) -> subprocess.CompletedProcess:
     """``khepera router`` with no flags, a default client and a default peer; their sockets as JSON."""
-    argv = [sys.executable, str(HERE / "default_sockets.py")]
+    argv = [sys.executable, str(HERE / "default_sockets.py"), str(bare)]
     if os.geteuid() == 0 and shutil.which("unshare") and shutil.which("ip"):
         # a private network namespace: port 7447 is free there whatever else runs on this machine
         argv = ["unshare", "--net", "sh", "-c", 'ip link set lo up && exec "$@"', "sh", *argv]
@@ -194,16 +211,48 @@ def _default_run(env: dict) -> subprocess.CompletedProcess:
     return subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env)
 
 
-def test_the_default_router_client_and_peer_listen_on_loopback_only():
+def test_the_default_router_client_and_peer_listen_on_loopback_only(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "KHEPERA_CONNECT"}
-    done = _default_run(env)
+    bare = tmp_path / "bare.json5"
+    bare.write_text(BARE_CONFIG)
+    done = _default_run(env, bare)
     assert done.returncode == 0, done.stdout + done.stderr
     found = json.loads(done.stdout.strip().splitlines()[-1])
     exposed = {who: [s for s in socks if s["listening"] and not s["loopback"]] for who, socks in found.items()}
     listening = {who: sorted(f"{s['proto']} {s['addr']}:{s['port']}" for s in socks if s["listening"])
                  for who, socks in found.items()}
-    ok = not any(exposed.values()) and any("127.0.0.1:7447" in s for s in listening["router"])
+    ok = not any(exposed.values()) and all(any("127.0.0.1:7447" in s for s in listening[r])
+                                           for r in ("router", "router with a config file"))
     outcome = "; ".join(f"{who}: {', '.join(v) or 'none'}" for who, v in listening.items())
     reliability.record("attacks", "default configuration: listening sockets", outcome, ok,
-                       "router with no flags, client and peer with default options")
+                       "router, client and peer with no flags, then with a config file that sets neither "
+                       "listen nor scouting")
     assert ok, (exposed, listening)
+
+
+def test_the_whole_stack_runs_under_the_policy(certs, tls_router, tmp_path):
+    """Every service with its own identity: the loop closes, requests are answered, the recorder sees all."""
+    out = tmp_path / "run.mcap"
+    specs = [["sim", "--lockstep", "--arena", "paper"], ["odometry"], ["obstacles"], ["goals", "--arena", "paper"],
+             ["learner", "--config", "paper", "--wait", "--map", str(tmp_path / "map.npz")], ["record", str(out)]]
+    ident = {"record": "recorder"}
+    procs = [Proc([s[0], "--zenoh-config", str(certs / f"{ident.get(s[0], s[0])}.json5"), "--connect", tls_router,
+                   *s[1:]]) for s in specs]
+    steps: list[P.LearnerStep] = []
+    try:
+        with Bus(as_identity(certs, tls_router, "operator")) as bus:
+            names = {"sim", "odometry", "obstacles", "goals", "learner", "recorder"}
+            assert wait_until(lambda: {s for _, s in bus.alive_services(timeout=0.5)} >= names, 30.0)
+            bus.subscribe(P.LearnerStep, lambda m, k: steps.append(m))
+            replies = [bus.call(P.ResetRequest(), all_servers=True), bus.call(P.PhaseRequest(phase="learn"))]
+            wait_until(lambda: len(steps) >= 20, 30.0)
+    finally:
+        logs = [p.stop() for p in reversed(procs)]
+    code, info = Proc(["info", str(out)]).wait()
+    keys = ["sensors/proximity", "sensors/encoders", "cmd/wheels", "odometry", "obstacle", "goal", "learner/step",
+            "sim/pose", "stats/sim"]
+    missing = [k for k in keys if f"khepera/k1/{k}" not in info]
+    ok = len(replies[0]) == 2 and all(r.get("ok") for rs in replies for r in rs) and len(steps) >= 20 and not missing
+    outcome = f"{len(steps)} learner steps, {len(replies[0])} reset replies, keys missing in the recording: {missing}"
+    reliability.record("attacks", "the whole stack under the access-control policy", outcome, ok)
+    assert ok, (outcome, replies, info, logs)
