@@ -96,7 +96,7 @@ class DriverCore(Core):
     # --- lifecycle ---------------------------------------------------------
 
     def connect(self) -> str:
-        """Open the port and ask the firmware; raises PortNotFound for a port that does not exist.
+        """Open the port and ask the firmware; raises PortNotFound for a port that cannot be opened.
 
         Call before running the service (the CLI turns PortNotFound into exit code 2);
         the first tick calls it otherwise. A robot that does not answer is not fatal:
