@@ -1,0 +1,340 @@
+"""Faults on loopback: a service or the router killed with SIGKILL mid-run under ``khepera up --restart``.
+
+Each case records what it measured in the faults table of ``docs/reliability.md``:
+how long until the wheels stood still (``sensors/encoders`` constant), until the
+service's liveliness token was back, until the learner stepped again.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from khepera import protocol as P
+from khepera.services.runtime import Bus
+from khepera.services.somq import CONFIGS, SomQ
+from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.sim.arena import load_arena
+from khepera.tools.bench_episode import odom_bounds
+from khepera.tools.mcap_info import info
+from tests import reliability
+from tests.integration.conftest import wait_until
+from tests.integration.netns import LoggedProc, khepera
+
+pytestmark = pytest.mark.integration
+
+CMD_TIMEOUT = 0.5  # [s] the sim's and the driver's watchdog (default)
+MARGIN = 0.5  # [s] one publish period, delivery and the watcher's own latency on a loaded machine
+AUTOSAVE = 1.0  # [s]
+QUIET = 0.3  # [s] unchanged this long (6 samples at 20 Hz): the wheels stand still
+ALIAS = {"record": "recorder"}  # launcher spec name -> liveliness name
+
+
+@dataclass
+class Watch:
+    """What the test sees of the running stack, with arrival times (time.monotonic())."""
+
+    enc: list[tuple[float, int, int]] = field(default_factory=list)
+    poses: list[tuple[float, float, float]] = field(default_factory=list)
+    steps: list[tuple[float, int]] = field(default_factory=list)
+    alive: list[tuple[float, str, bool]] = field(default_factory=list)
+    stats: dict[str, dict] = field(default_factory=dict)  # the latest counters per service
+
+    def attach(self, bus: Bus) -> None:
+        bus.subscribe(P.Encoders, lambda m, k: self.enc.append((time.monotonic(), m.left, m.right)))
+        bus.subscribe(P.SimPose, lambda m, k: self.poses.append((time.monotonic(), m.x, m.y)))
+        bus.subscribe(P.LearnerStep, lambda m, k: self.steps.append((time.monotonic(), m.step)))
+        bus.subscribe(P.Stats, lambda m, k: self.stats.__setitem__(m.service, m.counters),
+                      key=f"{P.ns(bus.robot)}/stats/*")
+        bus.watch_alive(lambda k, up: self.alive.append((time.monotonic(), k.rsplit("/", 1)[1], up)))
+
+    def moving(self, samples: list, window: float = 1.0) -> bool:
+        now = time.monotonic()
+        recent = [s[1:] for s in samples if s[0] > now - window]
+        return len(recent) > 2 and len(set(recent)) > 1
+
+    def stopped_after(self, samples: list, since: float) -> float | None:
+        """Seconds from ``since`` to the first value that then stayed for QUIET, or None (not yet)."""
+        run_start, run_value = None, None
+        for t, *value in [s for s in list(samples) if s[0] >= since]:
+            if value != run_value:
+                run_start, run_value = t, value
+            elif t - run_start >= QUIET:
+                return run_start - since
+        return None
+
+    def came_back(self, name: str, since: float) -> float | None:
+        """Seconds from ``since`` to a new liveliness token of ``name`` (after its old one went)."""
+        events = [(t, up) for t, n, up in list(self.alive) if n == name and t >= since]
+        gone = next((t for t, up in events if not up), None)
+        back = next((t for t, up in events if up and gone is not None and t >= gone), None)
+        return None if back is None else back - since
+
+    def steps_since(self, t: float) -> list[tuple[float, int]]:
+        return [s for s in list(self.steps) if s[0] >= t]
+
+
+def children(pid: int) -> dict[str, int]:
+    """The launcher's children: spec name -> pid (from /proc)."""
+    out = {}
+    for d in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+            argv = Path(f"/proc/{d}/cmdline").read_bytes().decode().split("\0")
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and "khepera.tools.cli" in argv:
+            name = argv[argv.index("khepera.tools.cli") + 3]
+            out[ALIAS.get(name, name)] = int(d)
+    return out
+
+
+class Stack:
+    """``khepera up --restart`` of a real-time stack, watched from the test's own session."""
+
+    def __init__(self, tmp: Path, robot: list[str], names: tuple[str, ...]):
+        arena = load_arena("paper")
+        bounds = ",".join(f"{v:.4f}" for v in odom_bounds(arena, arena.start))
+        self.map, self.mcap = tmp / "map.npz", tmp / "run.mcap"
+        self.names = (*names, "odometry", "obstacles", "goals", "learner", "recorder")
+        self.port = free_port()
+        self.up = LoggedProc(khepera("up", "--restart", "--router-port", str(self.port), *robot, "odometry",
+                                     "obstacles", "goals --arena paper --at-goal continue",
+                                     f"learner --map {self.map} --autosave {AUTOSAVE} --bounds={bounds}",
+                                     f"record {self.mcap}"))
+        self.watch = Watch()
+        self.bus = None
+
+    def open(self) -> Stack:
+        deadline = time.monotonic() + 30.0
+        while self.bus is None:
+            try:
+                self.bus = Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{self.port}",)))
+            except ConnectionError:
+                if time.monotonic() > deadline or self.up.proc.poll() is not None:
+                    raise
+                time.sleep(0.2)
+        self.watch.attach(self.bus)
+        return self
+
+    def pid(self, name: str) -> int | None:
+        return children(self.up.pid).get(name)
+
+    def all_alive(self) -> bool:
+        return set(self.names) <= {s for _, s in self.bus.alive_services(timeout=0.5)}
+
+    def ready(self, timeout: float = 30.0) -> None:
+        """Every service alive, the learner stepping and the wheels turning."""
+        ok = wait_until(lambda: self.all_alive() and self.watch.steps_since(time.monotonic() - 1.0)
+                        and self.watch.moving(self.watch.poses), timeout, 0.2)
+        assert ok, f"the stack is not running:\n{self.up.text()[-3000:]}"
+
+    def close(self) -> str:
+        if self.bus is not None:
+            self.bus.close()
+        return self.up.stop(signal.SIGINT, timeout=15.0)
+
+
+@pytest.fixture(scope="class")
+def sim_stack(tmp_path_factory):
+    stack = Stack(tmp_path_factory.mktemp("faults"), ["sim --realtime --rate 20 --arena paper --seed 1"], ("sim",))
+    try:
+        yield stack.open()
+    finally:
+        stack.close()
+
+
+@pytest.fixture(scope="class")
+def driver_stack(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("faults-pty")
+    link = tmp / "k1.tty"
+    stack = Stack(tmp, [f"sim --pty {link} --arena paper --rate 20 --seed 1", f"driver --port {link}"],
+                  ("sim", "driver"))
+    try:
+        yield stack.open()
+    finally:
+        stack.close()
+
+
+def kill(stack: Stack, name: str) -> tuple[int, float]:
+    stack.ready()
+    pid = stack.pid(name)
+    assert pid, f"no {name} process under the launcher"
+    t0 = time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    return pid, t0
+
+
+def wait_back(stack: Stack, name: str, t0: float) -> tuple[float | None, float | None]:
+    """(liveliness back, learner stepping again) in seconds after ``t0``."""
+    back = wait_until(lambda: stack.watch.came_back(name, t0), 20.0, 0.05)
+    resumed = wait_until(lambda: stack.watch.steps_since(t0 + (back or 0.0)), 15.0, 0.05)
+    return back, (resumed[0][0] - t0 if resumed else None)
+
+
+def wheels_stop(stack: Stack, samples: list, t0: float) -> float | None:
+    return wait_until(lambda: stack.watch.stopped_after(samples, t0), CMD_TIMEOUT + MARGIN + QUIET + 3.0, 0.05)
+
+
+def stop_and_back(s: Stack, name: str, samples: list, case: str, what: str) -> None:
+    """Kill ``name``: the wheels stop within the command timeout, the service and the learner's steps come back."""
+    _, t0 = kill(s, name)
+    stopped = wheels_stop(s, samples, t0)
+    back, resumed = wait_back(s, name, t0)
+    ok = stopped is not None and stopped <= CMD_TIMEOUT + MARGIN and back is not None and resumed is not None
+    reliability.record("faults", case, f"{what} stood still {_fmt(stopped)} after the kill; {name} back after "
+                       f"{_fmt(back)}, learner stepping again after {_fmt(resumed)}", ok)
+    assert ok, (stopped, back, resumed, s.up.text()[-3000:])
+
+
+def _fmt(x: float | None) -> str:
+    return "never" if x is None else f"{x:.2f} s"
+
+
+class TestSimStack:
+    """Real-time sim, odometry, obstacles, goals, learner (map, autosave 1 s) and recorder."""
+
+    def test_killed_learner_stops_the_wheels_and_resumes_from_its_map(self, sim_stack):
+        s = sim_stack
+        assert wait_until(lambda: s.map.exists() and len(s.watch.steps) > 60, 20.0), "no autosave"
+        _, t0 = kill(s, "learner")
+        killed_at = time.time()
+        age = killed_at - s.map.stat().st_mtime  # [s] how old the last save was at the kill
+        saved = SomQ.load(s.map, CONFIGS["improved"])  # never half-written: loads as it is
+        before = [n for t, n in s.watch.steps if t < t0]
+        done = before[-1] + 1  # learning steps of the killed learner (it started with no map)
+        lost = done - int(saved.visits.sum())
+        rate = len([t for t, _ in s.watch.steps if t0 - 3.0 < t < t0]) / 3.0  # [steps / s]
+        stopped = wheels_stop(s, s.watch.enc, t0)
+        back, resumed = wait_back(s, "learner", t0)
+        loaded = s.up.find(r"\[learner.*loaded the map", since=t0)
+        resumed_learning = wait_until(lambda: s.map.stat().st_mtime > killed_at + 0.5 and
+                                      SomQ.load(s.map, CONFIGS["improved"]).visits.sum() > saved.visits.sum(), 10.0)
+        ok_stop = stopped is not None and stopped <= CMD_TIMEOUT + MARGIN
+        reliability.record("faults", "SIGKILL learner (real-time sim)",
+                           f"wheels stopped {_fmt(stopped)} after the kill; back (liveliness) after {_fmt(back)}, "
+                           f"stepping again after {_fmt(resumed)}", ok_stop and back is not None and resumed is not None)
+        ok_map = loaded is not None and bool(resumed_learning) and lost <= rate * (AUTOSAVE + MARGIN) + 1
+        reliability.record("faults", "SIGKILL learner: resume from the saved map",
+                           f"last autosave {age:.2f} s before the kill; {lost} of {done} learning steps lost "
+                           f"({lost / max(rate, 1e-9):.2f} s at {rate:.1f} steps/s, autosave every {AUTOSAVE:.0f} s); "
+                           f"the file loaded intact; the restarted learner {'loaded it' if loaded else 'did NOT load it'} "
+                           f"and its next autosave {'built on it' if resumed_learning else 'did not build on it'}", ok_map)
+        assert ok_stop, f"the wheels did not stop in time ({stopped})"
+        assert back is not None and resumed is not None, s.up.text()[-3000:]
+        assert loaded is not None, s.up.text()[-3000:]
+        assert resumed_learning, "the restarted learner did not continue from the saved map"
+        assert lost <= rate * (AUTOSAVE + MARGIN) + 1, (lost, rate)
+
+    @pytest.mark.parametrize("name", ["odometry", "obstacles"])
+    def test_killed_input_service_stops_the_wheels_and_comes_back(self, sim_stack, name):
+        stop_and_back(sim_stack, name, sim_stack.watch.enc, f"SIGKILL {name} (real-time sim)",
+                      "the learner got no more observations: wheels")
+
+    def test_killed_goal_manager_leaves_the_learner_on_its_goal(self, sim_stack):
+        s = sim_stack
+        _, t0 = kill(s, "goals")
+        back, _ = wait_back(s, "goals", t0)
+        during = len([t for t, _ in s.watch.steps if t0 < t < t0 + (back or 0.0)])
+        ok = back is not None and during > 0
+        reliability.record("faults", "SIGKILL goals (real-time sim)",
+                           f"the learner kept its latched goal and stepped on ({during} steps while goals was down); "
+                           f"back after {_fmt(back)}", ok, "the wheels need not stop: the control loop is intact")
+        assert ok, (back, during)
+
+    def test_killed_recorder_comes_back(self, sim_stack):
+        s = sim_stack
+        _, t0 = kill(s, "recorder")
+        crashed = s.mcap.with_suffix(".crashed.mcap")
+        shutil.copy(s.mcap, crashed)  # before the restart (0.5 s back-off) reopens the path
+        kept = info(str(crashed))["messages"]
+        back, _ = wait_back(s, "recorder", t0)
+        time.sleep(1.5)  # a flush period of the new recorder
+        now = info(str(s.mcap))["messages"]
+        ok = back is not None
+        reliability.record("faults", "SIGKILL recorder (real-time sim)",
+                           f"back after {_fmt(back)}; the killed recorder's file held {kept} messages (readable "
+                           f"unfinished); the restarted one reopened the same path, which now holds {now}",
+                           ok and now >= kept,
+                           "the restart truncates the crashed recording (mcap_writer opens 'wb'): the earlier "
+                           "messages survive only if copied or recovered before" if now < kept else "")
+        assert ok, s.up.text()[-3000:]
+        assert kept > 0
+        if now < kept:
+            pytest.xfail(f"the restarted recorder overwrote the crashed recording ({kept} -> {now} messages)")
+
+    def test_router_restart_every_service_reconnects(self, sim_stack):
+        s = sim_stack
+        _, t0 = kill(s, "router")
+        stopped = s.up.wait_for(r"\[sim.*stopping the wheels", 10.0, since=t0)  # its log: nothing gets through
+        all_back = wait_until(s.all_alive, 30.0, 0.2)
+        t_all = time.monotonic() - t0
+        resumed = wait_until(lambda: s.watch.steps_since(t0 + 1.0), 20.0, 0.05)
+        ps = LoggedProc(khepera("ps", "--connect", f"tcp/127.0.0.1:{s.port}"))
+        ps.proc.wait(timeout=20)
+        listed = {line.split("\t")[1] for _, line in ps.lines if "\t" in line}
+        ok = bool(all_back) and bool(resumed) and set(s.names) <= listed
+        reliability.record("faults", "SIGKILL router, restarted on the same port by up --restart",
+                           f"every service reconnected on its own: all {len(s.names)} alive again after "
+                           f"{t_all:.1f} s, the sim's watchdog stopped the wheels after {_fmt(stopped and stopped - t0)} (its "
+                           f"log), learner stepping again after {_fmt(resumed[0][0] - t0 if resumed else None)}"
+                           f"; `khepera ps` lists {len(listed & set(s.names))}/{len(s.names)}", ok)
+        assert ok, (all_back, resumed, listed, s.up.text()[-3000:])
+
+
+    def test_killed_sim_comes_back(self, sim_stack):  # last: the learner may stay blind afterwards
+        s = sim_stack
+        _, t0 = kill(s, "sim")
+        back = wait_until(lambda: s.watch.came_back("sim", t0), 20.0, 0.05)
+        poses = wait_until(lambda: [p for p in s.watch.poses if p[0] > t0 + 0.3], 10.0)  # none in flight by then
+        unpaired = s.watch.stats.get("learner", {}).get("unpaired", 0)
+        steps = wait_until(lambda: s.watch.steps_since(t0 + (back or 0.0)), 5.0, 0.05)
+        resumed = steps[0][0] - t0 if steps else None
+        blind = s.watch.stats.get("learner", {}).get("unpaired", 0) - unpaired  # observations it dropped meanwhile
+        ok = back is not None and bool(poses)
+        reliability.record("faults", "SIGKILL sim (real-time sim)",
+                           f"the robot (the sim) is gone until restarted: back after {_fmt(back)}, ground truth "
+                           f"again after {_fmt(poses[0][0] - t0 if poses else None)}, learner stepping again after "
+                           f"{_fmt(resumed) if steps else f'more than {_fmt(back + 5.0)} ({blind} observations dropped)'}",
+                           ok and resumed is not None,
+                           "" if steps else "the restarted sim's stamps start again at 0 and the learner drops "
+                           "observations not newer than its last one (services/learner.py), so it is blind for as "
+                           "long as the old sim had run")
+        assert ok, (back, s.up.text()[-3000:])
+        if not steps:
+            assert blind > 0, "the learner stopped for another reason"
+            pytest.xfail(f"the learner drops the restarted sim's observations ({blind} in 5 s): stamps went back")
+
+
+class TestDriverStack:
+    """The sim behind a pty with the real driver on it; the driver's watchdog stops the wheels."""
+
+    def test_killed_learner_the_driver_stops_the_wheels(self, driver_stack):
+        stop_and_back(driver_stack, "learner", driver_stack.watch.poses,  # ground truth: the sim's pose
+                      "SIGKILL learner (driver on the sim's pty)", "driver watchdog: the robot")
+
+    def test_killed_driver(self, driver_stack):
+        s = driver_stack
+        _, t0 = kill(s, "driver")
+        back, resumed = wait_back(s, "driver", t0)
+        cut = [(x, y) for t, x, y in list(s.watch.poses) if t0 + CMD_TIMEOUT + MARGIN < t < t0 + (back or 0.0)]
+        moved = float(np.hypot(*np.subtract(cut[-1], cut[0]))) if len(cut) > 1 else 0.0  # [m]
+        window = (back or 0.0) - CMD_TIMEOUT - MARGIN  # [s]
+        ok = moved < 1e-4
+        reliability.record("faults", "SIGKILL driver (sim's pty)",
+                           f"the robot {'stood still' if ok else f'kept driving: {moved * 100:.1f} cm'} in the "
+                           f"{window:.2f} s from the command timeout to the restarted driver ({_fmt(back)} after the "
+                           f"kill); learner stepping "
+                           f"again after {_fmt(resumed)}", ok,
+                           "" if ok else "a killed driver cannot send D,0,0 and the Khepera I has no watchdog of its "
+                           "own: the last D command holds until the restarted driver's first D")
+        assert back is not None and resumed is not None and len(cut) > 1, s.up.text()[-3000:]
+        if not ok:
+            pytest.xfail(f"the robot kept the last wheel command while the driver was dead ({moved * 100:.1f} cm)")
