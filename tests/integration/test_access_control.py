@@ -15,6 +15,7 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -62,8 +63,13 @@ def refused(opts: ZenohOptions) -> tuple[bool, str]:
     return False, "the session opened"
 
 
-def test_the_authorised_identity_connects(certs, tls_router):
-    with Bus(as_identity(certs, tls_router, "learner")) as bus:
+@pytest.mark.parametrize("how", ["--connect", "KHEPERA_CONNECT"])
+def test_the_authorised_identity_connects(how, certs, tls_router, monkeypatch):
+    opts = as_identity(certs, tls_router, "learner")
+    if how == "KHEPERA_CONNECT":
+        monkeypatch.setenv("KHEPERA_CONNECT", tls_router)
+        opts = ZenohOptions(config_file=opts.config_file, extra=opts.extra)
+    with Bus(opts) as bus:
         assert bus.session.zid()
 
 
@@ -237,12 +243,12 @@ def test_the_whole_stack_runs_under_the_policy(certs, tls_router, tmp_path):
              ["learner", "--config", "paper", "--wait", "--map", str(tmp_path / "map.npz")], ["record", str(out)]]
     ident = {"record": "recorder"}
     procs = [Proc([s[0], "--zenoh-config", str(certs / f"{ident.get(s[0], s[0])}.json5"), "--connect", tls_router,
-                   *s[1:]]) for s in specs]
+                   "--robot", "k2", *s[1:]]) for s in specs]  # k2: apart from the tls_sim fixture's robot
     steps: list[P.LearnerStep] = []
     try:
-        with Bus(as_identity(certs, tls_router, "operator")) as bus:
+        with Bus(replace(as_identity(certs, tls_router, "operator"), robot="k2")) as bus:
             names = {"sim", "odometry", "obstacles", "goals", "learner", "recorder"}
-            assert wait_until(lambda: {s for _, s in bus.alive_services(timeout=0.5)} >= names, 30.0)
+            assert wait_until(lambda: {s for _, s in bus.alive_services("k2", timeout=0.5)} >= names, 30.0)
             bus.subscribe(P.LearnerStep, lambda m, k: steps.append(m))
             replies = [bus.call(P.ResetRequest(), all_servers=True), bus.call(P.PhaseRequest(phase="learn"))]
             wait_until(lambda: len(steps) >= 20, 30.0)
@@ -251,7 +257,7 @@ def test_the_whole_stack_runs_under_the_policy(certs, tls_router, tmp_path):
     code, info = Proc(["info", str(out)]).wait()
     keys = ["sensors/proximity", "sensors/encoders", "cmd/wheels", "odometry", "obstacle", "goal", "learner/step",
             "sim/pose", "stats/sim"]
-    missing = [k for k in keys if f"khepera/k1/{k}" not in info]
+    missing = [k for k in keys if f"khepera/k2/{k}" not in info]
     ok = len(replies[0]) == 2 and all(r.get("ok") for rs in replies for r in rs) and len(steps) >= 20 and not missing
     outcome = f"{len(steps)} learner steps, {len(replies[0])} reset replies, keys missing in the recording: {missing}"
     reliability.record("attacks", "the whole stack under the access-control policy", outcome, ok)
