@@ -34,11 +34,17 @@ class PtySimCore(Core):
         self._reset = SimCore(config, world=self.world)._reset  # the same srv/reset as the zenoh sim
 
     def on_tick(self, now: float) -> list[Message]:
-        self.protocol.sync()
-        return observation_messages(self.world.observe(), self.world.collisions, sensors=False)
+        with self.protocol.lock:  # the pty thread steps the same world
+            self.protocol.sync()
+            obs = self.world.observe()
+        return observation_messages(obs, self.world.collisions, sensors=False)
 
     def requests(self):
-        return {ResetRequest: self._reset}
+        return {ResetRequest: self._locked_reset}
+
+    def _locked_reset(self, req: ResetRequest) -> dict:
+        with self.protocol.lock:
+            return self._reset(req)
 
     def stats(self) -> dict:
         return {"sim_time": self.world.time, "collisions": self.world.collisions, "leds": list(self.protocol.leds)}
