@@ -183,15 +183,42 @@ def wheels_stop(stack: Stack, samples: list, t0: float) -> float | None:
     return wait_until(lambda: stack.watch.stopped_after(samples, t0), CMD_TIMEOUT + MARGIN + QUIET + 3.0, 0.05)
 
 
-def stop_and_back(s: Stack, name: str, samples: list, case: str, what: str) -> None:
+def read_while_saving(path: Path, seconds: float) -> tuple[int, list[str]]:
+    """Load the map file over and over while the learner autosaves it: (reads, errors)."""
+    reads, bad = 0, []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            SomQ.load(path, CONFIGS["improved"])
+        except Exception as exc:  # any failure means a reader saw a half-written file
+            bad.append(f"{type(exc).__name__}: {exc}")
+        reads += 1
+        time.sleep(0.02)
+    return reads, bad
+
+
+def map_at_kill(s: Stack, t0: float) -> dict:
+    """The map file just after the learner's kill, before the restarted learner saves over it."""
+    wall = time.time()
+    saved = SomQ.load(s.map, CONFIGS["improved"])  # never half-written: loads as it is
+    done = [n for t, n in s.watch.steps if t < t0][-1] + 1  # learning steps of the killed learner (no map at start)
+    return {"wall": wall, "age": wall - s.map.stat().st_mtime, "visits": int(saved.visits.sum()), "done": done,
+            "lost": done - int(saved.visits.sum()),  # one map update per learning step
+            "rate": len([t for t, _ in s.watch.steps if t0 - 2.0 < t < t0]) / 2.0}  # [steps / s]
+
+
+def stop_and_back(s: Stack, name: str, samples: list, case: str, what: str, after_kill=None) -> float:
     """Kill ``name``: the wheels stop within the command timeout, the service and the learner's steps come back."""
     _, t0 = kill(s, name)
+    if after_kill:
+        after_kill(t0)
     stopped = wheels_stop(s, samples, t0)
     back, resumed = wait_back(s, name, t0)
     ok = stopped is not None and stopped <= CMD_TIMEOUT + MARGIN and back is not None and resumed is not None
     reliability.record("faults", case, f"{what} stood still {_fmt(stopped)} after the kill; {name} back after "
                        f"{_fmt(back)}, learner stepping again after {_fmt(resumed)}", ok)
     assert ok, (stopped, back, resumed, s.up.text()[-3000:])
+    return t0
 
 
 def _fmt(x: float | None) -> str:
@@ -203,35 +230,27 @@ class TestSimStack:
 
     def test_killed_learner_stops_the_wheels_and_resumes_from_its_map(self, sim_stack):
         s = sim_stack
-        assert wait_until(lambda: s.map.exists() and len(s.watch.steps) > 60, 20.0), "no autosave"
-        _, t0 = kill(s, "learner")
-        killed_at = time.time()
-        age = killed_at - s.map.stat().st_mtime  # [s] how old the last save was at the kill
-        saved = SomQ.load(s.map, CONFIGS["improved"])  # never half-written: loads as it is
-        before = [n for t, n in s.watch.steps if t < t0]
-        done = before[-1] + 1  # learning steps of the killed learner (it started with no map)
-        lost = done - int(saved.visits.sum())
-        rate = len([t for t, _ in s.watch.steps if t0 - 3.0 < t < t0]) / 3.0  # [steps / s]
-        stopped = wheels_stop(s, s.watch.enc, t0)
-        back, resumed = wait_back(s, "learner", t0)
+        assert wait_until(lambda: s.map.exists() and len(s.watch.steps) > 20, 20.0), "no autosave"
+        reads, bad = read_while_saving(s.map, 2.5 * AUTOSAVE)  # a reader racing the autosaves
+        at_kill: dict = {}
+        t0 = stop_and_back(s, "learner", s.watch.enc, "SIGKILL learner (real-time sim)", "the wheels",
+                           after_kill=lambda t: at_kill.update(map_at_kill(s, t)))
         loaded = s.up.find(r"\[learner.*loaded the map", since=t0)
-        resumed_learning = wait_until(lambda: s.map.stat().st_mtime > killed_at + 0.5 and
-                                      SomQ.load(s.map, CONFIGS["improved"]).visits.sum() > saved.visits.sum(), 10.0)
-        ok_stop = stopped is not None and stopped <= CMD_TIMEOUT + MARGIN
-        reliability.record("faults", "SIGKILL learner (real-time sim)",
-                           f"wheels stopped {_fmt(stopped)} after the kill; back (liveliness) after {_fmt(back)}, "
-                           f"stepping again after {_fmt(resumed)}", ok_stop and back is not None and resumed is not None)
-        ok_map = loaded is not None and bool(resumed_learning) and lost <= rate * (AUTOSAVE + MARGIN) + 1
+        built_on = wait_until(lambda: s.map.stat().st_mtime > at_kill["wall"] + 0.5 and
+                              SomQ.load(s.map, CONFIGS["improved"]).visits.sum() > at_kill["visits"], 10.0)
+        lost, rate = at_kill["lost"], at_kill["rate"]
+        ok = loaded is not None and bool(built_on) and lost <= rate * (AUTOSAVE + MARGIN) + 1 and not bad
         reliability.record("faults", "SIGKILL learner: resume from the saved map",
-                           f"last autosave {age:.2f} s before the kill; {lost} of {done} learning steps lost "
-                           f"({lost / max(rate, 1e-9):.2f} s at {rate:.1f} steps/s, autosave every {AUTOSAVE:.0f} s); "
-                           f"the file loaded intact; the restarted learner {'loaded it' if loaded else 'did NOT load it'} "
-                           f"and its next autosave {'built on it' if resumed_learning else 'did not build on it'}", ok_map)
-        assert ok_stop, f"the wheels did not stop in time ({stopped})"
-        assert back is not None and resumed is not None, s.up.text()[-3000:]
+                           f"last autosave {at_kill['age']:.2f} s before the kill; {lost} of {at_kill['done']} "
+                           f"learning steps lost ({lost / max(rate, 1e-9):.2f} s at {rate:.1f} steps/s, autosave "
+                           f"every {AUTOSAVE:.0f} s); {reads - len(bad)}/{reads} reads during autosaves and the file "
+                           f"after the kill loaded intact; the restarted learner "
+                           f"{'loaded it' if loaded else 'did NOT load it'} and its next autosave "
+                           f"{'built on it' if built_on else 'did not build on it'}", ok)
         assert loaded is not None, s.up.text()[-3000:]
-        assert resumed_learning, "the restarted learner did not continue from the saved map"
+        assert built_on, "the restarted learner did not continue from the saved map"
         assert lost <= rate * (AUTOSAVE + MARGIN) + 1, (lost, rate)
+        assert not bad, bad[:3]
 
     @pytest.mark.parametrize("name", ["odometry", "obstacles"])
     def test_killed_input_service_stops_the_wheels_and_comes_back(self, sim_stack, name):
@@ -283,11 +302,10 @@ class TestSimStack:
         ok = bool(all_back) and bool(resumed) and set(s.names) <= listed
         reliability.record("faults", "SIGKILL router, restarted on the same port by up --restart",
                            f"every service reconnected on its own: all {len(s.names)} alive again after "
-                           f"{t_all:.1f} s, the sim's watchdog stopped the wheels after {_fmt(stopped and stopped - t0)} (its "
-                           f"log), learner stepping again after {_fmt(resumed[0][0] - t0 if resumed else None)}"
-                           f"; `khepera ps` lists {len(listed & set(s.names))}/{len(s.names)}", ok)
+                           f"{t_all:.1f} s, the sim's watchdog stopped the wheels after "
+                           f"{_fmt(stopped and stopped - t0)} (its log), learner stepping again after "
+                           f"{_fmt(resumed[0][0] - t0 if resumed else None)}; `khepera ps` lists {len(listed & set(s.names))}/{len(s.names)}", ok)
         assert ok, (all_back, resumed, listed, s.up.text()[-3000:])
-
 
     def test_killed_sim_comes_back(self, sim_stack):  # last: the learner may stay blind afterwards
         s = sim_stack
@@ -302,7 +320,7 @@ class TestSimStack:
         reliability.record("faults", "SIGKILL sim (real-time sim)",
                            f"the robot (the sim) is gone until restarted: back after {_fmt(back)}, ground truth "
                            f"again after {_fmt(poses[0][0] - t0 if poses else None)}, learner stepping again after "
-                           f"{_fmt(resumed) if steps else f'more than {_fmt(back + 5.0)} ({blind} observations dropped)'}",
+                           f"{_fmt(resumed) if steps else f'over {_fmt(back + 5.0)} ({blind} observations dropped)'}",
                            ok and resumed is not None,
                            "" if steps else "the restarted sim's stamps start again at 0 and the learner drops "
                            "observations not newer than its last one (services/learner.py), so it is blind for as "
