@@ -22,9 +22,9 @@ here=$(cd "$(dirname "$0")" && pwd)
 days=${DAYS:-365}
 names="DNS:localhost,IP:127.0.0.1${ROUTER_NAMES:+,$ROUTER_NAMES}"
 
+umask 077
 mkdir -p "$dir"
 dir=$(cd "$dir" && pwd)
-umask 077
 cd "$dir"
 
 if [ ! -f ca.pem ] || [ ! -f ca-key.pem ]; then  # an existing CA is kept, so identities can be added later
