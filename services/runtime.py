@@ -105,7 +105,7 @@ class Bus:
     def subscribe(self, cls: type[P.Message], callback: Callable[[P.Message, str], None], *,
                   key: str | None = None) -> None:
         """Call ``callback(msg, key)`` with each valid message; count and drop the rest."""
-        key_expr = key or (P.stats_key("*", self.robot) if cls is P.Stats else P.key(cls, self.robot))
+        key_expr = key or (f"{P.ns(self.robot)}/stats/*" if cls is P.Stats else P.key(cls, self.robot))
 
         def on_sample(sample: zenoh.Sample) -> None:
             k = str(sample.key_expr)

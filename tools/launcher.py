@@ -124,14 +124,13 @@ class Launcher:
         return None
 
     def stop(self) -> None:
-        """SIGTERM every child, SIGKILL what is left after the grace period."""
-        for child in self.children.values():
+        """Stop the children in reverse start order (the driver before the robot it talks to, the router
+        last, so every service can still send its final messages): SIGTERM, then SIGKILL after the grace."""
+        for child in reversed(list(self.children.values())):
             if child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + STOP_GRACE
-        for child in self.children.values():
             try:
-                child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                child.proc.wait(timeout=STOP_GRACE)
             except subprocess.TimeoutExpired:
                 self.say(child.spec.name, child.colour, "did not stop in time: killed")
                 child.proc.kill()

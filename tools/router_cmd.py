@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 
@@ -19,10 +20,12 @@ def open_router(listen: tuple[str, ...], connect: tuple[str, ...] = (), config_f
 
     listen = listen or (() if config_file else (DEFAULT_ENDPOINT,))
     opts = ZenohOptions(mode="router", listen=listen, connect=connect, config_file=config_file)
+    conf = build_config(opts)
+    endpoints = ", ".join(json.loads(conf.get_json("listen/endpoints")))
     try:
-        return zenoh.open(build_config(opts))
+        return zenoh.open(conf), endpoints
     except zenoh.ZError as exc:
-        raise ConnectionError(f"cannot start the router on {', '.join(opts.listen)}: {exc}") from None
+        raise ConnectionError(f"cannot start the router on {endpoints}: {exc}") from None
 
 
 @click.command("router")
@@ -36,8 +39,8 @@ def command(listen: tuple[str, ...], connect: tuple[str, ...], zenoh_config: str
     """Run a zenoh router until Ctrl-C. Services connect to it in client mode."""
     stop = threading.Event()
     install_stop_handlers(stop)
-    session = open_router(tuple(listen), tuple(connect), zenoh_config)
-    log.info("router %s listening on %s", session.zid(), ", ".join(listen or (DEFAULT_ENDPOINT,)))
+    session, endpoints = open_router(tuple(listen), tuple(connect), zenoh_config)
+    log.info("router %s listening on %s", session.zid(), endpoints)
     try:
         stop.wait()
     finally:
