@@ -26,9 +26,12 @@ from tests.integration.netns import LoggedProc, Network, clean_leftovers, kheper
 
 pytestmark = [pytest.mark.integration, pytest.mark.netns]
 
-LEARN, TEST = 200, 100  # [steps] at the driver's 20 Hz: about 15 s of running
+LEARN, TEST = 150, 60  # [steps] at the driver's 20 Hz: about 10 s of running
 CMD_TIMEOUT = 0.5  # [s] the driver's watchdog (default)
 OUTAGE = 5.0  # [s]
+LEASE = 10.0  # [s] zenoh's transport lease (default): a longer outage closes the sessions
+LONG_OUTAGE = LEASE + 2.0  # [s]
+MAX_SPEED = 10 * 0.008  # [m/s] the wheel limit, 10 units of 8 mm/s
 A_KEYS = ("sensors/proximity", "sensors/encoders", "sim/pose")  # published on host A
 CONTROL = Path(__file__).with_name("multihost_control.py")
 SERVICES = "router sim driver odometry obstacles goals learner".split()
@@ -114,47 +117,67 @@ def _arrival_gaps(msgs: dict[str, list[dict]], key: str) -> tuple[float, float]:
     return float(np.diff(arrival).max()), float((delay - np.median(delay)).max())
 
 
-def _still_while_cut(poses: list[dict], delay_floor: float = 1.0) -> tuple[int, int]:
-    """(poses published during the outage, of which moving after the watchdog) from the ground truth."""
-    offset = np.median([p["_log_time"] - p["stamp"] for p in poses])
-    late = [p for p in poses if p["_log_time"] - p["stamp"] - offset > delay_floor]
-    if not late:
-        return 0, 0
-    settle = late[0]["stamp"] + CMD_TIMEOUT + 0.3  # [s] watchdog plus one poll and the robot's own settling
-    after = [p for p in late if p["stamp"] > settle]
-    moving = sum(1 for p, q in zip(after, after[1:]) if abs(q["x"] - p["x"]) + abs(q["y"] - p["y"]) > 1e-5)
-    return len(late), moving
+def _ground_truth(poses: list[dict], cut: float, back: float) -> tuple[int, int, float, float]:
+    """The sim's poses around an outage from wall time ``cut`` to ``back``.
+
+    (poses published during it after the watchdog had time to act, of which moving; distance [m] from the last
+    pose before that to the first one published after the outage; the most the robot could drive [m] outside
+    the outage in between).
+    """
+    poses = sorted(poses, key=lambda p: p["stamp"])
+    offset = np.median([p["_log_time"] - p["stamp"] for p in poses])  # [s] wall clock - sim clock
+    settle, end = cut - offset + CMD_TIMEOUT + 0.3, back - offset  # [s] sim time; watchdog, a poll, settling
+    during = [p for p in poses if settle < p["stamp"] < end]
+    moving = sum(1 for p, q in zip(during, during[1:]) if abs(q["x"] - p["x"]) + abs(q["y"] - p["y"]) > 1e-5)
+    before = [p for p in poses if p["stamp"] <= settle][-1]
+    after = next(p for p in poses if p["stamp"] >= end)
+    across = float(np.hypot(after["x"] - before["x"], after["y"] - before["y"]))
+    allowed = MAX_SPEED * (CMD_TIMEOUT + 0.3 + after["stamp"] - end) + 0.01
+    return len(during), moving, across, allowed
 
 
-def test_a_link_down_for_5s_stops_the_wheels_and_the_run_goes_on(stack):
-    control, recorder, out = stack.start_run("outage")
-    assert control.wait_for(r'"phase": "learn", "steps": [6-9]\d', 60.0), control.text() + stack.logs()
-    driver = stack.procs["driver"]
-    stack.net.link("a", up=False)
-    down = time.monotonic()
-    time.sleep(OUTAGE)
-    stack.net.link("a", up=True)
-    up = time.time()
-    done = stack.finish(control, recorder)
-    stopped = driver.find(r"no cmd/wheels for .* stopping", since=down)
-    stop_after = stopped - down if stopped else float("inf")
-    resumed = [t for t in done["learn_times"] + done["test_times"] if t > up]
-    msgs = load_messages(str(out))
-    late, moving = _still_while_cut(msgs["khepera/k1/sim/pose"])
-    gaps = {k: _arrival_gaps(msgs, k) for k in A_KEYS}
-    seq_gaps = {c["topic"]: c["gaps"] for c in info(str(out))["channels"]}
-    worst_gap = min(g for g, _ in gaps.values())
-    ok = stop_after <= CMD_TIMEOUT + 0.5 and moving == 0 and len(resumed) > 20 and worst_gap > OUTAGE - 1.0
+def _record_outage(outage: float, m: dict, ok: bool) -> None:
+    beyond = outage > LEASE
     reliability.record(
-        "faults", "link A-C down 5 s (netns)",
-        f"driver watchdog D,0,0 {stop_after:.2f} s after the cut; ground truth: {late} poses sent during the cut, "
-        f"robot still after the watchdog ({moving} moving); learner resumed ({len(resumed)} steps after the link "
-        f"came back, run completed: {done['learn']} learn + {done['test']} test steps); recording: "
-        f"{worst_gap:.1f} s arrival gap on host A's keys, delays up to {max(d for _, d in gaps.values()):.1f} s, "
-        f"{sum(seq_gaps.values())} seq gaps", ok,
-        "no message was lost: TCP held them and delivered them late (5 s < the 10 s zenoh lease); "
-        "the gap shows as arrival time (log_time) against stamp (publish_time), `khepera info` counts only seq gaps")
-    assert stop_after <= CMD_TIMEOUT + 0.5, driver.text()
-    assert moving == 0, "the robot moved while cut off"
-    assert len(resumed) > 20 and done["learn"] == LEARN, done
-    assert worst_gap > OUTAGE - 1.0, gaps  # the recording shows the outage
+        "faults", f"link A-C down {outage:.0f} s (netns)" + (", beyond the 10 s zenoh lease" if beyond else ""),
+        f"driver watchdog D,0,0 {m['stop_after']:.2f} s after the cut; ground truth: {m['during']} poses of the cut "
+        f"seen, {m['moving']} moving, {m['across'] * 100:.1f} cm moved across it (at most {m['allowed'] * 100:.1f} cm "
+        f"outside it); learner resumed ({m['resumed']} steps after the link came back; run completed: "
+        f"{m['learn']} learn + {m['test']} test steps); recording: {m['gap']:.1f} s arrival gap on host A's keys, "
+        f"delays up to {m['delay']:.1f} s, {m['lost']} seq gaps on them", ok,
+        "the sessions of host A expired and reconnected; the lost messages are counted as seq gaps" if beyond else
+        "no message lost: TCP held them and delivered them late; the gap shows as arrival time (log_time) against "
+        "stamp (publish_time), while `khepera info` counts only seq gaps")
+
+
+def _outage_measures(stack: Stack, out: Path, done: dict, down: float, cut: float, back: float) -> dict:
+    stopped = stack.procs["driver"].find(r"no cmd/wheels for .* stopping", since=down)
+    msgs = load_messages(str(out))
+    during, moving, across, allowed = _ground_truth(msgs["khepera/k1/sim/pose"], cut, back)
+    gaps = [_arrival_gaps(msgs, k) for k in A_KEYS]
+    seq = {c["topic"].split("/", 2)[2]: c["gaps"] for c in info(str(out))["channels"]}
+    return {"stop_after": stopped - down if stopped else float("inf"), "during": during, "moving": moving,
+            "across": across, "allowed": allowed, "learn": done["learn"], "test": done["test"],
+            "resumed": len([t for t in done["learn_times"] + done["test_times"] if t > back]),
+            "gap": min(g for g, _ in gaps), "delay": max(d for _, d in gaps), "lost": sum(seq[k] for k in A_KEYS)}
+
+
+@pytest.mark.parametrize("outage", [OUTAGE, LONG_OUTAGE], ids=["5s", "beyond-the-lease"])
+def test_a_link_down_stops_the_wheels_and_the_run_goes_on(stack, outage):
+    control, recorder, out = stack.start_run(f"outage-{outage:.0f}")
+    assert control.wait_for(r'"phase": "learn", "steps": [6-9]\d', 60.0), control.text() + stack.logs()
+    stack.net.link("a", up=False)
+    down, cut = time.monotonic(), time.time()
+    time.sleep(outage)
+    stack.net.link("a", up=True)
+    back = time.time()
+    done = stack.finish(control, recorder)
+    m = _outage_measures(stack, out, done, down, cut, back)
+    honest = m["gap"] > outage - 1.0 and (m["lost"] > 0 or outage < LEASE)  # the recording shows the outage
+    still = m["moving"] == 0 and m["across"] <= m["allowed"]
+    ok = m["stop_after"] <= CMD_TIMEOUT + 0.5 and still and m["resumed"] > 20 and honest
+    _record_outage(outage, m, ok)
+    assert m["stop_after"] <= CMD_TIMEOUT + 0.5, stack.procs["driver"].text()
+    assert still, ("the robot moved while cut off", m)
+    assert m["resumed"] > 20 and done["learn"] == LEARN, m  # steps of this run after the outage
+    assert honest, m
