@@ -1,7 +1,12 @@
 """Vectorised 2D geometry on wall segments (N, 4) = x1, y1, x2, y2 [m]."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+NEAR_CELL = 0.005  # [m] grid cell of the nearest-wall index
+REACH_CELL = 0.02  # [m] grid cell of the walls-within-reach index
 
 
 class SegmentSet:
@@ -25,6 +30,10 @@ class SegmentSet:
         self.matrix = np.hstack([nrm.T, tan.T])  # (2, 2N)
         self.offset = np.concatenate([(nrm * seg[:, :2]).sum(1), (tan * mid).sum(1)])
         self.hmatrix = np.vstack([self.matrix, -self.offset])  # (3, 2N), homogeneous
+        self._frames = np.hstack([nrm, self.offset[: self.n, None], tan,
+                                  self.offset[self.n:, None], self.half[:, None]])  # (N, 7)
+        self._near_cells: dict = {}  # (i, j) -> (cx, cy, d at centre, candidate frames)
+        self._reach_cells: dict = {}  # (reach, i, j) -> SegmentSet of the walls within reach
 
     def segment_distances(self, pts: np.ndarray) -> np.ndarray:
         """Distance from each point (P, 2) to each segment -> (P, N)."""
@@ -38,6 +47,49 @@ class SegmentSet:
         if self.n == 0:
             return np.full(len(pts), np.inf)
         return self.segment_distances(pts).min(axis=1)
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance [m] from one point to the nearest segment, in plain floats: only the
+        walls that can be nearest anywhere in the point's grid cell are tested."""
+        best = math.inf
+        for nx, ny, c, tx, ty, m, half in self._near_cell(x, y)[3]:
+            perp = x * nx + y * ny - c
+            excess = max(abs(x * tx + y * ty - m) - half, 0.0)
+            best = min(best, math.sqrt(perp * perp + excess * excess))
+        return best
+
+    def clearance_bound(self, x: float, y: float) -> float:
+        """Lower bound [m] of `distance(x, y)` without a segment test (1-Lipschitz
+        from the distance at the grid cell's centre)."""
+        cx, cy, dc, _ = self._near_cell(x, y)
+        return dc - math.hypot(x - cx, y - cy)
+
+    def _near_cell(self, x: float, y: float):
+        key = (math.floor(x / NEAR_CELL), math.floor(y / NEAR_CELL))
+        cell = self._near_cells.get(key)
+        if cell is None:
+            cx, cy = (key[0] + 0.5) * NEAR_CELL, (key[1] + 0.5) * NEAR_CELL
+            if self.n == 0:
+                cell = (cx, cy, math.inf, ())
+            else:  # nearest to some point within h of the centre => within dc + 2h of it
+                d = self.segment_distances(np.array([[cx, cy]]))[0]
+                dc = float(d.min())
+                keep = d <= dc + math.sqrt(2.0) * NEAR_CELL + 1e-9
+                cell = (cx, cy, dc, tuple(map(tuple, self._frames[keep].tolist())))
+            self._near_cells[key] = cell
+        return cell
+
+    def within(self, x: float, y: float, reach: float) -> "SegmentSet":
+        """The walls that come within `reach` [m] of some point of (x, y)'s grid cell
+        (a superset of those within `reach` of the point), as a cached SegmentSet."""
+        key = (reach, math.floor(x / REACH_CELL), math.floor(y / REACH_CELL))
+        sub = self._reach_cells.get(key)
+        if sub is None:
+            cx, cy = (key[1] + 0.5) * REACH_CELL, (key[2] + 0.5) * REACH_CELL
+            d = self.segment_distances(np.array([[cx, cy]]))[0] if self.n else np.zeros(0)
+            sub = SegmentSet(self.seg[d <= reach + REACH_CELL / math.sqrt(2.0) + 1e-9])
+            self._reach_cells[key] = sub
+        return sub
 
     def ray_hits(self, rays: np.ndarray) -> np.ndarray:
         """Range along each ray to the first hit, inf if none.

@@ -68,6 +68,8 @@ class IrModel:
         self._axis_mm = np.tile(np.cos(spread), K.N_SENSORS).reshape(K.N_SENSORS, n_rays) * 1000.0
         self._w = np.asarray(cfg.ray_weights, dtype=float)
         self.max_range = (self._d[-1] / 1000.0) / float(np.cos(spread).min())  # [m]
+        # walls beyond this from the body centre cannot score: the ray cast skips them
+        self._reach = self.max_range + float(np.hypot(*origins.T).max()) + 1e-6  # [m]
         self.offsets = self.rng.uniform(0.0, cfg.offset_max, K.N_SENSORS)
         self._last_key: tuple | None = None
         self._last_walls: SegmentSet | None = None
@@ -84,11 +86,15 @@ class IrModel:
         rays = self._body_rays @ np.array([[c, s, 0.0], [-s, c, 0.0], [x, y, 1.0]])
         return walls.ray_hits(rays).reshape(K.N_SENSORS, self._n_rays)
 
+    def _scoring_ranges(self, pose, walls: SegmentSet) -> np.ndarray:
+        """`ranges` against only the walls near enough to score (farther hits read 0)."""
+        return self.ranges(pose, walls.within(pose[0], pose[1], self._reach))
+
     def clean(self, pose, walls: SegmentSet) -> np.ndarray:
         """Noise-free values (8,) as floats; the last pose's result is reused."""
         key = tuple(pose)
         if key != self._last_key or walls is not self._last_walls:
-            d = self.ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
+            d = self._scoring_ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
             self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w
             self._last_key, self._last_walls = key, walls
         return self._last

@@ -101,7 +101,7 @@ class World:
             raise ValueError(f"pose ({x:.3f}, {y:.3f}) overlaps a wall")
         self._x, self._y, self._th = float(x), float(y), math.remainder(float(theta), 2 * math.pi)
         self._in_contact = False
-        self._clearance = float(self._walls.distances(np.array([[self._x, self._y]]))[0])  # [m]
+        self._clearance = self._walls.distance(self._x, self._y)  # [m]
 
     @property
     def encoders(self) -> tuple[int, int]:
@@ -177,8 +177,11 @@ class World:
         """Ground travel of each wheel per sub-step [m]: commanded x noisy factor."""
         if not self.noise:
             return [cmd] * (n * m)
-        mean = self.wheel_scale * cmd
-        g = (self.rng.standard_normal((n, 2)) * (mean * self.motion.wheel_noise) + mean).tolist()
+        kl, kr = self.wheel_scale.tolist()
+        ml, mr = kl * cmd[0], kr * cmd[1]
+        wn = self.motion.wheel_noise
+        sl, sr = ml * wn, mr * wn  # same float operations as the numpy broadcast
+        g = [(zl * sl + ml, zr * sr + mr) for zl, zr in self.rng.standard_normal((n, 2)).tolist()]
         return g if m == 1 else [t for t in g for _ in range(m)]
 
     def _first_overlap(self, xs, ys, path: float) -> int | None:
@@ -195,7 +198,7 @@ class World:
             self._in_contact = False
             self._clearance -= path
             return None
-        d1 = float(self._walls.distances(np.array([[xs[-1], ys[-1]]]))[0])
+        d1 = self._walls.distance(xs[-1], ys[-1])
         if 0.5 * (self._clearance + d1 - path) >= release:
             self._in_contact = False
             self._clearance = d1
@@ -239,7 +242,7 @@ class World:
             self._in_contact = touched
             x, y, th = nx, ny, th_next
         self._x, self._y, self._th = x, y, math.remainder(th, 2 * math.pi)
-        self._clearance = float(self._walls.distances(np.array([[x, y]]))[0])
+        self._clearance = self._walls.distance(x, y)
 
     def _near_segments(self, reach: float) -> list[tuple[float, float, float, float, float]]:
         """Walls within `reach` [m] of the body centre as (x1, y1, dx, dy, 1/len^2)."""
