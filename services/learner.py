@@ -30,6 +30,7 @@ from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ
 from .somq_store import MapFileError
 
 log = logging.getLogger(__name__)
+CLOCK_RESTART = 1.0  # [s] a stamp this far behind the last one means a restarted sim or driver, not a late message
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ class LearnerCore(Core):
         self.last_stamp = -math.inf
         self.halted = config.wait  # budget spent, goal reached in test, or waiting for srv/phase
         self.dirty = False
-        self.counts = {"steps": 0, "saves": 0, "unpaired": 0}
+        self.counts = {"steps": 0, "saves": 0, "unpaired": 0, "clock_restarts": 0}
 
     def _initial_map(self) -> SomQ:
         c = self.config
@@ -87,8 +88,14 @@ class LearnerCore(Core):
         if self.odom is None or self.obst is None or abs(self.odom.stamp - self.obst.stamp) > 1e-6:
             return []
         if self.odom.stamp <= self.last_stamp:
-            self.counts["unpaired"] += 1
-            return []
+            if self.odom.stamp < self.last_stamp - CLOCK_RESTART:  # the robot side restarted its clock
+                log.warning("observation stamps went back %.1f s (sim or driver restarted): following the new clock",
+                            self.last_stamp - self.odom.stamp)
+                self.counts["clock_restarts"] += 1
+                self.somq.reset_episode()
+            else:
+                self.counts["unpaired"] += 1
+                return []
         self.last_stamp = self.odom.stamp
         return self._act(self.odom, self.obst)
 

@@ -71,6 +71,22 @@ class RecordSession:
         return self.recorder.close()
 
 
+def keep_previous(out: str) -> str | None:
+    """Move an existing recording at ``out`` aside (``run.mcap`` -> ``run.1.mcap``, ...): a restarted
+    recorder must never overwrite what a crashed one left. Returns the new name, if any."""
+    import os
+
+    if not os.path.isfile(out) or os.path.getsize(out) == 0:
+        return None
+    stem, ext = os.path.splitext(out)
+    n = 1
+    while os.path.exists(f"{stem}.{n}{ext or '.mcap'}"):
+        n += 1
+    aside = f"{stem}.{n}{ext or '.mcap'}"
+    os.rename(out, aside)
+    return aside
+
+
 @click.command("record")
 @zenoh_options
 @click.argument("out", type=click.Path(dir_okay=False))
@@ -91,6 +107,12 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
     stop = threading.Event()
     install_stop_handlers(stop)
     meta = standard_metadata(zopts.robot, sys.argv, **({"arena": arena} if arena else {}))
+    try:
+        aside = keep_previous(out)
+    except OSError as exc:
+        raise click.ClickException(f"cannot move the existing {out} aside: {exc}") from None
+    if aside:
+        log.warning("%s exists: kept it as %s (run khepera recover on it if it is unfinished)", out, aside)
     try:
         recorder = Recorder(out, json=as_json, metadata=meta, compression=compression)
     except RecordError as exc:

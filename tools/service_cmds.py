@@ -206,4 +206,10 @@ def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_lim
         click.echo(f"Error: {exc}", err=True)
         raise SystemExit(2) from None
     click.echo(f"driver: {port} at {config.baud} baud, 8N2; firmware {firmware or '(not answering yet)'}", err=True)
-    serve(core, zopts)
+    from khepera.services.driver_guard import Guard
+
+    guard = Guard(port, config.baud)  # stops the wheels if this process dies (before any zenoh session opens)
+    try:
+        serve(core, zopts)
+    finally:
+        guard.done()

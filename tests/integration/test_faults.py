@@ -8,7 +8,6 @@ service's liveliness token was back, until the learner stepped again.
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import time
 from dataclasses import dataclass, field
@@ -271,23 +270,16 @@ class TestSimStack:
     def test_killed_recorder_comes_back(self, sim_stack):
         s = sim_stack
         _, t0 = kill(s, "recorder")
-        crashed = s.mcap.with_suffix(".crashed.mcap")
-        shutil.copy(s.mcap, crashed)  # before the restart (0.5 s back-off) reopens the path
-        kept = info(str(crashed))["messages"]
         back, _ = wait_back(s, "recorder", t0)
         time.sleep(1.5)  # a flush period of the new recorder
+        aside = s.mcap.with_suffix(".1.mcap")  # the restarted recorder moved the crashed file aside
+        kept = info(str(aside))["messages"] if aside.exists() else 0
         now = info(str(s.mcap))["messages"]
-        ok = back is not None
+        ok = back is not None and kept > 0 and now > 0
         reliability.record("faults", "SIGKILL recorder (real-time sim)",
-                           f"back after {_fmt(back)}; the killed recorder's file held {kept} messages (readable "
-                           f"unfinished); the restarted one reopened the same path, which now holds {now}",
-                           ok and now >= kept,
-                           "the restart truncates the crashed recording (mcap_writer opens 'wb'): the earlier "
-                           "messages survive only if copied or recovered before" if now < kept else "")
-        assert ok, s.up.text()[-3000:]
-        assert kept > 0
-        if now < kept:
-            pytest.xfail(f"the restarted recorder overwrote the crashed recording ({kept} -> {now} messages)")
+                           f"back after {_fmt(back)}; the crashed recording was kept as {aside.name} ({kept} messages, "
+                           f"readable unfinished, khepera recover finishes it); the new one holds {now}", ok)
+        assert ok, (back, kept, now, s.up.text()[-3000:])
 
     def test_router_restart_every_service_reconnects(self, sim_stack):
         s = sim_stack
@@ -307,7 +299,7 @@ class TestSimStack:
                            f"{_fmt(resumed[0][0] - t0 if resumed else None)}; `khepera ps` lists {len(listed & set(s.names))}/{len(s.names)}", ok)
         assert ok, (all_back, resumed, listed, s.up.text()[-3000:])
 
-    def test_killed_sim_comes_back(self, sim_stack):  # last: the learner may stay blind afterwards
+    def test_killed_sim_comes_back(self, sim_stack):  # last: the sim's clock starts again
         s = sim_stack
         _, t0 = kill(s, "sim")
         back = wait_until(lambda: s.watch.came_back("sim", t0), 20.0, 0.05)
@@ -326,9 +318,7 @@ class TestSimStack:
                            "observations not newer than its last one (services/learner.py), so it is blind for as "
                            "long as the old sim had run")
         assert ok, (back, s.up.text()[-3000:])
-        if not steps:
-            assert blind > 0, "the learner stopped for another reason"
-            pytest.xfail(f"the learner drops the restarted sim's observations ({blind} in 5 s): stamps went back")
+        assert steps, f"the learner dropped the restarted sim's observations ({blind} in 5 s): stamps went back"
 
 
 class TestDriverStack:
@@ -342,17 +332,13 @@ class TestDriverStack:
         s = driver_stack
         _, t0 = kill(s, "driver")
         back, resumed = wait_back(s, "driver", t0)
-        cut = [(x, y) for t, x, y in list(s.watch.poses) if t0 + CMD_TIMEOUT + MARGIN < t < t0 + (back or 0.0)]
+        settle = 0.3  # [s] the guard notices the death at once; allow for its port open and the pose stream
+        cut = [(x, y) for t, x, y in list(s.watch.poses) if t0 + settle < t < t0 + (back or 0.0)]
         moved = float(np.hypot(*np.subtract(cut[-1], cut[0]))) if len(cut) > 1 else 0.0  # [m]
-        window = (back or 0.0) - CMD_TIMEOUT - MARGIN  # [s]
-        ok = moved < 1e-4
+        ok = moved < 1e-4 and len(cut) > 1
         reliability.record("faults", "SIGKILL driver (sim's pty)",
-                           f"the robot {'stood still' if ok else f'kept driving: {moved * 100:.1f} cm'} in the "
-                           f"{window:.2f} s from the command timeout to the restarted driver ({_fmt(back)} after the "
-                           f"kill); learner stepping "
-                           f"again after {_fmt(resumed)}", ok,
-                           "" if ok else "a killed driver cannot send D,0,0 and the Khepera I has no watchdog of its "
-                           "own: the last D command holds until the restarted driver's first D")
+                           f"the driver's guard process sent D,0,0: the robot {'stood still' if moved < 1e-4 else f'kept driving: {moved * 100:.1f} cm'}"
+                           f" from {settle} s after the kill until the restarted driver ({_fmt(back)}); learner stepping"
+                           f" again after {_fmt(resumed)}", ok)
         assert back is not None and resumed is not None and len(cut) > 1, s.up.text()[-3000:]
-        if not ok:
-            pytest.xfail(f"the robot kept the last wheel command while the driver was dead ({moved * 100:.1f} cm)")
+        assert moved < 1e-4, f"the robot kept the last wheel command while the driver was dead ({moved * 100:.1f} cm)"
