@@ -23,10 +23,13 @@ class _ChannelStats:
         self.channel, self.schema = channel, schema
         self.count = self.invalid = 0
         self.first = self.last = 0  # [ns]
+        self.silence = 0  # [ns] longest time between two consecutive messages (a link down shows here)
         cls = BY_SCHEMA.get(schema.name) if schema else None
         self.by_source = cls is not None and "source" in cls.__dataclass_fields__
 
     def add(self, msg: Message, gaps: SeqGaps) -> None:
+        if self.count:
+            self.silence = max(self.silence, msg.log_time - self.last)
         self.first = msg.log_time if not self.count else min(self.first, msg.log_time)
         self.last = max(self.last, msg.log_time)
         self.count += 1
@@ -47,6 +50,7 @@ class _ChannelStats:
             "encoding": self.channel.message_encoding, "count": self.count,
             "rate": (self.count - 1) / span if span > 0 else 0.0,  # [Hz]
             "gaps": sum(gaps.missing[s] for s in mine), "invalid": self.invalid,
+            "longest_silence": self.silence * 1e-9,  # [s]
             "metadata": dict(self.channel.metadata),
         }
 
@@ -108,6 +112,8 @@ def format_info(d: dict[str, Any]) -> str:
     width = max((len(c["topic"]) for c in d["channels"]), default=0)
     for c in d["channels"]:
         extra = "".join(f", {c[k]} {k}" for k in ("gaps", "invalid") if c[k])
+        if c["count"] > 2 and c["rate"] > 0 and c["longest_silence"] > max(1.0, 5.0 / c["rate"]):
+            extra += f", silent for {c['longest_silence']:.1f} s"
         schema = f"{c['schema']} [{c['schema_encoding'] or 'no schema'}]" if c["schema"] else "[no schema]"
         lines.append(f"  ({c['id']}) {c['topic']:<{width}}  {c['count']:>8} msgs ({c['rate']:8.2f} Hz)  "
                      f"{schema}  {c['encoding']}{extra}")
