@@ -73,10 +73,13 @@ class SomQ:
         self.near_hits = np.zeros(n)  # accumulated obstacle signal per neuron (see obstacle_signal)
         self.links = np.zeros((n, n), dtype=np.int32)
         self.active = np.full(n, config.growth == "none")
+        self.refresh_active()
         self._nb = _neighbours(config.rows, config.cols, config.neighbourhood)
         self._nbw = [np.concatenate(([j], nb)).astype(np.intp) for j, nb in enumerate(self._nb)]
         self._sel = np.array([config.weight_p] * 2 + [config.weight_d] * 2 + [config.weight_g] * 2
                              + [0.0, 0.0, config.weight_q])
+        used = np.flatnonzero(self._sel)
+        self._span_cols = (int(used[0]), int(used[-1]) + 1) if used.size else (0, N_WEIGHTS)
         self._plan_key = None
         self.reset_episode()
 
@@ -114,10 +117,16 @@ class SomQ:
     # ---------------------------------------------------------------- evaluation
     def distances(self, probe: np.ndarray) -> np.ndarray:
         """d_j = sum_c w_c (probe_c - W_jc)^2; inactive neurons are infinitely far."""
-        d = ((self.weights - probe) ** 2) @ self._sel
+        lo, hi = self._span_cols
+        diff = self.weights[:, lo:hi] - probe[lo:hi]
+        d = (diff * diff) @ self._sel[lo:hi]
         if self.config.growth != "none":
-            d[~self.active] = np.inf
+            d += self._far
         return d
+
+    def refresh_active(self) -> None:
+        """Recompute the +inf distance offset of inactive neurons (after ``active`` changed)."""
+        self._far = np.where(self.active, 0.0, np.inf)
 
     def winner(self, probe: np.ndarray) -> int:
         if self.config.growth != "none" and not self.active.any():
@@ -279,20 +288,21 @@ class SomQ:
         w = self._sel.copy()
         w[A] = 1.0
         w[Q] = 0.0
-        d = ((self.weights - x) ** 2) @ w
-        d[~self.active] = np.inf
+        d = ((self.weights - x) ** 2) @ w + self._far
         return int(np.argmin(d)) if self.active.any() else -1
 
     def _recruit_if_far(self, x: np.ndarray) -> int:
         """RCE-like growth: a free neuron takes the situation when none is within grow_radius."""
         if self.active.any():
-            dp = np.linalg.norm((self.weights[:, P] - x[P]) * self._span, axis=1)
-            if dp[self.active].min() <= self.config.grow_radius or self.active.all():
+            diff = (self.weights[:, P] - x[P]) * self._span
+            d2 = diff[:, 0] ** 2 + diff[:, 1] ** 2 + self._far
+            if d2.min() <= self.config.grow_radius ** 2 or self.active.all():
                 return -1
         j = int(np.flatnonzero(~self.active)[0])
         self.weights[j, :Q] = x[:Q]
         self.weights[j, Q] = 0.0
         self.active[j] = True
+        self._far[j] = 0.0
         self._plan_key = None
         return j
 
@@ -337,3 +347,9 @@ class SomQ:
     def load(cls, path, config: SomQConfig | None = None) -> "SomQ":
         """Raise MapFileError for a corrupt file or a configuration mismatch (nothing half-loaded)."""
         return load_map(cls, path, config)
+
+
+def learner_step_benchmark(steps: int = 2000, seed: int = 0) -> dict:
+    """Perf: our winner + update per step against MiniSom's (see ``somq_perf``)."""
+    from .somq_perf import learner_step_benchmark as bench
+    return bench(steps, seed)

@@ -109,9 +109,8 @@ IMPROVED = replace(
     PAPER, name="improved",
     # the map: a growing position map (RCE-like), running-mean updates, no grid neighbourhood
     weight_d=0.0, weight_g=0.0, weight_q=0.0, eta_schedule="visits", neighbourhood="none", growth="rce",
-    # exploration: novelty waypoints with a repulsion field, early avoidance (caution) with a hold
-    exploration="novelty", explore_hold=60, waypoint_avoids=3, repulsion=0.5,
-    caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # exploration: the paper's a_rand, plus a repulsion field and early avoidance (caution) with a hold
+    exploration="uniform", repulsion=0.5, caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
     # utilities: replay (value backup) over the experienced transitions, routes away from obstacles
     planning="replay", obstacle_signal="repulsion", near_penalty=5.0,
     test_action="successor", lookahead=0.06, chord_tolerance=0.005,

@@ -114,5 +114,6 @@ def load_map(cls, path, config: SomQConfig | None = None):
         raise MapFileError(f"{path}: bad header ({exc})") from exc
     for key in ARRAYS:
         setattr(learner, key, arrays[key].astype(getattr(learner, key).dtype))
+    learner.refresh_active()
     learner.reset_episode()
     return learner

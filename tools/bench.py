@@ -24,7 +24,7 @@ DEFAULT_CONFIGS = "paper,improved"
 
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
-                variants=None) -> list[Task]:
+                variants=None, test_goals=2) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     policies = list(configs) + list(variants) + (list(BASELINES) if baselines else [])
@@ -38,7 +38,7 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
             for policy in list(configs) + list(variants) + (["tabq"] if baselines else []):
                 for seed in range(seeds):
                     tasks.append(Task("changing", arena, policy, seed, learn_steps, test_steps,
-                                      variants.get(policy)))
+                                      variants.get(policy), test_goals))
     return tasks
 
 
@@ -71,13 +71,15 @@ def run_tasks(tasks: list[Task], jobs: int = 2, progress: bool = True) -> list[d
 
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
-          jobs=2, progress=True, variants=None) -> dict:
+          jobs=2, progress=True, variants=None, test_goals=2) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "seconds"}."""
     t0 = time.monotonic()
-    tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants)
+    tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
+                        test_goals)
     records = run_tasks(tasks, jobs, progress)
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
+                "held_out_goals_per_seed": test_goals,
                 "control_period_s": 0.1}
     return {"settings": settings, "rows": summarise(records), "records": records,
             "seconds": time.monotonic() - t0}
@@ -95,12 +97,14 @@ def _split(text: str) -> list[str]:
 @click.option("--test-steps", default=300, show_default=True, type=click.IntRange(1))
 @click.option("--baselines/--no-baselines", default=True, show_default=True)
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
+@click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
+              help="changing goals: held-out goals tested per seed")
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(1), help="worker processes")
 @click.option("--json", "json_out", default=None, help="write results as JSON to FILE ('-' = stdout)")
 @click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
-def command(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, jobs, json_out,
-            plot_dir, quick):
+def command(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, goals_per_seed, jobs,
+            json_out, plot_dir, quick):
     """Learning quality of SOM-Q against baselines, in-process (one step = one 0.1 s control period)."""
     from khepera.services.somq import CONFIGS
     config_names = _split(configs)
@@ -110,7 +114,8 @@ def command(arenas, configs, seeds, learn_steps, test_steps, baselines, changing
                                  param_hint="--configs")
     if quick:
         seeds, learn_steps, test_steps = 2, 200, 100
-    result = bench(_split(arenas), config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs)
+    result = bench(_split(arenas), config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
+                   test_goals=goals_per_seed)
     if json_out != "-":
         click.echo(table(result["rows"]))
         click.echo(f"{len(result['records'])} legs in {result['seconds']:.0f} s", err=True)

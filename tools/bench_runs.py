@@ -30,6 +30,7 @@ class Task:
     learn_steps: int
     test_steps: int
     config: SomQConfig | None = None  # for SOM-Q policies not in CONFIGS (ablations)
+    test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
 
 
 @lru_cache(maxsize=None)
@@ -76,6 +77,12 @@ def held_out_goals(arena) -> list[tuple[float, float]]:
     return [tuple(g) for g in (arena.goals or (arena.goal,))]
 
 
+def tested_goals(held: list, seed: int, k: int) -> list:
+    """The ``k`` held-out goals this seed is tested on; over the seeds every goal is used equally."""
+    k = min(k, len(held))
+    return [held[(seed * k + i) % len(held)] for i in range(k)]
+
+
 def goal_sampler(arena, rng, avoid: list, tol: float):
     """Random free goals, never within 2 tolerances of a held-out goal (changing-goals learning)."""
     def draw(_previous):
@@ -90,7 +97,8 @@ def run_task(task: Task) -> list[dict]:
     arena = arena_of(task.arena)
     stack = Stack(arena, seed=task.seed)
     start = stack.start
-    goals = [tuple(arena.goal)] if task.protocol == "fixed" else held_out_goals(arena)
+    held = held_out_goals(arena)
+    goals = [tuple(arena.goal)] if task.protocol == "fixed" else tested_goals(held, task.seed, task.test_goals)
     policy = make_policy(task, arena, start, goals[0])
     learned = task.policy not in BASELINES or task.policy in LEARNING_BASELINES
     info = {}
@@ -98,7 +106,7 @@ def run_task(task: Task) -> list[dict]:
         if task.protocol == "fixed":
             source = lambda _prev: tuple(arena.goal)  # noqa: E731
         else:
-            source = goal_sampler(arena, np.random.default_rng(task.seed + 99991), goals, arena.goal_tolerance)
+            source = goal_sampler(arena, np.random.default_rng(task.seed + 99991), held, arena.goal_tolerance)
         info = run_learning(stack, policy, source, task.learn_steps)
     legs = []
     for goal in goals:

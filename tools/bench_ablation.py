@@ -1,0 +1,92 @@
+"""The option table of ``docs/algorithm.md``: each option of ``improved`` reverted alone, and readings of ``paper``.
+
+``python -m khepera.tools.bench_ablation --seeds 10`` runs the fixed-goal protocol
+on paper, open and wall for every variant and prints one line per variant:
+success and SPL per arena (and test-phase contacts).
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from khepera.services.somq_config import IMPROVED, PAPER, variant
+
+from .bench import bench
+
+WITHOUT = {  # improved with one option set back to the paper's reading (+: an alternative tried instead)
+    "-growth (fixed 16x16 Kohonen map)": dict(growth="none", eta_schedule="fixed", neighbourhood="von_neumann"),
+    "-visit-eta (fixed eta 0.34)": dict(eta_schedule="fixed"),
+    "+novelty waypoints instead of a_rand": dict(exploration="novelty", explore_hold=60, waypoint_avoids=3),
+    "+uniform waypoints instead of a_rand": dict(exploration="waypoints", explore_hold=60, waypoint_avoids=3),
+    "-caution (avoid only when near)": dict(caution_turn=0.0, caution_sum=-99.0, avoid_hold=0),
+    "-repulsion": dict(repulsion=0.0),
+    "-avoid-in-test": dict(avoid_in_test=False),
+    "-replay (online Q rule, a = Wa)": dict(planning="none", test_action="wa", weight_q=1.0),
+    "-steering (replay, a = Wa)": dict(test_action="wa", weight_q=1.0),
+    "-route-penalty": dict(near_penalty=0.0),
+    "-unknown-cost (3x)": dict(unknown_factor=3.0),
+    "-chord (plain lookahead)": dict(chord_tolerance=1.0),
+    "-selection (paper's d_j)": dict(weight_d=1.0, weight_g=1.0, weight_q=1.0),
+}
+
+PAPER_READINGS = {
+    "paper: threshold in normalised units": dict(threshold_unit="normalised"),
+    "paper: threshold in metres": dict(threshold_unit="m"),
+    "paper: update the performed (s, a) neuron": dict(update_target="performed"),
+    "paper: 8 neighbours": dict(neighbourhood="moore"),
+    "paper: progress reward": dict(reward="progress"),
+}
+
+
+def variants() -> dict:
+    out = {"paper": PAPER, "improved": IMPROVED}
+    out.update({k: variant(IMPROVED, f"improved{k}", **v) for k, v in WITHOUT.items()})
+    out.update({k: variant(PAPER, k, **v) for k, v in PAPER_READINGS.items()})
+    return out
+
+
+def ablation(seeds: int = 10, arenas=("paper", "open", "wall"), jobs: int = 1, only=None) -> list[dict]:
+    chosen = {k: v for k, v in variants().items() if not only or k in only}
+    result = bench(list(arenas), [], seeds=seeds, baselines=False, changing_goals=False, jobs=jobs,
+                   variants=chosen)
+    lines = []
+    for name in chosen:
+        line = {"variant": name}
+        for r in result["rows"]:
+            if r["policy"] == name:
+                line[r["arena"]] = {"success": r["success"], "spl": r["spl"][0],
+                                    "runs_with_contact": r["runs_with_contact"], "n": r["n"]}
+        lines.append(line)
+    return lines
+
+
+def format_lines(lines, arenas=("paper", "open", "wall")) -> str:
+    head = "| option | " + " | ".join(f"{a}: success / SPL / runs with contact" for a in arenas) + " |"
+    out = [head, "|" + "---|" * (len(arenas) + 1)]
+    for line in lines:
+        cells = []
+        for a in arenas:
+            c = line.get(a)
+            cells.append("-" if c is None else f"{100 * c['success']:.0f}% / {c['spl']:.2f} / "
+                                               f"{c['runs_with_contact']}/{c['n']}")
+        out.append(f"| {line['variant']} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+@click.command("bench-ablation")
+@click.option("--seeds", default=10, show_default=True)
+@click.option("--jobs", default=1, show_default=True)
+@click.option("--json", "json_out", default=None)
+def main(seeds, jobs, json_out):
+    """Leave-one-out table of the improved configuration's options (fixed goal)."""
+    lines = ablation(seeds, jobs=jobs)
+    click.echo(format_lines(lines))
+    if json_out:
+        with open(json_out, "w") as f:
+            json.dump(lines, f, indent=1)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
