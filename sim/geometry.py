@@ -33,6 +33,7 @@ class SegmentSet:
         self._frames = np.hstack([nrm, self.offset[: self.n, None], tan,
                                   self.offset[self.n:, None], self.half[:, None]])  # (N, 7)
         self._near_cells: dict = {}  # (i, j) -> (cx, cy, d at centre, candidate frames)
+        self._deltas: list | None = None
         self._reach_cells: dict = {}  # (reach, i, j) -> SegmentSet of the walls within reach
 
     def segment_distances(self, pts: np.ndarray) -> np.ndarray:
@@ -54,8 +55,12 @@ class SegmentSet:
         best = math.inf
         for nx, ny, c, tx, ty, m, half in self._near_cell(x, y)[3]:
             perp = x * nx + y * ny - c
-            excess = max(abs(x * tx + y * ty - m) - half, 0.0)
-            best = min(best, math.sqrt(perp * perp + excess * excess))
+            excess = abs(x * tx + y * ty - m) - half
+            if excess < 0.0:
+                excess = 0.0
+            d = math.sqrt(perp * perp + excess * excess)
+            if d < best:
+                best = d
         return best
 
     def clearance_bound(self, x: float, y: float) -> float:
@@ -90,6 +95,15 @@ class SegmentSet:
             sub = SegmentSet(self.seg[d <= reach + REACH_CELL / math.sqrt(2.0) + 1e-9])
             self._reach_cells[key] = sub
         return sub
+
+    def deltas(self) -> list[tuple[float, float, float, float, float]]:
+        """Each wall as (x1, y1, dx, dy, 1/len^2) plain floats (cached)."""
+        if self._deltas is None:
+            self._deltas = []
+            for x1, y1, x2, y2 in self.seg.tolist():
+                dx, dy = x2 - x1, y2 - y1
+                self._deltas.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
+        return self._deltas
 
     def ray_hits(self, rays: np.ndarray) -> np.ndarray:
         """Range along each ray to the first hit, inf if none.

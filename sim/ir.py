@@ -18,6 +18,7 @@ clamped to 0..1023 and returned as ints.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,30 @@ def _curve(cfg: IrConfig) -> tuple[np.ndarray, np.ndarray]:
     return d, v
 
 
+class _PoseCast:
+    """Fixed body-frame rays against one SegmentSet, the pose entering as a single
+    product with (cos, sin, x, y, 1): `ranges(...)` times `scale` per ray, inf if no hit."""
+
+    def __init__(self, body_rays: np.ndarray, scale: np.ndarray, walls: SegmentSet):
+        r, n = len(body_rays) // 2, walls.n
+        b0, b1, b2 = (body_rays[:, i:i + 1] for i in range(3))
+        h0, h1, h2 = walls.hmatrix
+        g = np.stack([b0 * h0 + b1 * h1, b0 * h1 - b1 * h0, b2 * h0, b2 * h1, b2 * h2])
+        g = g.reshape(5, 2, r, 2, n).transpose(0, 1, 3, 2, 4).copy()  # (5, o|u, n|T, r, n)
+        g[4, 1, 0] += 1e-300  # keeps a ray parallel to a wall finite
+        g[:, 0, 0] *= scale[:, None]  # numerator of the range: scaled
+        g[:, 1, 1] /= scale[:, None]  # its factor in the offset along the wall: unscaled
+        self.g = g.reshape(5, -1)
+        self.shape = (4, r, n)
+        self.half = walls.half
+
+    def ranges(self, c: float, s: float, x: float, y: float) -> np.ndarray:
+        num, off, den, rate = (np.array([c, s, x, y, 1.0]) @ self.g).reshape(self.shape)
+        t = num / den
+        hit = (np.abs(off - t * rate) <= self.half) & (t >= 0.0)
+        return np.min(t, axis=1, initial=np.inf, where=hit)
+
+
 class IrModel:
     """Proximity readings for a body pose; `rng` draws offsets and noise."""
 
@@ -67,6 +92,8 @@ class IrModel:
         # range -> mm along the sensor axis
         self._axis_mm = np.tile(np.cos(spread), K.N_SENSORS).reshape(K.N_SENSORS, n_rays) * 1000.0
         self._w = np.asarray(cfg.ray_weights, dtype=float)
+        self._w_rays = np.kron(np.eye(K.N_SENSORS), self._w[:, None])  # (8 n_rays, 8)
+        self._casts: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self.max_range = (self._d[-1] / 1000.0) / float(np.cos(spread).min())  # [m]
         # walls beyond this from the body centre cannot score: the ray cast skips them
         self._reach = self.max_range + float(np.hypot(*origins.T).max()) + 1e-6  # [m]
@@ -86,27 +113,35 @@ class IrModel:
         rays = self._body_rays @ np.array([[c, s, 0.0], [-s, c, 0.0], [x, y, 1.0]])
         return walls.ray_hits(rays).reshape(K.N_SENSORS, self._n_rays)
 
-    def _scoring_ranges(self, pose, walls: SegmentSet) -> np.ndarray:
-        """`ranges` against only the walls near enough to score (farther hits read 0)."""
-        return self.ranges(pose, walls.within(pose[0], pose[1], self._reach))
-
     def clean(self, pose, walls: SegmentSet) -> np.ndarray:
-        """Noise-free values (8,) as floats; the last pose's result is reused."""
+        """Noise-free values (8,) as floats; the last pose's result is reused. Only the
+        walls near enough to score are cast against (farther hits read 0)."""
         key = tuple(pose)
         if key != self._last_key or walls is not self._last_walls:
-            d = self._scoring_ranges(pose, walls) * self._axis_mm  # [mm]; inf stays inf
-            self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w
+            x, y, th = key
+            near = walls.within(x, y, self._reach)
+            if near.n == 0:
+                self._last = np.zeros(K.N_SENSORS)
+            else:
+                cast = self._casts.get(near)
+                if cast is None:
+                    cast = self._casts[near] = _PoseCast(self._body_rays, self._axis_mm.ravel(), near)
+                d = cast.ranges(math.cos(th), math.sin(th), x, y)  # [mm] along the axes
+                self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w_rays
             self._last_key, self._last_walls = key, walls
         return self._last
 
     def read(self, pose, walls: SegmentSet, noise: bool = True) -> np.ndarray:
         """Proximity values (8,) ints 0..1023, in N-reply order."""
         value = self.clean(pose, walls)
-        if noise:
-            cfg = self.config
-            sd = cfg.noise_abs + cfg.noise_rel * value
-            value = value + self.offsets + self.rng.standard_normal(K.N_SENSORS) * sd
-        return np.minimum(np.maximum(value + 0.5, 0.0), K.IR_MAX + 0.5).astype(int)
+        if not noise:
+            return np.minimum(np.maximum(value + 0.5, 0.0), K.IR_MAX + 0.5).astype(int)
+        cfg = self.config
+        na, nr, top = cfg.noise_abs, cfg.noise_rel, K.IR_MAX + 0.5
+        z = self.rng.standard_normal(K.N_SENSORS).tolist()
+        # plain floats, the same operations as the numpy form: v + off + z * (na + nr * v)
+        return np.array([int(min(max(v + o + zi * (na + nr * v) + 0.5, 0.0), top))
+                         for v, o, zi in zip(value.tolist(), self.offsets.tolist(), z)])
 
     def ambient(self, noise: bool = True) -> np.ndarray:
         """Ambient light values (8,) ints: a dark room, no lamps are modelled."""

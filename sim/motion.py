@@ -25,6 +25,7 @@ def integrate(x: float, y: float, th: float, ground: list):
     xs, ys, ths = [], [], []
     path = 0.0
     cos, sin = math.cos, math.sin
+    add_x, add_y, add_th = xs.append, ys.append, ths.append
     for gl, gr in ground:  # arc() inlined: this loop is the hot path
         dth = (gr - gl) * INV_BASE
         h2 = dth * dth
@@ -33,9 +34,9 @@ def integrate(x: float, y: float, th: float, ground: list):
         x += chord * cos(mid)
         y += chord * sin(mid)
         th += dth
-        xs.append(x)
-        ys.append(y)
-        ths.append(th)
+        add_x(x)
+        add_y(y)
+        add_th(th)
         path += abs(chord)
     return xs, ys, ths, path
 

@@ -33,6 +33,7 @@ from .motion import arc, integrate, push_out
 
 
 CHUNK_TICKS = 100  # ticks integrated per batch
+REACH_STEP = 0.01  # [m] contact reach rounded up to this, to reuse wall subsets
 
 
 @dataclass(frozen=True)
@@ -203,15 +204,16 @@ class World:
             self._in_contact = False
             self._clearance = d1
             return None
-        d = self._walls.distances(np.array([xs, ys]).T)
-        if self._in_contact and np.all(d < release):
+        dist = self._walls.distance
+        d = [dist(x, y) for x, y in zip(xs, ys)]
+        if self._in_contact and max(d) < release:
             return 0  # still against the wall: resolve sub-step by sub-step
-        bad = np.flatnonzero(d < r)
-        if len(bad) == 0:
-            self._in_contact = False
-            self._clearance = d1
-            return None
-        return int(bad[0])
+        for j, dj in enumerate(d):
+            if dj < r:
+                return j
+        self._in_contact = False
+        self._clearance = d1
+        return None
 
     def _slow(self, ground: list, cmd: tuple[float, float]) -> None:
         """Sub-step by sub-step with contact resolution, in plain floats: only the
@@ -245,10 +247,7 @@ class World:
         self._clearance = self._walls.distance(x, y)
 
     def _near_segments(self, reach: float) -> list[tuple[float, float, float, float, float]]:
-        """Walls within `reach` [m] of the body centre as (x1, y1, dx, dy, 1/len^2)."""
-        d = self._walls.segment_distances(np.array([[self._x, self._y]]))[0]
-        out = []
-        for x1, y1, x2, y2 in self._segs[d < reach].tolist():
-            dx, dy = x2 - x1, y2 - y1
-            out.append((x1, y1, dx, dy, 1.0 / (dx * dx + dy * dy)))
-        return out
+        """Walls within `reach` [m] of the body centre (and a few farther ones, which
+        never change a contact) as (x1, y1, dx, dy, 1/len^2)."""
+        reach = math.ceil(reach / REACH_STEP) * REACH_STEP  # few distinct cached sets
+        return self._walls.within(self._x, self._y, reach).deltas()
