@@ -53,7 +53,8 @@ class SegmentSet:
         """Distance [m] from one point to the nearest segment, in plain floats: only the
         walls that can be nearest anywhere in the point's grid cell are tested."""
         best = math.inf
-        for nx, ny, c, tx, ty, m, half in self._near_cell(x, y)[3]:
+        cell = self._near_cells.get((math.floor(x / NEAR_CELL), math.floor(y / NEAR_CELL)))
+        for nx, ny, c, tx, ty, m, half in (cell or self._near_cell(x, y))[3]:
             perp = x * nx + y * ny - c
             excess = abs(x * tx + y * ty - m) - half
             if excess < 0.0:
@@ -84,15 +85,15 @@ class SegmentSet:
             self._near_cells[key] = cell
         return cell
 
-    def within(self, x: float, y: float, reach: float) -> "SegmentSet":
+    def within(self, x: float, y: float, reach: float, cell: float = REACH_CELL) -> "SegmentSet":
         """The walls that come within `reach` [m] of some point of (x, y)'s grid cell
-        (a superset of those within `reach` of the point), as a cached SegmentSet."""
-        key = (reach, math.floor(x / REACH_CELL), math.floor(y / REACH_CELL))
+        of side `cell` [m] (a superset of those within `reach` of the point), cached."""
+        key = (reach, cell, math.floor(x / cell), math.floor(y / cell))
         sub = self._reach_cells.get(key)
         if sub is None:
-            cx, cy = (key[1] + 0.5) * REACH_CELL, (key[2] + 0.5) * REACH_CELL
+            cx, cy = (key[2] + 0.5) * cell, (key[3] + 0.5) * cell
             d = self.segment_distances(np.array([[cx, cy]]))[0] if self.n else np.zeros(0)
-            sub = SegmentSet(self.seg[d <= reach + REACH_CELL / math.sqrt(2.0) + 1e-9])
+            sub = SegmentSet(self.seg[d <= reach + cell / math.sqrt(2.0) + 1e-9])
             self._reach_cells[key] = sub
         return sub
 

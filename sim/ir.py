@@ -67,7 +67,7 @@ class _PoseCast:
         num, off, den, rate = (np.array([c, s, x, y, 1.0]) @ self.g).reshape(self.shape)
         t = num / den
         hit = (np.abs(off - t * rate) <= self.half) & (t >= 0.0)
-        return np.min(t, axis=1, initial=np.inf, where=hit)
+        return np.minimum.reduce(t, axis=1, initial=np.inf, where=hit)
 
 
 class IrModel:
@@ -137,11 +137,13 @@ class IrModel:
         if not noise:
             return np.minimum(np.maximum(value + 0.5, 0.0), K.IR_MAX + 0.5).astype(int)
         cfg = self.config
-        na, nr, top = cfg.noise_abs, cfg.noise_rel, K.IR_MAX + 0.5
+        na, nr = cfg.noise_abs, cfg.noise_rel
         z = self.rng.standard_normal(K.N_SENSORS).tolist()
         # plain floats, the same operations as the numpy form: v + off + z * (na + nr * v)
-        return np.array([int(min(max(v + o + zi * (na + nr * v) + 0.5, 0.0), top))
-                         for v, o, zi in zip(value.tolist(), self.offsets.tolist(), z)])
+        noisy = [v + o + zi * (na + nr * v) + 0.5
+                 for v, o, zi in zip(value.tolist(), self.offsets.tolist(), z)]
+        return np.array([K.IR_MAX if v >= K.IR_MAX + 0.5 else int(v) if v > 0.0 else 0
+                         for v in noisy])
 
     def ambient(self, noise: bool = True) -> np.ndarray:
         """Ambient light values (8,) ints: a dark room, no lamps are modelled."""

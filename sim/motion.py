@@ -43,14 +43,16 @@ def integrate(x: float, y: float, th: float, ground: list):
 
 def nearest(x: float, y: float, near):
     """(closest x, closest y, distance) over the given walls; (x, y, inf) if none."""
-    best = (x, y, math.inf)
+    bx, by, best = x, y, math.inf
+    hypot = math.hypot
     for x1, y1, dx, dy, inv in near:
-        t = min(1.0, max(0.0, ((x - x1) * dx + (y - y1) * dy) * inv))
+        t = ((x - x1) * dx + (y - y1) * dy) * inv
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t  # = min(1, max(0, t)), NaN aside
         px, py = x1 + t * dx, y1 + t * dy
-        dist = math.hypot(x - px, y - py)
-        if dist < best[2]:
-            best = (px, py, dist)
-    return best
+        dist = hypot(x - px, y - py)
+        if dist < best:
+            bx, by, best = px, py, dist
+    return bx, by, best
 
 
 def push_out(x: float, y: float, r: float, near):

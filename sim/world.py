@@ -250,4 +250,4 @@ class World:
         """Walls within `reach` [m] of the body centre (and a few farther ones, which
         never change a contact) as (x1, y1, dx, dy, 1/len^2)."""
         reach = math.ceil(reach / REACH_STEP) * REACH_STEP  # few distinct cached sets
-        return self._walls.within(self._x, self._y, reach).deltas()
+        return self._walls.within(self._x, self._y, reach, geo.NEAR_CELL).deltas()
