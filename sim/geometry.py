@@ -52,17 +52,24 @@ class SegmentSet:
     def distance(self, x: float, y: float) -> float:
         """Distance [m] from one point to the nearest segment, in plain floats: only the
         walls that can be nearest anywhere in the point's grid cell are tested."""
-        best = math.inf
-        cell = self._near_cells.get((math.floor(x / NEAR_CELL), math.floor(y / NEAR_CELL)))
-        for nx, ny, c, tx, ty, m, half in (cell or self._near_cell(x, y))[3]:
-            perp = x * nx + y * ny - c
-            excess = abs(x * tx + y * ty - m) - half
-            if excess < 0.0:
-                excess = 0.0
-            d = math.sqrt(perp * perp + excess * excess)
-            if d < best:
-                best = d
-        return best
+        return self.distances_of([x], [y])[0]
+
+    def distances_of(self, xs: list, ys: list) -> list:
+        """`distance` of each point (xs[i], ys[i]) -> list [m]; same values as `distances`."""
+        out = []
+        cells, floor, sqrt, inv = self._near_cells, math.floor, math.sqrt, 1.0 / NEAR_CELL
+        for x, y in zip(xs, ys):
+            best = math.inf
+            cell = cells.get((floor(x * inv), floor(y * inv))) or self._near_cell(x, y)
+            for nx, ny, c, tx, ty, m, half in cell[3]:
+                perp = x * nx + y * ny - c
+                excess = x * tx + y * ty - m
+                excess = (excess if excess >= 0.0 else -excess) - half
+                d = sqrt(perp * perp + excess * excess) if excess > 0.0 else sqrt(perp * perp)
+                if d < best:
+                    best = d
+            out.append(best)
+        return out
 
     def clearance_bound(self, x: float, y: float) -> float:
         """Lower bound [m] of `distance(x, y)` without a segment test (1-Lipschitz
@@ -71,7 +78,7 @@ class SegmentSet:
         return dc - math.hypot(x - cx, y - cy)
 
     def _near_cell(self, x: float, y: float):
-        key = (math.floor(x / NEAR_CELL), math.floor(y / NEAR_CELL))
+        key = (math.floor(x * (1.0 / NEAR_CELL)), math.floor(y * (1.0 / NEAR_CELL)))
         cell = self._near_cells.get(key)
         if cell is None:
             cx, cy = (key[0] + 0.5) * NEAR_CELL, (key[1] + 0.5) * NEAR_CELL

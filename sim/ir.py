@@ -94,6 +94,8 @@ class IrModel:
         self._w = np.asarray(cfg.ray_weights, dtype=float)
         self._w_rays = np.kron(np.eye(K.N_SENSORS), self._w[:, None])  # (8 n_rays, 8)
         self._casts: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._last_near: SegmentSet | None = None
+        self._last_cast: _PoseCast | None = None
         self.max_range = (self._d[-1] / 1000.0) / float(np.cos(spread).min())  # [m]
         # walls beyond this from the body centre cannot score: the ray cast skips them
         self._reach = self.max_range + float(np.hypot(*origins.T).max()) + 1e-6  # [m]
@@ -123,13 +125,19 @@ class IrModel:
             if near.n == 0:
                 self._last = np.zeros(K.N_SENSORS)
             else:
-                cast = self._casts.get(near)
-                if cast is None:
-                    cast = self._casts[near] = _PoseCast(self._body_rays, self._axis_mm.ravel(), near)
+                cast = self._cast(near)
                 d = cast.ranges(math.cos(th), math.sin(th), x, y)  # [mm] along the axes
                 self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w_rays
             self._last_key, self._last_walls = key, walls
         return self._last
+
+    def _cast(self, near: SegmentSet) -> _PoseCast:
+        if near is not self._last_near:
+            cast = self._casts.get(near)
+            if cast is None:
+                cast = self._casts[near] = _PoseCast(self._body_rays, self._axis_mm.ravel(), near)
+            self._last_near, self._last_cast = near, cast
+        return self._last_cast
 
     def read(self, pose, walls: SegmentSet, noise: bool = True) -> np.ndarray:
         """Proximity values (8,) ints 0..1023, in N-reply order."""
@@ -140,10 +148,10 @@ class IrModel:
         na, nr = cfg.noise_abs, cfg.noise_rel
         z = self.rng.standard_normal(K.N_SENSORS).tolist()
         # plain floats, the same operations as the numpy form: v + off + z * (na + nr * v)
-        noisy = [v + o + zi * (na + nr * v) + 0.5
-                 for v, o, zi in zip(value.tolist(), self.offsets.tolist(), z)]
-        return np.array([K.IR_MAX if v >= K.IR_MAX + 0.5 else int(v) if v > 0.0 else 0
-                         for v in noisy])
+        top = K.IR_MAX + 0.5
+        return np.array([K.IR_MAX if (u := v + o + zi * (na + nr * v) + 0.5) >= top
+                         else int(u) if u > 0.0 else 0
+                         for v, o, zi in zip(value.tolist(), self.offsets.tolist(), z)])
 
     def ambient(self, noise: bool = True) -> np.ndarray:
         """Ambient light values (8,) ints: a dark room, no lamps are modelled."""

@@ -37,7 +37,7 @@ def integrate(x: float, y: float, th: float, ground: list):
         add_x(x)
         add_y(y)
         add_th(th)
-        path += abs(chord)
+        path += chord if chord >= 0.0 else -chord  # abs() without the call
     return xs, ys, ths, path
 
 

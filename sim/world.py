@@ -204,8 +204,7 @@ class World:
             self._in_contact = False
             self._clearance = d1
             return None
-        dist = self._walls.distance
-        d = [dist(x, y) for x, y in zip(xs, ys)]
+        d = self._walls.distances_of(xs, ys)
         if self._in_contact and max(d) < release:
             return 0  # still against the wall: resolve sub-step by sub-step
         for j, dj in enumerate(d):
