@@ -1,0 +1,294 @@
+"""Bad input everywhere under a full running stack: every subscribed key and every service flooded with junk.
+
+``khepera up`` runs the sim in real time (no noise, so a robot that is told
+nothing stands exactly still), odometry, obstacles, goals, a waiting learner
+and the recorder on a random loopback port. A flood publisher in the test
+(``BLOCK`` congestion control, so nothing is lost on the way and the counts
+can be exact) sends thousands of payloads per key that fail validation
+(``tests/integration/junk.py``: seeded and hypothesis-drawn). Each receiving
+service must count every one in ``stats/<service>`` and act on none.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import zenoh
+
+from khepera import protocol as P
+from khepera.services.runtime import Bus
+from khepera.services.zconfig import ZenohOptions, free_port
+from tests import reliability
+from tests.integration.conftest import Proc, wait_until
+from tests.integration.junk import huge_junk, hypothesis_junk, is_invalid, seeded_junk
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+
+SUBSCRIBERS = {P.Proximity: ("obstacles",), P.Encoders: ("odometry",), P.WheelCommand: ("sim",),
+               P.Odometry: ("learner", "goals"), P.Obstacle: ("learner",), P.Goal: ("learner",),
+               P.LearnerStep: ("goals",), P.SimPose: ("goals",)}
+SERVERS = {P.GoalRequest: ("goals",), P.PhaseRequest: ("learner",), P.SaveRequest: ("learner",),
+           P.LoadRequest: ("learner",), P.ResetRequest: ("sim", "odometry")}
+SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
+PER_KEY = 1500  # seeded junk payloads per key, plus the hypothesis-drawn ones
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+class Stack:
+    """A running ``khepera up`` and a test bus on it: latest stats per service, every sim pose."""
+
+    def __init__(self, up: Proc, endpoint: str, services: tuple[str, ...]):
+        self.up, self.services, self.out = up, services, ""
+        self.stats: dict[str, dict] = {}
+        self.poses: list[tuple[float, P.SimPose]] = []
+        try:
+            self.bus = Bus(ZenohOptions(connect=(endpoint,)))
+            self.bus.subscribe(P.Stats, lambda m, k: self.stats.__setitem__(m.service, m.counters),
+                               key=f"{P.ns()}/stats/*")  # Bus.subscribe(P.Stats) without a key raises
+            self.bus.subscribe(P.SimPose, lambda m, k: self.poses.append((time.monotonic(), m)))
+            up_now = wait_until(lambda: set(services) <= self.alive(), 40.0, 0.2)
+            assert up_now and wait_until(lambda: set(services) - {"recorder"} <= set(self.stats), 10.0)
+            assert wait_until(lambda: self.poses, 10.0)
+        except BaseException:
+            raise AssertionError(f"the stack did not come up:\n{self.stop()[-3000:]}") from None
+
+    def alive(self) -> set[str]:
+        return {s for _, s in self.bus.alive_services(timeout=0.5)}
+
+    def count(self, service: str, key: str, what: str = "invalid") -> int:
+        return self.stats.get(service, {}).get("keys", {}).get(key, {}).get(what, 0)
+
+    def pose(self) -> tuple[float, float]:
+        p = self.poses[-1][1]
+        return p.x, p.y
+
+    def flood(self, cls: type, payloads: list[bytes], valid: P.Message | None = None, every: int = 20) -> int:
+        """Put ``payloads`` on ``cls``'s key (every other one with its schema encoding); ``valid`` every ``every``."""
+        key, enc = P.key(cls), zenoh.Encoding(P.MSGPACK).with_schema(cls.SCHEMA)
+        for i, payload in enumerate(payloads):
+            self.bus.session.put(key, payload, encoding=enc if i % 2 else None, congestion_control=BLOCK)
+            if valid is not None and i % every == 0:
+                self.bus.publish(P.codec.replace(valid, stamp=time.time()))
+        return len(payloads)
+
+    def drive(self, left, right, seconds: float = 0.8, junk: list[bytes] = (), raw: tuple = ()) -> float:
+        """Reset, send (left, right) at 20 Hz for ``seconds`` (junk between), wait out the watchdog: distance [m].
+
+        With ``raw`` values, each command is a msgpack map with ``left = right = raw[i % len(raw)]``, unvalidated.
+        """
+        replies = self.bus.call(P.ResetRequest(), all_servers=True)
+        assert replies and all(r["ok"] for r in replies), replies
+        time.sleep(0.3)
+        start, n, batch = self.pose(), int(seconds * 20), max(1, len(junk) // max(1, int(seconds * 20)))
+        for i in range(n):
+            if raw:
+                v = raw[i % len(raw)]
+                data = {"stamp": time.time(), "seq": i, "left": v, "right": v, "source": "test"}
+                self.bus.session.put(P.key(P.WheelCommand), P.codec.pack(data), congestion_control=BLOCK)
+            else:
+                self.bus.publish(P.WheelCommand(stamp=time.time(), left=left, right=right, source="test"))
+            self.flood(P.WheelCommand, list(junk[i * batch:(i + 1) * batch]))
+            time.sleep(0.05)
+        time.sleep(1.0)  # past the 0.5 s watchdog
+        end = self.pose()
+        time.sleep(0.3)
+        assert math.dist(end, self.pose()) < 1e-9, "the robot kept moving after the commands stopped"
+        return math.dist(start, end)
+
+    def stop(self) -> str:
+        if not self.out:
+            if hasattr(self, "bus"):
+                self.bus.close()
+            self.out = self.up.stop() or "(stopped)"
+        return self.out
+
+
+def start_stack(services: list[str], names: tuple[str, ...]) -> Stack:
+    port = free_port()
+    return Stack(Proc(["up", *services, "--router-port", str(port)]), f"tcp/127.0.0.1:{port}", names)
+
+
+@pytest.fixture(scope="module")
+def sim_stack(tmp_path_factory):
+    rec = tmp_path_factory.mktemp("bad-input") / "flood.mcap"
+    stack = start_stack(["sim --realtime --rate 20 --arena open --no-noise", "odometry", "obstacles",
+                         "goals --arena open", "learner --wait", f"record {rec}"], SERVICES)
+    yield stack
+    stack.stop()
+
+
+@pytest.fixture(scope="module")
+def junk():
+    """Per message class: seeded junk then hypothesis-drawn junk, all failing validation."""
+    return {cls: list(seeded_junk(cls, PER_KEY, seed=i)) + hypothesis_junk(cls, 40)
+            for i, cls in enumerate(SUBSCRIBERS)}
+
+
+def test_junk_on_every_subscribed_key_is_counted_and_acted_on_by_none(sim_stack, junk):
+    s = sim_stack
+    before = {(svc, P.key(cls)): s.count(svc, P.key(cls)) for cls, svcs in SUBSCRIBERS.items() for svc in svcs}
+    steps0, still, t0 = s.stats["learner"].get("steps", 0), s.pose(), time.monotonic()
+    sent = {P.key(cls): s.flood(cls, junk[cls], valid=P.WheelCommand(left=0, right=0, source="test"))
+            for cls in SUBSCRIBERS}
+    seconds = time.monotonic() - t0
+
+    def counted():
+        return {k: s.count(svc, k[1]) - n for k, n in before.items() for svc in [k[0]]}
+
+    wait_until(lambda: all(counted()[k] >= sent[k[1]] for k in before), 20.0, 0.2)
+    got, during = counted(), [p for t, p in s.poses if t >= t0]
+    moved = max(math.dist(still, (p.x, p.y)) for p in during)
+    for (svc, key), n in got.items():
+        reliability.record("bad input", f"junk flood on {key.split('/', 2)[2]} ({svc})",
+                           f"{n} of {sent[key]} invalid samples counted by {svc}, none acted on",
+                           passed=n == sent[key], detail=f"{sum(sent.values()) / seconds:.0f} msg/s over all keys")
+    alive = s.alive()
+    reliability.record("bad input", "junk flood: services alive", f"{len(alive & set(SERVICES))}/{len(SERVICES)} "
+                       f"alive after {sum(sent.values())} junk messages in {seconds:.1f} s; robot moved "
+                       f"{moved * 1000:.3f} mm under a zero command stream; {len(during)} poses published meanwhile",
+                       passed=alive >= set(SERVICES) and moved < 1e-6 and s.up.proc.poll() is None)
+    assert s.up.proc.poll() is None and alive >= set(SERVICES), s.stop()
+    assert got == {k: sent[k[1]] for k in before}, {k: (got[k], sent[k[1]]) for k in got}
+    assert moved < 1e-6 and len(during) >= 10 * seconds, (moved, len(during), seconds)
+    assert s.stats["learner"].get("steps", 0) == steps0  # the waiting learner took no step on junk
+
+
+def test_huge_payloads_on_every_subscribed_key_are_counted(sim_stack):
+    """A 0.9 MB array and a payload over the 1 MiB limit per key, put one at a time."""
+    s = sim_stack
+    before = {(svc, P.key(cls)): s.count(svc, P.key(cls)) for cls, svcs in SUBSCRIBERS.items() for svc in svcs}
+    for cls in SUBSCRIBERS:
+        for payload in huge_junk(cls):
+            s.flood(cls, [payload])
+            time.sleep(0.1)
+    wait_until(lambda: all(s.count(svc, k) - n >= 2 for (svc, k), n in before.items()), 10.0, 0.2)
+    got = {k: s.count(*k) - n for k, n in before.items()}
+    reliability.record("bad input", "huge payloads on every key (0.9 MB array, over 1 MiB)",
+                       f"{sum(got.values())}/{2 * len(got)} counted invalid by their subscribers",
+                       passed=all(n == 2 for n in got.values()), detail=str({k[1].split('/', 2)[2]: n for k, n in got.items()
+                                                                             if n != 2}))
+    assert all(n == 2 for n in got.values()), got
+    assert s.alive() >= set(SERVICES)
+
+
+def _query_all(bus: Bus, cls: type, payloads: list[bytes], batch: int = 25) -> list[list[dict]]:
+    """Every payload as a query on cls's key (``batch`` in flight at once); the decoded replies of each."""
+    key, out = P.key(cls), []
+    for i in range(0, len(payloads), batch):
+        pending = [bus.session.get(key, payload=p, target=zenoh.QueryTarget.ALL, timeout=10.0,
+                                   consolidation=zenoh.ConsolidationMode.NONE) for p in payloads[i:i + batch]]
+        out += [[P.decode_reply(r.ok.payload.to_bytes()) for r in replies if r.ok is not None] for replies in pending]
+    return out
+
+
+def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, tmp_path):
+    s = sim_stack
+    for i, (cls, servers) in enumerate(SERVERS.items()):
+        key = P.key(cls)
+        payloads = list(seeded_junk(cls, 150, seed=100 + i)) + hypothesis_junk(cls, 30)
+        errors0 = {svc: s.count(svc, key, "errors") for svc in servers}
+        replies = _query_all(s.bus, cls, payloads)
+        bad = [r for r in replies if len(r) != len(servers) or any(x["ok"] or not x.get("error") for x in r)]
+        wait_until(lambda: all(s.count(svc, key, "errors") - errors0[svc] >= len(payloads) for svc in servers), 5.0)
+        counted = {svc: s.count(svc, key, "errors") - errors0[svc] for svc in servers}
+        reliability.record("bad input", f"junk requests on {cls.SUFFIX}",
+                           f"{len(payloads) - len(bad)}/{len(payloads)} answered ok=false with an error by "
+                           f"{', '.join(servers)}; counted {counted}", passed=not bad)
+        assert not bad, bad[:5]
+        assert all(n == len(payloads) for n in counted.values()), counted
+    path = str(tmp_path / "map.npz")
+    valid = [(P.GoalRequest(x=0.1, y=0.1), 1), (P.PhaseRequest(), 1), (P.SaveRequest(path=path), 1),
+             (P.LoadRequest(path=path), 1), (P.ResetRequest(), 2)]
+    answers = {type(req).__name__: s.bus.call(req, all_servers=True) for req, _ in valid}
+    ok = all(len(answers[type(req).__name__]) == n and all(r["ok"] for r in answers[type(req).__name__])
+             for req, n in valid)
+    reliability.record("bad input", "valid requests after the junk ones", "all answered ok" if ok else str(answers),
+                       passed=ok)
+    assert ok, answers
+    assert answers["PhaseRequest"][0]["phase"] == "learn"
+
+
+def test_valid_commands_among_junk_move_the_robot_as_without_junk(sim_stack, junk):
+    s = sim_stack
+    clean = s.drive(5, 5)
+    commands0 = s.stats["sim"].get("commands", 0)
+    noisy = s.drive(5, 5, junk=junk[P.WheelCommand])
+    time.sleep(1.1)  # the next stats
+    commands = s.stats["sim"].get("commands", 0) - commands0
+    ratio = noisy / clean
+    reliability.record("bad input", "valid cmd/wheels among junk ones (sim)",
+                       f"moved {noisy * 1000:.1f} mm with {len(junk[P.WheelCommand])} junk commands interleaved, "
+                       f"{clean * 1000:.1f} mm without (ratio {ratio:.3f}); sim counted {commands} commands for 16 "
+                       "valid", passed=abs(ratio - 1) < 0.1 and commands == 16)
+    assert clean > 0.03 and abs(ratio - 1) < 0.1, (clean, noisy)
+    assert commands == 16
+
+
+def check_wheel_limits(s: Stack, service: str, table: str) -> None:
+    """50 is clamped to the limit of 10; 1000, 3.5, NaN, "x" and true are rejected, counted, and move nothing."""
+    key = P.key(P.WheelCommand)
+    at_limit = s.drive(10, 10)
+    over = s.drive(50, 50)
+    ratio = over / at_limit
+    clamped = s.stats[service].get("cmd_clamped")
+    reliability.record(table, f"cmd/wheels 50 on the {service}",
+                       f"moved {over * 1000:.1f} mm vs {at_limit * 1000:.1f} mm at 10 (ratio {ratio:.3f}): clamped to 10"
+                       + (f"; driver counted {clamped} clamped" if clamped is not None else ""),
+                       passed=abs(ratio - 1) < 0.1)
+    assert abs(ratio - 1) < 0.1 and at_limit > 0.06, (at_limit, over)
+    rejected = (1000, -1000, 3.5, math.nan, math.inf, "x", True, None)
+    assert all(is_invalid(P.WheelCommand, P.codec.pack({"stamp": 0.0, "seq": 0, "left": v, "right": v}))
+               for v in rejected)
+    before = s.count(service, key)
+    moved = s.drive(None, None, raw=rejected)
+    wait_until(lambda: s.count(service, key) - before >= 16, 3.0)
+    n = s.count(service, key) - before
+    reliability.record(table, f"cmd/wheels 1000, -1000, 3.5, NaN, inf, 'x', true, nil on the {service}",
+                       f"{n}/16 rejected and counted; robot moved {moved * 1000:.3f} mm", passed=n == 16 and moved < 1e-6)
+    assert n == 16 and moved < 1e-6, (n, moved)
+
+
+def test_wheel_limits_on_the_sim(sim_stack):
+    check_wheel_limits(sim_stack, "sim", "bad input")
+
+
+def test_the_stack_survived_and_the_recorder_kept_the_junk(sim_stack, junk):
+    s = sim_stack
+    assert s.alive() >= set(SERVICES) and s.up.proc.poll() is None
+    out = s.stop()
+    assert "Traceback" not in out and "exited with code" not in out, out[-3000:]
+    summary = next((line for line in out.splitlines() if " messages in " in line and " invalid, " in line), "")
+    invalid = int(summary.split(" invalid, ")[0].rsplit(" ", 1)[1]) if summary else -1
+    total = sum(len(v) for v in junk.values())
+    reliability.record("bad input", "recorder under the junk flood", f"kept {invalid} invalid payloads raw "
+                       f"(>= {total} sent on message keys); no traceback in any service log", passed=invalid >= total)
+    assert invalid >= total, summary
+
+
+@pytest.fixture
+def pty_stack(tmp_path):
+    link = tmp_path / "k1.tty"
+    stack = start_stack([f"sim --pty {link} --arena open --no-noise", f"driver --port {link}"], ("sim", "driver"))
+    yield stack
+    stack.stop()
+
+
+def test_wheel_limits_and_junk_on_the_driver_on_a_pty(pty_stack):
+    s = pty_stack
+    check_wheel_limits(s, "driver", "bad input")
+    key = P.key(P.WheelCommand)
+    before, still = s.count("driver", key), s.pose()
+    payloads = list(seeded_junk(P.WheelCommand, PER_KEY, seed=7)) + hypothesis_junk(P.WheelCommand, 40)
+    s.flood(P.WheelCommand, payloads, valid=P.WheelCommand(left=0, right=0, source="test"))
+    wait_until(lambda: s.count("driver", key) - before >= len(payloads), 10.0, 0.2)
+    n, moved = s.count("driver", key) - before, math.dist(still, s.pose())
+    wheels = s.stats["driver"].get("wheels")
+    reliability.record("bad input", "junk flood on cmd/wheels (driver on a pty)",
+                       f"{n} of {len(payloads)} counted invalid; wheels {wheels}; robot moved {moved * 1000:.3f} mm",
+                       passed=n == len(payloads) and moved < 1e-6)
+    assert n == len(payloads) and moved < 1e-6 and wheels == [0, 0], (n, moved, wheels)
+    assert s.alive() >= {"sim", "driver"}
+    out = s.stop()
+    assert "Traceback" not in out and "D,0,0 confirmed" in out, out[-3000:]
