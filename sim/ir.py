@@ -64,7 +64,7 @@ class _PoseCast:
         self.half = walls.half
 
     def ranges(self, c: float, s: float, x: float, y: float) -> np.ndarray:
-        num, off, den, rate = (np.array([c, s, x, y, 1.0]) @ self.g).reshape(self.shape)
+        num, off, den, rate = np.dot(np.array([c, s, x, y, 1.0]), self.g).reshape(self.shape)
         t = num / den
         hit = (np.abs(off - t * rate) <= self.half) & (t >= 0.0)
         return np.minimum.reduce(t, axis=1, initial=np.inf, where=hit)
