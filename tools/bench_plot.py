@@ -27,10 +27,10 @@ def plot_bench(result: dict, directory) -> list[str]:
                     continue
                 xs.append(i + (k - (len(policies) - 1) / 2) * width)
                 succ.append(row["success"])
-                err[0].append(row["success"] - row["success_ci"][0])
-                err[1].append(row["success_ci"][1] - row["success"])
+                err[0].append(max(0.0, row["success"] - row["success_ci"][0]))
+                err[1].append(max(0.0, row["success_ci"][1] - row["success"]))
                 spl.append(row["spl"][0])
-                spl_err.append(0.0 if row["spl"][1] != row["spl"][1] else row["spl"][1])
+                spl_err.append(0.0 if row["spl"][1] != row["spl"][1] else max(0.0, row["spl"][1]))
             axes[0].bar(xs, succ, width, yerr=err, capsize=2, label=policy)
             axes[1].bar(xs, spl, width, yerr=spl_err, capsize=2, label=policy)
         axes[0].set_ylabel("success (Wilson 95 %)")
@@ -39,9 +39,9 @@ def plot_bench(result: dict, directory) -> list[str]:
             ax.set_ylim(0, 1.05)
             ax.grid(axis="y", alpha=0.3)
         axes[1].set_xticks(range(len(arenas)), arenas)
-        axes[0].legend(ncol=min(6, len(policies)), fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 1.25))
-        axes[0].set_title(f"{protocol} goal(s), {result['settings']['seeds']} seeds, "
-                          f"{result['settings']['learn_steps']} learning steps", pad=40)
+        axes[0].legend(ncol=min(6, len(policies)), fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0))
+        fig.suptitle(f"{protocol} goal(s), {result['settings']['seeds']} seeds, "
+                     f"{result['settings']['learn_steps']} learning steps")
         fig.tight_layout()
         path = os.path.join(directory, f"bench_{protocol}.png")
         fig.savefig(path, dpi=110)

@@ -24,7 +24,7 @@ def test_mean_ci():
     assert math.isnan(bench_stats.mean_ci([])[0])
 
 
-def test_two_seed_run_returns_the_metrics():
+def test_two_seed_run_returns_the_metrics(tmp_path):
     result = bench.bench(["open"], ["paper", "improved"], seeds=2, learn_steps=60, test_steps=40,
                          baselines=True, changing_goals=True, jobs=1, progress=False)
     rows = {(r["protocol"], r["policy"]): r for r in result["rows"]}
@@ -42,6 +42,9 @@ def test_two_seed_run_returns_the_metrics():
         assert 0.0 <= leg["spl"] <= 1.0 and leg["steps"] <= 40
         assert leg["success"] or leg["spl"] == 0.0
     assert "success" in bench_stats.table(result["rows"])
+    from khepera.tools.bench_plot import plot_bench
+    paths = plot_bench(result, tmp_path / "plots")
+    assert sorted(p.rsplit("/", 1)[-1] for p in paths) == ["bench_changing.png", "bench_fixed.png"]
 
 
 def test_held_out_goals_are_never_learning_goals():
