@@ -46,7 +46,7 @@ class Stack:
         try:
             self.bus = Bus(ZenohOptions(connect=(endpoint,)))
             self.bus.subscribe(P.Stats, lambda m, k: self.stats.__setitem__(m.service, m.counters),
-                               key=f"{P.ns()}/stats/*")  # Bus.subscribe(P.Stats) without a key raises
+                               key=f"{P.ns()}/stats/*")
             self.bus.subscribe(P.SimPose, lambda m, k: self.poses.append((time.monotonic(), m)))
             up_now = wait_until(lambda: set(services) <= self.alive(), 40.0, 0.2)
             assert up_now and wait_until(lambda: set(services) - {"recorder"} <= set(self.stats), 10.0)
