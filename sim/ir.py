@@ -26,6 +26,11 @@ import numpy as np
 from . import constants as K
 from .geometry import SegmentSet
 
+try:  # np.interp minus its Python-level checks (real-valued tables only)
+    from numpy._core.multiarray import interp as _interp
+except ImportError:  # pragma: no cover - other numpy layouts
+    _interp = np.interp
+
 
 @dataclass(frozen=True)
 class IrConfig:
@@ -127,7 +132,7 @@ class IrModel:
             else:
                 cast = self._cast(near)
                 d = cast.ranges(math.cos(th), math.sin(th), x, y)  # [mm] along the axes
-                self._last = np.interp(d, self._d, self._v, left=K.IR_MAX, right=0.0) @ self._w_rays
+                self._last = _interp(d, self._d, self._v, float(K.IR_MAX), 0.0) @ self._w_rays
             self._last_key, self._last_walls = key, walls
         return self._last
 
