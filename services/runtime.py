@@ -244,6 +244,8 @@ class ServiceRunner:
         self.stop = stop or threading.Event()
         self.inbox: queue.Queue = queue.Queue(self.QUEUE_SIZE)
         self.dropped = 0
+        self.core_errors = 0
+        self._limit = LogLimiter()
 
     def _enqueue(self, item: Any) -> None:
         try:
@@ -272,15 +274,27 @@ class ServiceRunner:
 
     def _handle(self, item: tuple) -> None:
         if item[0] == "msg":
-            self.emit(self.core.on_message(item[1], time.time()))
+            self.emit(self._guarded(self.core.on_message, item[1], time.time()))
         else:
             try:
                 item[1]()
             finally:
                 item[2].set()
 
+    def _guarded(self, fn: Callable[..., list[P.Message]], *args: Any) -> list[P.Message]:
+        """A core that raises on one input is a bug to report, not a reason to stop the robot's stack."""
+        try:
+            return fn(*args)
+        except Exception:
+            self.core_errors += 1
+            if self._limit.ok(fn.__name__):
+                log.exception("%s.%s failed (%d so far); the service goes on", self.core.name, fn.__name__,
+                              self.core_errors)
+            return []
+
     def publish_stats(self) -> None:
         counters: dict[str, Any] = {"pid": os.getpid(), "host": socket.gethostname(), "queue_dropped": self.dropped,
+                                    "core_errors": self.core_errors,
                                     "keys": self.bus.snapshot()}
         counters.update(self.core.stats())
         self.bus.publish(P.Stats(stamp=time.time(), service=self.core.name, counters=counters))
@@ -299,7 +313,7 @@ class ServiceRunner:
             now = time.monotonic()
             if period and now >= next_tick:
                 next_tick = max(next_tick + period, now)
-                self.emit(self.core.on_tick(time.time()))
+                self.emit(self._guarded(self.core.on_tick, time.time()))
             if now >= next_stats:
                 next_stats = now + self.STATS_PERIOD
                 self.publish_stats()

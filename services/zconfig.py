@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 from dataclasses import dataclass, field
 
@@ -23,6 +24,7 @@ from khepera.protocol.keys import check_name
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 MODES = ("client", "peer", "router")
+LOCATOR = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/[^\s]+$")
 
 
 def default_connect() -> tuple[str, ...]:
@@ -47,6 +49,9 @@ class ZenohOptions:
         check_name(self.robot)
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        for e in self.connect + self.listen:
+            if not LOCATOR.match(e):
+                raise ValueError(f"{e!r} is not a zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447)")
 
     def as_args(self) -> list[str]:
         """The same options as command-line arguments, for child processes."""

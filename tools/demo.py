@@ -63,10 +63,12 @@ def stack_specs(arena: str, config: str, seed: int, learn: int, test: int, out: 
     ]
 
 
-def wait_alive(bus, names, timeout: float = 60.0) -> None:
+def wait_alive(bus, names, timeout: float = 60.0, failed=lambda: False) -> None:
     deadline = time.monotonic() + timeout
     missing = set(names)
     while missing and time.monotonic() < deadline:
+        if failed():
+            raise click.ClickException("a service exited while the stack was starting (see its log above)")
         missing -= {s for _, s in bus.alive_services(bus.robot, timeout=0.5)}
         time.sleep(0.1)
     if missing:
@@ -190,9 +192,9 @@ def command(arena, somq_config, learn_steps, test_steps, seed, out_dir, router_p
             bus.subscribe(P.LearnerStep, watch.on_step)
             bus.subscribe(P.SimPose, watch.on_pose)
             bus.subscribe(P.Episode, watch.on_episode)
-            wait_alive(bus, SERVICES)
-            _drive(bus, watch, to_frame(a.start, a.goal), learn_steps, test_steps,
-                   lambda: stop.is_set() or launcher.check() is not None)
+            failed = lambda: stop.is_set() or launcher.check() is not None  # noqa: E731
+            wait_alive(bus, SERVICES, failed=failed)
+            _drive(bus, watch, to_frame(a.start, a.goal), learn_steps, test_steps, failed)
     finally:
         launcher.stop()
     summary = summarise(watch, a, a.goal_tolerance)

@@ -24,6 +24,16 @@ STOP_GRACE = 5.0  # [s] between SIGTERM and SIGKILL
 RESTART_BACKOFF = (0.5, 5.0)  # [s] first and longest wait before a restart
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux prctl)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: children outlive a killed launcher
+        pass
+
+
 @dataclass
 class ServiceSpec:
     """One service: a khepera subcommand and its arguments."""
@@ -94,7 +104,8 @@ class Launcher:
     def spawn(self, spec: ServiceSpec, restarts: int = 0) -> Child:
         colour = COLOURS[self.specs.index(spec) % len(COLOURS)]
         proc = subprocess.Popen(self.argv(spec), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env=self.env, stdin=subprocess.DEVNULL, start_new_session=True)
+                                env=self.env, stdin=subprocess.DEVNULL, start_new_session=True,
+                                preexec_fn=_die_with_parent)
         child = Child(spec, proc, colour, restarts)
         self.children[spec.name] = child
         threading.Thread(target=self._forward, args=(child,), daemon=True).start()

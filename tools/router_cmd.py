@@ -19,7 +19,10 @@ def open_router(listen: tuple[str, ...], connect: tuple[str, ...] = (), config_f
     import zenoh
 
     listen = listen or (() if config_file else (DEFAULT_ENDPOINT,))
-    opts = ZenohOptions(mode="router", listen=listen, connect=connect, config_file=config_file)
+    try:
+        opts = ZenohOptions(mode="router", listen=listen, connect=connect, config_file=config_file)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
     conf = build_config(opts)
     endpoints = ", ".join(json.loads(conf.get_json("listen/endpoints")))
     try:

@@ -19,7 +19,10 @@ from khepera.tools.zopts import zenoh_options
 def load_launch_file(path: str) -> list[ServiceSpec]:
     """A TOML launch file: ``[[service]]`` tables with ``command`` and optional ``args`` and ``name``."""
     with open(path, "rb") as f:
-        data = tomllib.load(f)
+        try:
+            data = tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise click.BadParameter(f"{path}: {exc}", param_hint="--file") from None
     specs = []
     for i, entry in enumerate(data.get("service", [])):
         if not isinstance(entry, dict) or "command" not in entry:

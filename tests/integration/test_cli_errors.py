@@ -162,7 +162,6 @@ def test_corrupt_inputs(files, capsys):
     check_cases(cases, capsys, "corrupt maps, recordings, TOML, JSON and goal files")
 
 
-@pytest.mark.xfail(reason="tools/up.py load_launch_file does not catch tomllib.TOMLDecodeError", strict=False)
 def test_up_with_a_malformed_launch_file(files, capsys):
     check_cases([(["up", "-f", files["launch_toml"]], 2, "launch")], capsys, "malformed launch file (up -f)")
 

@@ -62,3 +62,30 @@ def test_up_restart_brings_a_killed_service_back(up_port):
 def test_up_without_services_is_a_usage_error():
     code, out = Proc(["up"]).wait()
     assert code == 2 and "at least one service" in out
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    with open(f"/proc/{pid}/stat") as f:  # a zombie waiting for its reaper is gone too
+        return f.read().split(")")[-1].split()[0] == "Z"
+
+
+def test_services_die_with_a_killed_launcher(up_port):
+    up = Proc(["up", "odometry", "--router-port", str(up_port)])
+    try:
+        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+            assert wait_until(lambda: bus.alive_services(timeout=0.5), 20.0)
+            pid = _pid_of(bus, "odometry")
+        up.proc.send_signal(signal.SIGKILL)
+        assert wait_until(lambda: _gone(pid), 10.0), "an orphaned service outlived its killed launcher"
+    finally:
+        up.stop()
+
+
+def test_bad_endpoints_are_usage_errors():
+    for args in (["router", "--listen", "nonsense"], ["ps", "--connect", "127.0.0.1:7447"]):
+        code, out = Proc(args).wait()
+        assert code == 2 and "not a zenoh endpoint" in out and "Traceback" not in out
