@@ -34,6 +34,19 @@ from .motion import arc, integrate, push_out
 
 CHUNK_TICKS = 100  # ticks integrated per batch
 REACH_STEP = 0.01  # [m] contact reach rounded up to this, to reuse wall subsets
+_SHARED_WALLS: dict[bytes, geo.SegmentSet] = {}  # per wall layout: its lazily built grids
+_SHARED_MAX = 16
+
+
+def _shared_walls(segments: np.ndarray) -> geo.SegmentSet:
+    """One SegmentSet per wall layout, so worlds of the same arena share its grids."""
+    key = np.ascontiguousarray(segments, dtype=float).tobytes()
+    walls = _SHARED_WALLS.get(key)
+    if walls is None:
+        if len(_SHARED_WALLS) >= _SHARED_MAX:
+            _SHARED_WALLS.pop(next(iter(_SHARED_WALLS)))
+        walls = _SHARED_WALLS[key] = geo.SegmentSet(segments)
+    return walls
 
 
 @dataclass(frozen=True)
@@ -72,7 +85,7 @@ class World:
         self.ir = IrModel(ir, self.rng)
         bias = self.rng.normal(0.0, self.motion.wheel_bias, 2) if noise else np.zeros(2)
         self.wheel_scale = 1.0 + bias
-        self._walls = geo.SegmentSet(arena.segments)
+        self._walls = _shared_walls(arena.segments)
         self._segs = self._walls.seg
         self.reset()
 
