@@ -268,7 +268,7 @@ class SomQ:
             j = self._nearest_performed(x)
         k = self.winner(s2) if c.planning == "none" else -1
         q_next = float(self.weights[k, Q]) if k >= 0 else 0.0
-        recruited = self._recruit_if_far(x) if c.growth == "rce" else -1
+        recruited = self._recruit_if_far(x, j) if c.growth == "rce" else -1
         if recruited >= 0:
             j = recruited
         elif j < 0:
@@ -291,12 +291,11 @@ class SomQ:
         d = ((self.weights - x) ** 2) @ w + self._far
         return int(np.argmin(d)) if self.active.any() else -1
 
-    def _recruit_if_far(self, x: np.ndarray) -> int:
-        """RCE-like growth: a free neuron takes the situation when none is within grow_radius."""
-        if self.active.any():
-            diff = (self.weights[:, P] - x[P]) * self._span
-            d2 = diff[:, 0] ** 2 + diff[:, 1] ** 2 + self._far
-            if d2.min() <= self.config.grow_radius ** 2 or self.active.all():
+    def _recruit_if_far(self, x: np.ndarray, j: int) -> int:
+        """RCE-like growth: a free neuron takes the situation when its winner ``j`` is beyond grow_radius."""
+        if j >= 0:
+            dx, dy = (self.weights[j, P] - x[P]) * self._span
+            if dx * dx + dy * dy <= self.config.grow_radius ** 2 or self.active.all():
                 return -1
         j = int(np.flatnonzero(~self.active)[0])
         self.weights[j, :Q] = x[:Q]

@@ -42,7 +42,7 @@ class SomQConfig:
     eta_min: float = 0.02
     neighbourhood: str = "von_neumann"  # grid neighbours at distance 1 (4) or the 8 around, or none
     update_target: str = "probe"  # neuron updated: the probe's winner or the one nearest the performed (s, a)
-    growth: str = "none"  # rce: recruit a free neuron when no active one is within grow_radius
+    growth: str = "none"  # rce: recruit a free neuron when the winner is farther than grow_radius
     grow_radius: float = 0.02  # [m] position distance that recruits a neuron (growth = rce)
     # Q-learning rule of Wq
     beta: float = 0.6

@@ -229,3 +229,15 @@ def test_improved_test_phase_steers_along_the_route():
     m.reset_episode()
     res = m.act(0.05, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "test")
     assert res.action[0] > 0.3 and res.action[1] > 0.3 and res.q > 0  # straight on, towards the goal
+
+
+def test_learner_step_benchmark_structure():
+    from khepera.services.somq import learner_step_benchmark
+    out = learner_step_benchmark(steps=30)
+    assert out["ours_act_us"] > 0 and out["ours_core_us"] > 0
+    try:
+        import minisom  # noqa: F401
+    except ImportError:
+        assert out["minisom_us"] is None and out["ratio_core_vs_minisom"] is None
+    else:
+        assert out["minisom_us"] > 0 and out["ratio_core_vs_minisom"] > 0
