@@ -202,6 +202,8 @@ class SomQ:
     def _cautious(self, left: int, right: int) -> bool:
         """The avoidance vehicle turns hard or brakes: an obstacle is close though not yet 'near'."""
         c = self.config
+        if c.caution_ignores_spin and left == -right:
+            return False  # the vehicle's spin-in-place mode: in narrow corridors it never ends
         return (c.caution_turn > 0 and abs(left - right) >= c.caution_turn) or left + right <= c.caution_sum
 
     def _wheel(self, a: float) -> int:

@@ -63,6 +63,7 @@ class SomQConfig:
     avoid_in_test: bool = False  # obstacle avoidance also takes over in the test phase
     caution_turn: float = 0.0  # [wheel units] avoidance turning |l - r| at least this also takes over (0: off)
     caution_sum: float = -99.0  # [wheel units] avoidance forward l + r at most this also takes over
+    caution_ignores_spin: bool = False  # a pure spin (l = -r) of the avoidance vehicle is not caution
     avoid_hold: int = 0  # [steps] avoidance keeps control this long after the obstacle was last sensed
     repulsion: float = 0.0  # gain on the avoidance vehicle's deviation from avoid_cruise, added to steering
     avoid_cruise: float = 5.0  # [wheel units] the avoidance vehicle's output with nothing in sight
