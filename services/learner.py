@@ -87,17 +87,23 @@ class LearnerCore(Core):
             self.obst = msg
         if self.odom is None or self.obst is None or abs(self.odom.stamp - self.obst.stamp) > 1e-6:
             return []
-        if self.odom.stamp <= self.last_stamp:
-            if self.odom.stamp < self.last_stamp - CLOCK_RESTART:  # the robot side restarted its clock
+        return self._observation(self.odom, self.obst)
+
+    def _observation(self, odom: Odometry, obst: Obstacle) -> list[Message]:
+        """Act once per observation stamp (a repeated observation the learner did not act on counts)."""
+        if odom.stamp <= self.last_stamp:
+            if odom.stamp < self.last_stamp - CLOCK_RESTART:  # the robot side restarted its clock
                 log.warning("observation stamps went back %.1f s (sim or driver restarted): following the new clock",
-                            self.last_stamp - self.odom.stamp)
+                            self.last_stamp - odom.stamp)
                 self.counts["clock_restarts"] += 1
                 self.somq.reset_episode()
             else:
                 self.counts["unpaired"] += 1
                 return []
-        self.last_stamp = self.odom.stamp
-        return self._act(self.odom, self.obst)
+        out = self._act(odom, obst)
+        if out:
+            self.last_stamp = odom.stamp
+        return out
 
     def _on_goal(self, goal: Goal) -> list[Message]:
         changed = self.goal is None or goal.id != self.goal.id or (goal.x, goal.y) != (self.goal.x, self.goal.y)

@@ -6,8 +6,10 @@ Two clocks:
   received, then the observation is published. A loop (sim -> odometry and
   obstacles -> learner -> sim) then runs as fast as the processes answer, and
   reproducibly from the seed. When no command arrives for ``idle_period`` wall
-  seconds, the sim advances one period with the wheels stopped (the watchdog of
-  lockstep time) and publishes, so a late subscriber gets an observation.
+  seconds, the sim publishes its last observation again (same stamp, nothing
+  simulated, no random draw), so a late or waiting subscriber gets one and the
+  run does not depend on wall-clock timing; the watchdog is moot in lockstep,
+  where time does not pass without commands.
 - **real time** (``rate``): every 1/rate wall seconds the world advances by
   the elapsed time and publishes; wheels stop when no command came for
   ``cmd_timeout`` seconds (the PROTOCOL.md watchdog).
@@ -67,10 +69,12 @@ class SimCore(Core):
         self.last_cmd = None  # wall time of the last command
         self.last_tick = None
         self.stopped_by_watchdog = False
-        self.counts = {"commands": 0, "steps": 0, "idle_steps": 0, "watchdog_stops": 0}
+        self.counts = {"commands": 0, "steps": 0, "idle_repeats": 0, "watchdog_stops": 0}
+        self.last = self.world.observe()
 
-    def _publish(self) -> list[Message]:
-        return observation_messages(self.world.observe(), self.world.collisions, self.config.publish_sensors)
+    def _publish(self, obs: Observation) -> list[Message]:
+        self.last = obs
+        return observation_messages(obs, self.world.collisions, self.config.publish_sensors)
 
     def on_message(self, msg: WheelCommand, now: float) -> list[Message]:
         self.counts["commands"] += 1
@@ -79,18 +83,17 @@ class SimCore(Core):
             self.world.set_speeds(msg.left, msg.right)
             self.stopped_by_watchdog = False
             return []
-        self.world.step(msg.left, msg.right)
+        obs = self.world.step(msg.left, msg.right)
         self.counts["steps"] += 1
-        return self._publish()
+        return self._publish(obs)
 
     def on_tick(self, now: float) -> list[Message]:
         if self.config.lockstep:
             if self.last_cmd is not None and now - self.last_cmd < self.config.idle_period:
                 return []
             self.last_cmd = now
-            self.counts["idle_steps"] += 1
-            self.world.step(0, 0)
-            return self._publish()
+            self.counts["idle_repeats"] += 1
+            return self._publish(self.last)
         return self._real_time_tick(now)
 
     def _real_time_tick(self, now: float) -> list[Message]:
@@ -104,7 +107,7 @@ class SimCore(Core):
         self.last_tick = now
         obs = self.world.step(*self.world.speeds, duration=max(elapsed, self.world.dt))
         self.counts["steps"] += 1
-        return observation_messages(obs, self.world.collisions, self.config.publish_sensors)
+        return self._publish(obs)
 
     def on_stop(self, now: float) -> list[Message]:
         self.world.set_speeds(0, 0)
@@ -116,7 +119,7 @@ class SimCore(Core):
     def _reset(self, req: ResetRequest) -> dict:
         pose = (req.x, req.y, req.theta) if req.use_pose else None
         try:
-            self.world.reset(pose, keep_counters=True)
+            self.last = self.world.reset(pose, keep_counters=True)
         except ValueError as exc:
             raise ServiceError(str(exc)) from None
         self.world.collisions = 0

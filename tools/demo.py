@@ -116,12 +116,14 @@ def _drive(bus, watch: Watch, goal_xy, learn: int, test: int, failed) -> None:
 
 
 def summarise(watch: Watch, arena, tolerance: float) -> dict:
-    from khepera.tools.planner import path_length, shortest_path
+    """The test run judged like the bench: on the sim's ground truth; and as the goal manager saw it (odometry)."""
     from khepera.sim.constants import BODY_RADIUS
+    from khepera.tools.planner import path_length, shortest_path
 
-    test = [p for ph, p in watch.poses if ph == "test"]
+    test = list({p.stamp: p for ph, p in watch.poses if ph == "test"}.values())  # a repeated observation once
     pts = [(p.x, p.y) for p in test]
-    reached_at = next((i for i, p in enumerate(pts) if math.dist(p, arena.goal) < tolerance), None)
+    dists = [math.dist(p, arena.goal) for p in pts]
+    reached_at = next((i for i, d in enumerate(dists) if d < tolerance), None)
     travelled = pts[: reached_at + 1] if reached_at is not None else pts
     shortest = path_length(shortest_path(arena, arena.start, arena.goal, BODY_RADIUS))
     length = path_length(travelled)
@@ -129,26 +131,30 @@ def summarise(watch: Watch, arena, tolerance: float) -> dict:
     success = reached_at is not None
     return {
         "reached": success, "test_steps": len(watch.steps["test"]),
-        "steps_to_goal": reached_at, "path_length_m": round(length, 4), "shortest_path_m": round(shortest, 4),
+        "steps_to_goal": reached_at, "closest_to_goal_m": round(min(dists), 4) if dists else None,
+        "final_distance_m": round(dists[-1], 4) if dists else None, "tolerance_m": tolerance,
+        "path_length_m": round(length, 4), "shortest_path_m": round(shortest, 4),
         "spl": round(shortest / max(shortest, length), 3) if success else 0.0,
         "test_contacts": sum(max(0, b.collisions - a.collisions) for a, b in zip(test, test[1:])),
         "avoidance_steps_test": sum(s.avoiding for s in watch.steps["test"]),
         "learn_steps": len(watch.steps["learn"]),
-        "learn_discounted_return_end": round(watch.steps["learn"][-1].discounted_return, 3) if watch.steps["learn"] else None,
-        "test_discounted_return_end": round(watch.steps["test"][-1].discounted_return, 3) if watch.steps["test"] else None,
+        "odometry_says_reached": bool(episode and episode.success),
+        "odometry_steps": episode.steps if episode else None,
         "goal_manager_episode": P.to_dict(episode) if episode else None,
     }
 
 
 def print_summary(s: dict, arena_name: str, config: str) -> None:
     click.echo("")
-    click.echo(f"== khepera demo: arena {arena_name}, learner {config} ==")
-    click.echo(f"goal reached in test:   {'yes' if s['reached'] else 'NO'}"
-               + (f" after {s['steps_to_goal']} steps" if s["reached"] else f" ({s['test_steps']} steps)"))
+    click.echo(f"== khepera demo: arena {arena_name}, learner {config}, {s['learn_steps']} learning steps ==")
+    truth = (f"reached after {s['steps_to_goal']} steps" if s["reached"] else
+             f"NOT reached: closest {s['closest_to_goal_m'] * 100:.1f} cm (tolerance {s['tolerance_m'] * 100:.0f} cm)")
+    click.echo(f"test, ground truth:     {truth}; {s['test_steps']} test steps")
+    odo = f"reached after {s['odometry_steps']} steps" if s["odometry_says_reached"] else "not reached"
+    click.echo(f"test, robot's odometry: {odo} (what the goal manager decides on; it stops the robot there)")
     click.echo(f"path length:            {s['path_length_m'] * 100:.1f} cm (shortest possible "
                f"{s['shortest_path_m'] * 100:.1f} cm; SPL {s['spl']:.2f})")
     click.echo(f"wall contacts in test:  {s['test_contacts']}; avoidance took over {s['avoidance_steps_test']} steps")
-    click.echo(f"learning steps:         {s['learn_steps']}")
 
 
 @click.command("demo")
