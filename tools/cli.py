@@ -29,6 +29,7 @@ COMMANDS = {
     "plot": ("khepera.tools.record_cmds", "plot", "Plot a recording (Fig. 4, trajectory, IR, wheels)."),
     "demo": ("khepera.tools.demo", "command", "The paper's experiment end to end, in the simulator."),
     "bench": ("khepera.tools.bench", "command", "Learning quality over arenas x seeds, with baselines."),
+    "bench-ablation": ("khepera.tools.bench_ablation", "main", "The option table of docs/algorithm.md (leave-one-out)."),
     "perf": ("khepera.tools.perf", "command", "Speed figures, each as a ratio to a baseline."),
 }
 
