@@ -31,6 +31,17 @@ or, when the sides are nearly balanced, the last direction used. It stays
 chosen until the front clears (below ``exit_level``, hysteresis), so the robot
 does not dither in corners. A circular robot cannot hit anything by spinning
 in place.
+
+Corridor exit (``corridor_exit``): the spin also ends when the front pair
+(sensors 2-3) is below ``exit_level`` while both sides see a wall (the
+strongest of sensors 0-1 and of 4-5 both at least ``exit_level``), i.e. the
+robot faces along a corridor whose walls are both near. In an 8 cm corridor
+(the ``maze`` arena, 5.5 cm robot) the 45-degree sensors read about 0.25-0.3
+from the side walls at every heading, so a spin that waited for all of sensors
+1-4 to clear never ended (842 of 1000 steps spinning alone in the maze at seed
+2); now the vehicle drives on along the corridor, steered by its walls. With a
+wall on one side only (head-on walls, corners, open arenas) nothing changes;
+``corridor_exit=False`` restores the old exit.
 """
 
 from __future__ import annotations
@@ -62,6 +73,7 @@ class ObstacleConfig:
     enter_level: float = 0.35  # [activation] front blocked: spin if not turning clearly
     hard_level: float = 0.8  # [activation] front very close: spin whatever the vehicle does
     exit_level: float = 0.2  # [activation] front clear: back to the vehicle
+    corridor_exit: bool = True  # with walls on both sides the front clears when sensors 2-3 do
     balance: float = 3.0  # [wheel units] |left - right| below this is "not turning clearly"
     side_margin: float = 0.15  # [activation] side difference below this is a tie: keep the last direction
     spin_speed: int = 5  # [wheel units] spin in place at (-d, +d) * spin_speed
@@ -106,7 +118,7 @@ class Avoider:
         c = self.config
         front = max(values[1], values[2], values[3], values[4]) / IR_MAX
         left, right = self.braitenberg(values)
-        if self.spin and front < c.exit_level:
+        if self.spin and self._cleared(values, front):
             self.spin = 0
         elif not self.spin and (front > c.hard_level or (front > c.enter_level and abs(left - right) < c.balance)):
             self.spin = self._direction(values)
@@ -116,6 +128,14 @@ class Avoider:
             speed = min(c.spin_speed, c.wheel_limit)
             return -self.spin * speed, self.spin * speed
         return _clamp(left, c.wheel_limit), _clamp(right, c.wheel_limit)
+
+    def _cleared(self, values, front: float) -> bool:
+        """The spin's exit: sensors 1-4 below ``exit_level``, or 2-3 with walls on both sides (``corridor_exit``)."""
+        c = self.config
+        if front < c.exit_level:
+            return True
+        walls = min(max(values[0], values[1]), max(values[4], values[5])) / IR_MAX
+        return c.corridor_exit and max(values[2], values[3]) / IR_MAX < c.exit_level and walls >= c.exit_level
 
     def _direction(self, values) -> int:
         """Away from the more activated side; the last direction on a tie."""

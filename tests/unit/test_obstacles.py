@@ -68,6 +68,29 @@ def test_spin_direction_persists_until_front_clears():
     assert av.spin == direction
 
 
+CORRIDOR = reading(s0=600, s1=300, s2=100, s3=100, s4=300, s5=600)  # both walls near, nothing ahead
+
+
+def test_spin_ends_when_front_pair_clears_in_corridor():
+    av = Avoider()
+    assert av(reading(s1=400, s2=900, s3=900, s4=400)) == (-5, 5)
+    left, right = av(CORRIDOR)  # the 45-degree sensors still see the walls: drive along
+    assert av.spin == 0 and left == right > 0
+    old = Avoider(ObstacleConfig(corridor_exit=False))
+    old(reading(s1=400, s2=900, s3=900, s4=400))
+    assert old(CORRIDOR) == (-5, 5)  # the old exit waits for sensors 1-4
+
+
+def test_spin_goes_on_with_a_wall_on_one_side_only():
+    av = Avoider()
+    av(reading(s2=900, s3=900))
+    assert av(reading(s0=600, s1=300, s2=100, s3=100)) == (-5, 5)  # a corner's side wall at 45 degrees
+
+
+def test_corridor_alone_does_not_spin():
+    assert Avoider()(CORRIDOR) == (3, 3)
+
+
 def test_spin_away_from_the_more_activated_side():
     av = Avoider()
     assert av(reading(s0=1000, s1=1000, s2=950, s3=900)) == (5, -5)  # blocked, left worse: clockwise

@@ -85,3 +85,49 @@ def test_leaves_dead_end_of_paper_arena(seed, pose, out):
         if left is None and out(*obs.pose[:2]):
             left = k
     assert left is not None and world.collisions <= 1
+
+
+MAZE_CORRIDOR = (0.56, 0.32)  # [m] middle of the maze's east corridor, 8 cm wide (x 0.52-0.60), running along y
+
+
+def in_corridor(theta, steps, seed, config=ObstacleConfig()):
+    """Avoider across the 8 cm corridor: (first step 10 cm along it or None, steps spent spinning, contacts)."""
+    world = world_mod.World(arena_mod.load_arena("maze"), seed=seed, noise=True)
+    obs = world.reset((*MAZE_CORRIDOR, theta))
+    avoider = Avoider(config)
+    along, spinning = None, 0
+    for k in range(steps):
+        obs = world.step(*avoider(tuple(int(v) for v in obs.proximity)))
+        spinning += avoider.spin != 0
+        if along is None and abs(obs.pose[1] - MAZE_CORRIDOR[1]) > 0.10:
+            along = k
+    return along, spinning, world.collisions
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("theta", [0.0, 0.5, -0.5, math.pi])  # facing a side wall, 1.25 cm away
+def test_drives_along_narrow_corridor(seed, theta):
+    along, spinning, contacts = in_corridor(theta, 100, seed)
+    assert along is not None and along < 60
+    assert spinning < 20 and contacts == 0
+
+
+def test_old_exit_spins_forever_in_narrow_corridor():
+    """Waiting for the 45-degree sensors to clear: they see the corridor walls at every heading."""
+    along, spinning, _ = in_corridor(0.0, 100, seed=0, config=ObstacleConfig(corridor_exit=False))
+    assert along is None and spinning == 100
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_long_wander_in_maze_keeps_moving(seed):
+    arena = arena_mod.load_arena("maze")
+    world = world_mod.World(arena, seed=seed, noise=True)
+    obs = world.reset(None)
+    avoider = Avoider()
+    cells, spinning = set(), 0
+    for _ in range(1000):
+        obs = world.step(*avoider(tuple(int(v) for v in obs.proximity)))
+        spinning += avoider.spin != 0
+        cells.add((int(obs.pose[0] / 0.04), int(obs.pose[1] / 0.04)))
+    assert spinning < 150  # with the old exit 280-840 of 1000 steps
+    assert len(cells) >= 40 and world.collisions <= 4
