@@ -61,5 +61,10 @@ def learner_step_benchmark(steps: int = 2000, seed: int = 0) -> dict:
 
     out["minisom_us"] = _per_call(mini, steps)
     out["ratio_core_vs_minisom"] = out["ours_core_us"] / out["minisom_us"]
-    out["minisom_version"] = getattr(minisom, "__version__", "unknown")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        out["minisom_version"] = version("minisom")
+    except PackageNotFoundError:
+        out["minisom_version"] = getattr(minisom, "__version__", "unknown")
     return out
