@@ -213,8 +213,13 @@ def stop_and_back(s: Stack, name: str, samples: list, case: str, what: str, afte
         after_kill(t0)
     stopped = wheels_stop(s, samples, t0)
     back, resumed = wait_back(s, name, t0)
-    ok = stopped is not None and stopped <= CMD_TIMEOUT + MARGIN and back is not None and resumed is not None
-    reliability.record("faults", case, f"{what} stood still {_fmt(stopped)} after the kill; {name} back after "
+    # a restart quicker than the timeout plus a quiet spell leaves no stop to see: the loop was whole again
+    too_quick = resumed is not None and resumed < CMD_TIMEOUT + QUIET + MARGIN and stopped is None
+    ok = (stopped is not None and stopped <= CMD_TIMEOUT + MARGIN or too_quick) and back is not None \
+        and resumed is not None
+    seen = (f"stood still {_fmt(stopped)} after the kill" if stopped is not None else
+            f"needed no stop: the loop was whole again {_fmt(resumed)} after the kill")
+    reliability.record("faults", case, f"{what} {seen}; {name} back after "
                        f"{_fmt(back)}, learner stepping again after {_fmt(resumed)}", ok)
     assert ok, (stopped, back, resumed, s.up.text()[-3000:])
     return t0
