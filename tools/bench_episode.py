@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from khepera.services.goals import to_start_frame
 from khepera.services.obstacles import ObstacleConfig, ObstacleDetector
 from khepera.services.odometry import OdometryConfig, OdometryIntegrator
 from khepera.sim.world import World
@@ -34,11 +35,8 @@ class Leg:
 
 
 def to_frame(start, point) -> tuple[float, float]:
-    """Arena-frame point [m] into the odometry frame of ``start`` (x, y, theta)."""
-    x0, y0, th = start
-    dx, dy = point[0] - x0, point[1] - y0
-    c, s = math.cos(th), math.sin(th)
-    return (c * dx + s * dy, -s * dx + c * dy)
+    """Arena-frame point [m] into the odometry frame of ``start`` (x, y, theta): the goal manager's transform."""
+    return to_start_frame(point, start)
 
 
 def odom_bounds(arena, start) -> tuple[float, float, float, float]:
