@@ -2,7 +2,7 @@ import pytest
 
 from khepera.protocol import Obstacle, Proximity, validate
 from khepera.services.core import FakeBus
-from khepera.services.obstacles import CCW, CW, Avoider, ObstacleConfig, ObstacleCore, ObstacleDetector
+from khepera.services.obstacles import CW, Avoider, ObstacleConfig, ObstacleCore, ObstacleDetector
 
 CLEAR = (0,) * 8
 
