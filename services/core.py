@@ -10,6 +10,9 @@ what ``on_stop`` returns.
 
 from __future__ import annotations
 
+import logging
+import time
+from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
@@ -21,6 +24,30 @@ class ServiceError(Exception):
 
 
 Handler = Callable[[Any], dict]
+
+
+class LogLimiter:
+    """At most one log line per key per ``period`` seconds; counts the lines it held back."""
+
+    def __init__(self, period: float = 5.0, clock: Callable[[], float] = time.monotonic):
+        self.period, self.clock = period, clock
+        self._last: dict[str, float] = {}
+        self.held: dict[str, int] = defaultdict(int)
+
+    def ok(self, key: str = "", now: float | None = None) -> bool:
+        now = self.clock() if now is None else now
+        last = self._last.get(key)
+        if last is not None and now - last < self.period:
+            self.held[key] += 1
+            return False
+        self._last[key] = now
+        return True
+
+    def warn(self, logger: logging.Logger, key: str, now: float | None, fmt: str, *args: object) -> None:
+        """``logger.warning`` unless held back; a line that follows held ones says how many."""
+        if self.ok(key, now):
+            more = f" (+{self.held.pop(key)} more)" if self.held.get(key) else ""
+            logger.warning(fmt + more, *args)
 
 
 class Core:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from khepera.protocol import Encoders, Odometry, ResetRequest
 from khepera.sim import constants as K
 
-from .core import Core
+from .core import Core, LogLimiter
 
 log = logging.getLogger(__name__)
 
@@ -128,23 +128,6 @@ class OdometryIntegrator:
             self.v = self.omega = 0.0
 
 
-class RateLimitedWarning:
-    """One log line per ``interval`` seconds at most; the rest are counted into the next line."""
-
-    def __init__(self, interval: float):
-        self.interval = interval
-        self._last: float | None = None
-        self._suppressed = 0
-
-    def __call__(self, now: float, fmt: str, *args: object) -> None:
-        if self._last is not None and now - self._last < self.interval:
-            self._suppressed += 1
-            return
-        more = f" (+{self._suppressed} more)" if self._suppressed else ""
-        log.warning(fmt + more, *args)
-        self._last, self._suppressed = now, 0
-
-
 class OdometryCore(Core):
     """Encoders in, Odometry out; serves srv/reset (origin := current pose)."""
 
@@ -158,14 +141,13 @@ class OdometryCore(Core):
         self.origin_resets = 0
         self.published = 0
         self._last_seq: int | None = None
-        self._warn_gap = RateLimitedWarning(config.warn_interval)
-        self._warn_jump = RateLimitedWarning(config.warn_interval)
+        self._warnings = LogLimiter(config.warn_interval)
 
     def on_message(self, msg: Encoders, now: float) -> list[Odometry]:
         self._check_seq(msg.seq, now)
         pose = self.integrator.update(msg.left, msg.right, msg.stamp)
         if pose is None:
-            self._warn_jump(now, "odometry: impossible encoder jump at stamp %.3f rejected", msg.stamp)
+            self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump at stamp %.3f rejected", msg.stamp)
             return []
         self.published += 1
         x, y, theta, v, omega = pose
@@ -175,7 +157,7 @@ class OdometryCore(Core):
         last, self._last_seq = self._last_seq, seq
         if last is not None and seq != last + 1:
             self.gaps += 1
-            self._warn_gap(now, "odometry: encoder seq gap %d -> %d", last, seq)
+            self._warnings.warn(log, "gap", now, "odometry: encoder seq gap %d -> %d", last, seq)
 
     def requests(self):
         return {ResetRequest: self._reset}

@@ -28,24 +28,10 @@ from typing import Any
 import zenoh
 
 from khepera import protocol as P
-from khepera.services.core import Core, ServiceError
+from khepera.services.core import Core, LogLimiter, ServiceError
 from khepera.services.zconfig import ZenohOptions, build_config
 
 log = logging.getLogger("khepera.runtime")
-
-
-class LogLimiter:
-    """One log line per key per ``period`` seconds."""
-
-    def __init__(self, period: float = 5.0):
-        self.period, self._last = period, {}
-
-    def ok(self, key: str) -> bool:
-        now = time.monotonic()
-        if now - self._last.get(key, -1e9) >= self.period:
-            self._last[key] = now
-            return True
-        return False
 
 
 def encoding_of(cls) -> zenoh.Encoding:

@@ -10,6 +10,11 @@ from khepera.tools.params import build, params_options
 from khepera.tools.zopts import zenoh_options
 
 
+def config_of(cls: type, params_file: str | None, sets: tuple[str, ...], **given):
+    """``cls`` from the options given (None = not given), then the --params file, then --set."""
+    return build(cls, cls(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+
+
 def serve(core: Core, zopts: ZenohOptions) -> None:
     """Run ``core`` until SIGINT / SIGTERM; a session that cannot open is one clear error."""
     from khepera.services.runtime import run_service
@@ -65,7 +70,7 @@ def sim(zopts, params_file, sets, arena, seed, lockstep, rate, no_noise, cmd_tim
 
     given = {"arena": arena, "seed": seed, "lockstep": lockstep, "rate": rate, "cmd_timeout": cmd_timeout,
              "noise": False if no_noise else None}
-    config = build(SimConfig, SimConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    config = config_of(SimConfig, params_file, sets, **given)
     if pty_link:
         from khepera.sim.pty_service import run_pty
 
@@ -140,7 +145,7 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
     from khepera.services.goals import GoalConfig, GoalCore
 
     given = {"tolerance": tolerance, "at_goal": at_goal}
-    config = build(GoalConfig, GoalConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    config = config_of(GoalConfig, params_file, sets, **given)
     try:
         source = _goal_source(goal, goals_file, arena, random_goals, seed)
     except (ValueError, FileNotFoundError) as exc:
@@ -171,7 +176,7 @@ def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps,
     given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
-    config = build(LearnerConfig, LearnerConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    config = config_of(LearnerConfig, params_file, sets, **given)
     try:
         core = LearnerCore(config)
     except ValueError as exc:
@@ -197,7 +202,7 @@ def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_lim
     from khepera.services.driver_core import DriverCore
 
     given = {"port": port, "baud": baud, "poll_hz": poll_hz, "cmd_timeout": cmd_timeout, "wheel_limit": wheel_limit}
-    config = build(DriverConfig, DriverConfig(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
+    config = config_of(DriverConfig, params_file, sets, **given)
     _wait_for_path(port, wait_for_port)
     core = DriverCore(config)
     try:
