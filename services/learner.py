@@ -35,7 +35,7 @@ CLOCK_RESTART = 1.0  # [s] a stamp this far behind the last one means a restarte
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    config: str = "improved"  # SomQ configuration (services/somq_config.py)
+    config: str = "graph"  # SomQ configuration (services/somq_config.py)
     seed: int = 0
     map_path: str = ""  # load at start if it exists; save here
     autosave_period: float = 30.0  # [s] while learning, when map_path is set

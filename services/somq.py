@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import somq_plan
-from .somq_config import CONFIGS, IMPROVED, PAPER, SomQConfig, variant  # noqa: F401  (re-exported)
+from .somq_config import CONFIGS, GRAPH, PAPER, SomQConfig, variant  # noqa: F401  (re-exported)
 from .somq_store import MapFileError, load_map, save_map  # noqa: F401
 
 P, D, G, A, Q = slice(0, 2), slice(2, 4), slice(4, 6), slice(6, 8), 8

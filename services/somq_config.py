@@ -1,7 +1,10 @@
 """Configurations of the SOM-Q learner: every reading of the paper is a named option.
 
-``paper`` is the literal reading of sections 5-6; ``improved`` is the
-configuration that meets the bench targets. Each option's reason and
+``paper`` is the literal reading of sections 5-6. ``graph`` is an
+experience-graph planner on a growing SOM: the map is a topological map of
+the visited positions, a shortest-path backup over the experienced
+transitions writes its utilities, and pursuit steering along that route
+plus the reactive layer decide the action; it uses no reward. Each option's reason and
 measured effect is in ``docs/algorithm.md``.
 """
 
@@ -106,8 +109,8 @@ class SomQConfig:
 
 PAPER = SomQConfig()
 
-IMPROVED = replace(
-    PAPER, name="improved",
+GRAPH = replace(
+    PAPER, name="graph",
     # the map: a growing position map (RCE-like), running-mean updates, no grid neighbourhood
     weight_d=0.0, weight_g=0.0, weight_q=0.0, eta_schedule="visits", neighbourhood="none", growth="rce",
     # exploration: the paper's a_rand, plus a repulsion field and early avoidance (caution) with a hold
@@ -117,7 +120,7 @@ IMPROVED = replace(
     test_action="successor", lookahead=0.06, chord_tolerance=0.005,
 )
 
-CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, IMPROVED)}
+CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH)}
 
 
 def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:

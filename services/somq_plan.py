@@ -2,7 +2,7 @@
 
 Everything here works on plain arrays (positions in metres, the odometry
 frame) so the learner core stays small. ``plan_costs`` is the value backup
-("replay") of the improved configuration: Bellman sweeps of
+("replay") of the graph configuration: Bellman sweeps of
 ``cost_j = min_k (c_jk + cost_k)`` over the transitions the robot actually
 experienced between neurons, with a virtual goal node; the utility stored in
 ``Wq`` is then ``gamma_plan ** (cost_j / step_length)``, i.e. the discounted

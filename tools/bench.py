@@ -20,7 +20,7 @@ from .bench_runs import BASELINES, Task, run_task
 from .bench_stats import summarise, table
 
 DEFAULT_ARENAS = "paper,open,wall,maze"
-DEFAULT_CONFIGS = "paper,improved"
+DEFAULT_CONFIGS = "paper,graph"
 
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,

@@ -1,4 +1,4 @@
-"""The option table of ``docs/algorithm.md``: each option of ``improved`` reverted alone, and readings of ``paper``.
+"""The option table of ``docs/algorithm.md``: each option of ``graph`` reverted alone, and readings of ``paper``.
 
 ``python -m khepera.tools.bench_ablation --seeds 10`` runs the fixed-goal protocol
 on paper, open and wall for every variant and prints one line per variant:
@@ -11,11 +11,11 @@ import json
 
 import click
 
-from khepera.services.somq_config import IMPROVED, PAPER, variant
+from khepera.services.somq_config import GRAPH, PAPER, variant
 
 from .bench import bench
 
-WITHOUT = {  # improved with one option set back to the paper's reading (+: an alternative tried instead)
+WITHOUT = {  # graph with one option set back to the paper's reading (+: an alternative tried instead)
     "-growth (fixed 16x16 Kohonen map)": dict(growth="none", eta_schedule="fixed", neighbourhood="von_neumann"),
     "-visit-eta (fixed eta 0.34)": dict(eta_schedule="fixed"),
     "+novelty waypoints instead of a_rand": dict(exploration="novelty", explore_hold=60, waypoint_avoids=3),
@@ -41,8 +41,8 @@ PAPER_READINGS = {
 
 
 def variants() -> dict:
-    out = {"paper": PAPER, "improved": IMPROVED}
-    out.update({k: variant(IMPROVED, f"improved{k}", **v) for k, v in WITHOUT.items()})
+    out = {"paper": PAPER, "graph": GRAPH}
+    out.update({k: variant(GRAPH, f"graph{k}", **v) for k, v in WITHOUT.items()})
     out.update({k: variant(PAPER, k, **v) for k, v in PAPER_READINGS.items()})
     return out
 
@@ -80,7 +80,7 @@ def format_lines(lines, arenas=("paper", "open", "wall")) -> str:
 @click.option("--jobs", default=1, show_default=True)
 @click.option("--json", "json_out", default=None)
 def main(seeds, jobs, json_out):
-    """Leave-one-out table of the improved configuration's options (fixed goal)."""
+    """Leave-one-out table of the graph configuration's options (fixed goal)."""
     lines = ablation(seeds, jobs=jobs)
     click.echo(format_lines(lines))
     if json_out:

@@ -159,7 +159,7 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
 
 @click.command("demo")
 @click.option("--arena", default="paper", show_default=True, help="Shipped arena or arena file.")
-@click.option("--config", "somq_config", default="improved", show_default=True, help="SOM-Q configuration.")
+@click.option("--config", "somq_config", default="graph", show_default=True, help="SOM-Q configuration.")
 @click.option("--learn-steps", type=click.IntRange(min=1), default=1000, show_default=True)
 @click.option("--test-steps", type=click.IntRange(min=1), default=300, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)

@@ -19,7 +19,7 @@ from khepera.tools.launcher import ServiceSpec
 SERIAL_CYCLE = 0.025  # [s] N + H + D round trips at 38400 baud, 8N2
 
 
-def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "improved") -> float:
+def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> float:
     """The same sim, odometry, obstacle and learner cores in one loop, no zenoh."""
     from khepera.services.learner import LearnerCore
     from khepera.services.obstacles import ObstacleCore
@@ -46,7 +46,7 @@ def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "impr
     return steps / (time.perf_counter() - t0)
 
 
-def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "improved") -> float:
+def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> float:
     from khepera.services.runtime import Bus
     from khepera.tools.demo import call_ok, wait_alive
     from khepera.tools.up import start_stack

@@ -188,7 +188,7 @@ def read_while_saving(path: Path, seconds: float) -> tuple[int, list[str]]:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         try:
-            SomQ.load(path, CONFIGS["improved"])
+            SomQ.load(path, CONFIGS["graph"])
         except Exception as exc:  # any failure means a reader saw a half-written file
             bad.append(f"{type(exc).__name__}: {exc}")
         reads += 1
@@ -199,7 +199,7 @@ def read_while_saving(path: Path, seconds: float) -> tuple[int, list[str]]:
 def map_at_kill(s: Stack, t0: float) -> dict:
     """The map file just after the learner's kill, before the restarted learner saves over it."""
     wall = time.time()
-    saved = SomQ.load(s.map, CONFIGS["improved"])  # never half-written: loads as it is
+    saved = SomQ.load(s.map, CONFIGS["graph"])  # never half-written: loads as it is
     done = [n for t, n in s.watch.steps if t < t0][-1] + 1  # learning steps of the killed learner (no map at start)
     return {"wall": wall, "age": wall - s.map.stat().st_mtime, "visits": int(saved.visits.sum()), "done": done,
             "lost": done - int(saved.visits.sum()),  # one map update per learning step
@@ -241,7 +241,7 @@ class TestSimStack:
                            after_kill=lambda t: at_kill.update(map_at_kill(s, t)))
         loaded = s.up.find(r"\[learner.*loaded the map", since=t0)
         built_on = wait_until(lambda: s.map.stat().st_mtime > at_kill["wall"] + 0.5 and
-                              SomQ.load(s.map, CONFIGS["improved"]).visits.sum() > at_kill["visits"], 10.0)
+                              SomQ.load(s.map, CONFIGS["graph"]).visits.sum() > at_kill["visits"], 10.0)
         lost, rate = at_kill["lost"], at_kill["rate"]
         ok = loaded is not None and bool(built_on) and lost <= rate * (AUTOSAVE + MARGIN) + 1 and not bad
         reliability.record("faults", "SIGKILL learner: resume from the saved map",

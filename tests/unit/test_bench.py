@@ -25,10 +25,10 @@ def test_mean_ci():
 
 
 def test_two_seed_run_returns_the_metrics(tmp_path):
-    result = bench.bench(["open"], ["paper", "improved"], seeds=2, learn_steps=60, test_steps=40,
+    result = bench.bench(["open"], ["paper", "graph"], seeds=2, learn_steps=60, test_steps=40,
                          baselines=True, changing_goals=True, jobs=1, progress=False)
     rows = {(r["protocol"], r["policy"]): r for r in result["rows"]}
-    for policy in ("paper", "improved", "random", "avoid", "tabq", "planner"):
+    for policy in ("paper", "graph", "random", "avoid", "tabq", "planner"):
         row = rows[("fixed", policy)]
         assert row["n"] == 2 and 0.0 <= row["success"] <= 1.0
         lo, hi = row["success_ci"]
@@ -36,7 +36,7 @@ def test_two_seed_run_returns_the_metrics(tmp_path):
         for key in ("steps", "spl", "path_ratio", "contacts", "takeovers"):
             assert len(row[key]) == 2
         assert row["lstar"] == pytest.approx(math.dist((0.04, 0.04), (0.26, 0.26)), rel=1e-6)
-    assert ("changing", "improved") in rows and ("changing", "tabq") in rows
+    assert ("changing", "graph") in rows and ("changing", "tabq") in rows
     for leg in result["records"]:
         assert set(leg) >= {"success", "steps", "path_length", "lstar", "spl", "contacts", "takeovers", "goal"}
         assert 0.0 <= leg["spl"] <= 1.0 and leg["steps"] <= 40

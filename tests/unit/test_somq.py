@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from khepera.services import somq_plan
-from khepera.services.somq import CONFIGS, IMPROVED, PAPER, MapFileError, SomQ, SomQConfig, variant
+from khepera.services.somq import CONFIGS, GRAPH, PAPER, MapFileError, SomQ, SomQConfig, variant
 
 BOUNDS = (0.0, 0.0, 0.3, 0.3)  # [m]
 
@@ -130,14 +130,14 @@ def test_wheels_clamped():
 
 
 def test_save_load_round_trip(tmp_path):
-    m = learner(IMPROVED, seed=5)
+    m = learner(GRAPH, seed=5)
     for i in range(200):
         m.act(0.05 + 0.001 * i, 0.1 + 0.0005 * i, 0.3, 0.25, 0.25, i % 7 == 0, 2, 6, "learn")
     path = tmp_path / "map.npz"
     m.save(path)
     assert sorted(os.listdir(tmp_path)) == ["map.npz"]  # no temporary file left behind
     back = SomQ.load(path)
-    assert back.config == IMPROVED and back.bounds == BOUNDS
+    assert back.config == GRAPH and back.bounds == BOUNDS
     for key in ("weights", "visits", "near_hits", "links", "active"):
         assert np.array_equal(getattr(back, key), getattr(m, key)), key
     m.reset_episode()
@@ -164,7 +164,7 @@ def test_config_mismatch_refused(tmp_path):
     path = tmp_path / "map.npz"
     learner(PAPER).save(path)
     with pytest.raises(MapFileError, match="fingerprint"):
-        SomQ.load(path, config=IMPROVED)
+        SomQ.load(path, config=GRAPH)
     assert SomQ.load(path, config=PAPER).config == PAPER
 
 
@@ -200,7 +200,7 @@ def test_config_validation():
 
 
 def test_growing_map_recruits_only_where_the_robot_was():
-    m = learner(IMPROVED)
+    m = learner(GRAPH)
     assert not m.active.any()
     for i in range(100):
         m.act(0.05 + 0.002 * i, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn")
@@ -222,8 +222,8 @@ def test_replay_costs_follow_the_links():
     assert list(succ) == [1, 2, 3, -1]
 
 
-def test_improved_test_phase_steers_along_the_route():
-    m = learner(IMPROVED)
+def test_graph_test_phase_steers_along_the_route():
+    m = learner(GRAPH)
     for i in range(60):
         m.act(0.05 + 0.003 * i, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "learn")
     m.reset_episode()
