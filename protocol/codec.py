@@ -7,8 +7,9 @@ from typing import Any, TypeVar
 
 import msgpack
 
+from .compiled import compiled
 from .errors import ProtocolError
-from .fields import checkers, specs
+from .fields import specs
 
 T = TypeVar("T")
 MAX_PAYLOAD = 1 << 20  # bytes; nothing in the contract comes near it
@@ -25,20 +26,13 @@ def to_dict(msg: Any) -> dict[str, Any]:
 
 def checked(cls: type, data: Any) -> dict[str, Any]:
     """The validated, normalised field values of a wire map; unknown keys are ignored."""
-    if not isinstance(data, dict):
-        raise ProtocolError(f"expected a map, got {type(data).__name__}", schema=getattr(cls, "SCHEMA", ""))
-    values = {}
-    for name, required, check in checkers(cls):
-        if name in data:
-            values[name] = check(data[name])
-        elif required:
-            raise ProtocolError("missing", schema=getattr(cls, "SCHEMA", cls.__name__), field=name)
-    return values
+    return compiled(cls).values(data)
 
 
 def from_dict(cls: type[T], data: Any) -> T:
     """Validate a wire map into ``cls``; unknown keys are ignored."""
-    return cls(**checked(cls, data))
+    c = compiled(cls)
+    return c.build(c.values(data))
 
 
 def validate(msg: T) -> T:
@@ -46,12 +40,23 @@ def validate(msg: T) -> T:
     return from_dict(type(msg), to_dict(msg))
 
 
-def encode(msg: Any, **override: Any) -> bytes:
-    """Validate and pack a message or request to msgpack bytes (``override`` replaces fields, e.g. seq)."""
-    data = to_dict(msg)
-    data.update(override)
-    values = checked(type(msg), data)
-    return pack({k: list(v) if isinstance(v, tuple) else v for k, v in values.items()})
+_PACKER = msgpack.Packer(use_bin_type=True)
+
+
+def encode(msg: Any, seq: int | None = None, **override: Any) -> bytes:
+    """Validate and pack a message or request to msgpack bytes (``seq`` and ``override`` replace fields)."""
+    if override:
+        data = to_dict(msg)
+        data.update(override)
+        if seq is not None:
+            data["seq"] = seq
+        values = checked(type(msg), data)
+        return pack({k: list(v) if isinstance(v, tuple) else v for k, v in values.items()})
+    wire = compiled(type(msg)).wire(msg, seq)
+    try:
+        return _PACKER.pack(wire)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ProtocolError(f"cannot pack: {type(exc).__name__}: {exc}") from None
 
 
 def unpack(payload: bytes | bytearray | memoryview) -> Any:

@@ -10,8 +10,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import sys
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,37 +68,6 @@ def spec(kind: str, doc: str, *, default: Any = dataclasses.MISSING, required: b
 def specs(cls: type) -> tuple[tuple[str, Spec], ...]:
     """The (name, spec) pairs of a message class, in declaration order."""
     return tuple((f.name, f.metadata["spec"]) for f in dataclasses.fields(cls) if "spec" in f.metadata)
-
-
-@functools.cache
-def checkers(cls: type) -> tuple[tuple[str, bool, Callable[[Any], Any]], ...]:
-    """(name, required, check) per field: a fast path for valid values, :func:`check` for the error."""
-    schema = getattr(cls, "SCHEMA", cls.__name__)
-    return tuple((name, s.required, _compile(schema, name, s)) for name, s in specs(cls))
-
-
-def _compile(schema: str, name: str, s: Spec) -> Callable[[Any], Any]:
-    lo = -sys.float_info.max if s.lo is None else s.lo  # finite bounds: inf and NaN take the slow path
-    hi = sys.float_info.max if s.hi is None else s.hi
-    lo, hi = (max(lo, INT64[0]), min(hi, INT64[1])) if s.kind in ("int", "int[]") else (lo, hi)
-    slow = functools.partial(check, schema, name, s)
-    if s.kind == "int":
-        return lambda v: v if type(v) is int and lo <= v <= hi else slow(v)
-    if s.kind == "float":
-        return lambda v: float(v) if type(v) in (float, int) and lo <= v <= hi else slow(v)  # NaN fails both
-    if s.kind == "bool":
-        return lambda v: v if type(v) is bool else slow(v)
-    if s.kind == "int[]":
-        n = s.length
-
-        def ints(v: Any) -> Any:
-            if type(v) in (list, tuple) and (n is None or len(v) == n) and all(
-                    type(x) is int and lo <= x <= hi for x in v):
-                return tuple(v)
-            return slow(v)
-
-        return ints
-    return slow
 
 
 def check(schema: str, name: str, s: Spec, value: Any) -> Any:
