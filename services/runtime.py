@@ -41,8 +41,9 @@ def encoding_of(cls) -> zenoh.Encoding:
 class Bus:
     """One zenoh session with typed publish / subscribe / request."""
 
-    def __init__(self, opts: ZenohOptions, *, service: str = ""):
+    def __init__(self, opts: ZenohOptions, *, service: str = "", express: bool = True):
         self.opts, self.robot, self.service = opts, opts.robot, service
+        self.express = express  # send each put at once (control latency) rather than batch (throughput)
         try:
             self.session = zenoh.open(build_config(opts))
         except zenoh.ZError as exc:
@@ -75,12 +76,15 @@ class Bus:
                 self._seq[k] += 1
             pub = self._pubs.get(k)
             if pub is None:
-                pub = self._pubs[k] = self.session.declare_publisher(
-                    k, encoding=encoding_of(type(msg)), congestion_control=zenoh.CongestionControl.BLOCK,
-                    express=True)
+                pub = self._pubs[k] = self.declare_publisher(k, encoding_of(type(msg)))
             pub.put(payload)
             self.counters[k]["published"] += 1
         return payload
+
+    def declare_publisher(self, key: str, encoding: zenoh.Encoding | None = None):
+        """A publisher with the bus's QoS (blocking congestion control: nothing dropped; ``express``)."""
+        return self.session.declare_publisher(key, encoding=encoding, express=self.express,
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
 
     def put_raw(self, key: str, payload: bytes, encoding: str | None = None, *, schema: str | None = None) -> None:
         """Put bytes as they are (replay, tests); ``schema`` gives them the msgpack encoding of that schema."""
