@@ -23,6 +23,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -223,8 +224,21 @@ def install_stop_handlers(stop: threading.Event) -> None:
         signal.signal(sig, lambda *_: stop.set())
 
 
+@dataclass(frozen=True, slots=True)
+class Call:
+    """A queue item: run ``fn`` in the service loop, then set ``done`` (a request being answered)."""
+
+    fn: Callable[[], None]
+    done: threading.Event
+
+
 class ServiceRunner:
-    """Drives one pure core from one queue: messages, queries and ticks in one thread."""
+    """Drives one pure core from one queue: messages, queries and ticks in one thread.
+
+    The inbox holds messages (``P.Message``) and ``Call`` items; it is a
+    ``SimpleQueue`` (a third of ``queue.Queue``'s hand-over cost between the
+    zenoh callback thread and the loop), bounded by counting what it drops.
+    """
 
     STATS_PERIOD = 1.0  # [s]
     QUEUE_SIZE = 10000
@@ -232,27 +246,27 @@ class ServiceRunner:
     def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None):
         self.core, self.bus = core, bus
         self.stop = stop or threading.Event()
-        self.inbox: queue.Queue = queue.Queue(self.QUEUE_SIZE)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.dropped = 0
         self.core_errors = 0
         self._limit = LogLimiter()
 
-    def _enqueue(self, item: Any) -> None:
-        try:
-            self.inbox.put_nowait(item)
-        except queue.Full:
+    def _enqueue(self, item: P.Message | Call) -> None:
+        if self.inbox.qsize() >= self.QUEUE_SIZE:
             self.dropped += 1
+            return
+        self.inbox.put(item)
 
     def declare(self) -> None:
         for cls in self.core.inputs:
-            self.bus.subscribe(cls, lambda msg, k: self._enqueue(("msg", msg)))
+            self.bus.subscribe(cls, lambda msg, k: self._enqueue(msg))
         for cls, handler in self.core.requests().items():
             self.bus.serve(cls, handler, via=self._run_in_loop)
         self.bus.alive(self.core.name)
 
     def _run_in_loop(self, fn: Callable[[], None]) -> None:
         done = threading.Event()
-        self._enqueue(("call", fn, done))
+        self._enqueue(Call(fn, done))
         done.wait(timeout=10.0)
 
     def emit(self, msgs: list[P.Message]) -> None:
@@ -262,14 +276,14 @@ class ServiceRunner:
             except P.ProtocolError as exc:  # a core bug: say it, keep running
                 log.error("%s produced an invalid message: %s", self.core.name, exc)
 
-    def _handle(self, item: tuple) -> None:
-        if item[0] == "msg":
-            self.emit(self._guarded(self.core.on_message, item[1], time.time()))
-        else:
+    def _handle(self, item: P.Message | Call) -> None:
+        if isinstance(item, Call):
             try:
-                item[1]()
+                item.fn()
             finally:
-                item[2].set()
+                item.done.set()
+        else:
+            self.emit(self._guarded(self.core.on_message, item, time.time()))
 
     def _guarded(self, fn: Callable[..., list[P.Message]], *args: Any) -> list[P.Message]:
         """A core that raises on one input is a bug to report, not a reason to stop the robot's stack."""
