@@ -16,6 +16,7 @@ SECTIONS: dict[str, tuple[str, str, str]] = {
     "learner": ("khepera.tools.perf_learner", "measure", "learner step vs MiniSom winner + update"),
     "sim": ("khepera.tools.perf_sim", "measure", "simulator real-time factor, headless"),
     "recorder": ("khepera.tools.perf_record", "measure", "recorder messages per second with zero gaps"),
+    "fleet": ("khepera.tools.perf_fleet", "measure", "N robots at 10 Hz on one router: rate, latency, gaps, CPU"),
 }
 
 

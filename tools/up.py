@@ -12,6 +12,7 @@ import click
 
 from khepera.services.runtime import install_stop_handlers
 from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, free_port, port_is_free
+from khepera.tools.fleet import fleet_specs
 from khepera.tools.launcher import Launcher, ServiceSpec
 from khepera.tools.zopts import zenoh_options
 
@@ -77,12 +78,18 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
 @click.option("--restart", is_flag=True, help="Restart a service that dies instead of stopping everything.")
 @click.option("--router-port", type=click.IntRange(1, 65535), default=None,
               help="Port of the embedded router [default: 7447 if free, else a free port].")
+@click.option("--robots", type=click.IntRange(1, 256), default=None,
+              help="A fleet: N simulated robots k0..k<N-1>, each with sim, odometry, obstacles, goals and "
+                   "learner in real time at 10 Hz (added to SERVICES).")
+@click.option("--arena", default="paper", show_default=True, help="The fleet's arena (with --robots).")
 @click.pass_context
 def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, restart: bool,
-            router_port: int | None) -> None:
+            router_port: int | None, robots: int | None, arena: str) -> None:
     """Start SERVICES, each a quoted khepera command line, e.g.
 
       khepera up "sim --arena paper" odometry obstacles goals
+
+      khepera up --robots 4 "record fleet.mcap"   # 4 simulated robots, one recorder of them all
 
     Without --connect an embedded router is started on loopback first. Logs are
     prefixed with the service name. Ctrl-C stops all; if one dies, all stop and
@@ -94,6 +101,8 @@ def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, rest
         raise click.BadParameter(str(exc), param_hint="SERVICES") from None
     if launch_file:
         specs += load_launch_file(launch_file)
+    if robots:
+        specs = fleet_specs(robots, arena=arena) + specs
     if not specs:
         raise click.UsageError("name at least one service, e.g. khepera up sim odometry")
     stop = threading.Event()
