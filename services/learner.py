@@ -26,6 +26,7 @@ from khepera.protocol import (
 )
 
 from .core import Core, ServiceError
+from .map_paths import map_dir_of, resolve_map_file
 from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ
 from .somq_store import MapFileError
 
@@ -38,6 +39,7 @@ class LearnerConfig:
     config: str = "graph"  # SomQ configuration (services/somq_config.py)
     seed: int = 0
     map_path: str = ""  # load at start if it exists; save here
+    map_dir: str = ""  # srv/save and srv/load use file names in here ('' = the directory of map_path)
     autosave_period: float = 30.0  # [s] while learning, when map_path is set
     phase: str = "learn"
     learn_steps: int = 0  # stop after this many learning steps (0: never)
@@ -165,7 +167,7 @@ class LearnerCore(Core):
             raise ServiceError("no map file: give a path or start the learner with --map FILE")
         try:
             self.somq.save(path)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:
             raise ServiceError(f"cannot save the map to {path}: {exc}") from None
         self.dirty = False
         self.counts["saves"] += 1
@@ -181,16 +183,22 @@ class LearnerCore(Core):
             log.info("phase: %s", self.phase)
         return {"phase": self.phase, "step": self.step}
 
+    def _request_path(self, name: str) -> str:
+        """The file a request names (services/map_paths.py); '' = the --map file."""
+        if not name:
+            return self.config.map_path
+        return resolve_map_file(name, map_dir_of(self.config.map_dir, self.config.map_path))
+
     def _save_request(self, req: SaveRequest) -> dict:
-        return {"path": self._save(req.path or self.config.map_path)}
+        return {"path": self._save(self._request_path(req.path))}
 
     def _load_request(self, req: LoadRequest) -> dict:
-        path = req.path or self.config.map_path
+        path = self._request_path(req.path)
         if not path:
             raise ServiceError("no map file: give a path or start the learner with --map FILE")
         try:
             self.somq = SomQ.load(path, CONFIGS[self.config.config])
-        except (MapFileError, OSError) as exc:
+        except (MapFileError, OSError, ValueError) as exc:
             raise ServiceError(str(exc)) from None
         self.somq.reset_episode()
         return {"path": path}

@@ -159,6 +159,8 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
 @click.option("--config", "somq_config", default=None, help="SOM-Q configuration: paper, graph [graph].")
 @click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
               help="Map file: loaded at start if it exists, saved on request, periodically and on exit.")
+@click.option("--map-dir", "map_dir", type=click.Path(file_okay=False), default=None,
+              help="The only directory srv/save and srv/load may name files in [the directory of --map].")
 @click.option("--phase", type=click.Choice(["learn", "test"]), default=None, help="Starting phase [learn].")
 @click.option("--learn-steps", type=click.IntRange(min=0), default=None, help="Stop after N learning steps (0: never).")
 @click.option("--test-steps", type=click.IntRange(min=0), default=None, help="Stop after N test steps (0: never).")
@@ -167,13 +169,13 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
 @click.option("--bounds", default=None, metavar="XMIN,YMIN,XMAX,YMAX",
               help="Workspace in the odometry frame [m], for scaling the map's inputs [-0.3,-0.3,0.3,0.3].")
 @click.option("--wait", is_flag=True, help="Do not act until srv/phase starts a phase.")
-def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps, test_steps, seed,
+def learner(zopts, params_file, sets, somq_config, map_path, map_dir, phase, learn_steps, test_steps, seed,
             autosave_period, bounds, wait) -> None:
     """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
     from khepera.services.learner import LearnerConfig, LearnerCore
     from khepera.services.somq_store import MapFileError
 
-    given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
+    given = {"config": somq_config, "map_path": map_path, "map_dir": map_dir, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
     config = config_of(LearnerConfig, params_file, sets, **given)

@@ -112,9 +112,10 @@ def start_stack(services: list[str], names: tuple[str, ...]) -> Stack:
 
 @pytest.fixture(scope="module")
 def sim_stack(tmp_path_factory):
-    rec = tmp_path_factory.mktemp("bad-input") / "flood.mcap"
+    tmp = tmp_path_factory.mktemp("bad-input")
     stack = start_stack(["sim --realtime --rate 20 --arena open --no-noise", "odometry", "obstacles",
-                         "goals --arena open", "learner --wait", f"record {rec}"], SERVICES)
+                         "goals --arena open", f"learner --wait --map-dir {tmp}", f"record {tmp / 'flood.mcap'}"],
+                        SERVICES)
     yield stack
     stack.stop()
 
@@ -183,7 +184,7 @@ def _query_all(bus: Bus, cls: type, payloads: list[bytes], batch: int = 25) -> l
     return out
 
 
-def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, tmp_path):
+def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack):
     s = sim_stack
     for i, (cls, servers) in enumerate(SERVERS.items()):
         key = P.key(cls)
@@ -198,7 +199,7 @@ def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, t
                            f"{', '.join(servers)}; counted {counted}", passed=not bad)
         assert not bad, bad[:5]
         assert all(n == len(payloads) for n in counted.values()), counted
-    path = str(tmp_path / "map.npz")
+    path = "map.npz"  # a file name in the learner's --map-dir
     valid = [(P.GoalRequest(x=0.1, y=0.1), 1), (P.PhaseRequest(), 1), (P.SaveRequest(path=path), 1),
              (P.LoadRequest(path=path), 1), (P.ResetRequest(), 2)]
     answers = {type(req).__name__: s.bus.call(req, all_servers=True) for req, _ in valid}
