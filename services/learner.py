@@ -69,7 +69,7 @@ class LearnerCore(Core):
         self.last_stamp = -math.inf
         self.halted = config.wait  # budget spent, goal reached in test, or waiting for srv/phase
         self.dirty = False
-        self.counts = {"steps": 0, "saves": 0, "unpaired": 0, "clock_restarts": 0}
+        self.counts = {"steps": 0, "saves": 0, "loads": 0, "unpaired": 0, "clock_restarts": 0}
 
     def _initial_map(self) -> SomQ:
         c = self.config
@@ -201,6 +201,7 @@ class LearnerCore(Core):
         except (MapFileError, OSError, ValueError) as exc:
             raise ServiceError(str(exc)) from None
         self.somq.reset_episode()
+        self.counts["loads"] += 1
         return {"path": path}
 
     def stats(self) -> dict:

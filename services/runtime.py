@@ -4,7 +4,8 @@
 validates and stamps ``seq`` per key; ``subscribe`` decodes and validates
 before a callback sees a message, and counts received / invalid samples per
 key (bad input is logged once per key and interval, counted, dropped);
-``serve`` answers queryables and always drops the query; ``call`` queries a
+``serve`` answers queryables (each reply names the answering service in
+``service``) and always drops the query; ``call`` queries a
 service; ``alive`` declares the liveliness token ``<ns>/alive/<service>``.
 
 ``run_service`` feeds one queue into one loop that drives a pure
@@ -122,19 +123,20 @@ class Bus:
               via: Callable[[Callable[[], None]], None] | None = None) -> None:
         """Answer ``<ns>/<cls.SUFFIX>``; ``via`` runs the answer elsewhere (the service loop)."""
         key_expr = P.key(cls, self.robot)
+        tag = {"service": self.service} if self.service else {}  # every reply names the service that answered
 
         def answer(query: zenoh.Query) -> None:
             with query:  # a query is finalised only when dropped
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
                     req = P.decode(cls, payload) if payload else P.from_dict(cls, {})
-                    reply = P.reply_ok(**handler(req))
+                    reply = P.reply_ok(**{**handler(req), **tag})
                 except (P.ProtocolError, ServiceError) as exc:
                     self.counters[key_expr]["errors"] += 1
-                    reply = P.reply_error(str(exc))
+                    reply = P.pack({"ok": False, "error": str(exc), **tag})
                 except Exception as exc:  # a handler bug must not kill the service
                     log.exception("request on %s failed", key_expr)
-                    reply = P.reply_error(f"internal error: {type(exc).__name__}: {exc}")
+                    reply = P.pack({"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}", **tag})
                 query.reply(key_expr, reply)
                 self.counters[key_expr]["served"] += 1
 

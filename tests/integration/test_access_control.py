@@ -262,3 +262,140 @@ def test_the_whole_stack_runs_under_the_policy(certs, tls_router, tmp_path):
     outcome = f"{len(steps)} learner steps, {len(replies[0])} reset replies, keys missing in the recording: {missing}"
     reliability.record("attacks", "the whole stack under the access-control policy", outcome, ok)
     assert ok, (outcome, replies, info, logs)
+
+
+# -- requests under the policy: every identity x request ----------------------------------------------------------
+
+CALLERS = ("operator", "learner", "driver", "sim", "odometry", "obstacles", "goals", "recorder", "intruder")
+REQUESTS = ("phase", "goal", "reset", "save", "load")
+SPOTS = ((0.10, 0.10), (0.20, 0.20))  # [m] free points of the open arena the reset alternates between
+
+
+class Watched:
+    """What a watcher (the recorder's identity) sees of the k3 stack: poses, goals, stats, with arrival times."""
+
+    def __init__(self, bus: Bus):
+        self.poses: list[tuple[float, P.SimPose]] = []
+        self.goals: list[tuple[float, P.Goal]] = []
+        self.stats: dict[str, tuple[float, dict]] = {}
+        bus.subscribe(P.SimPose, lambda m, k: self.poses.append((time.monotonic(), m)))
+        bus.subscribe(P.Goal, lambda m, k: self.goals.append((time.monotonic(), m)))
+        bus.subscribe(P.Stats, lambda m, k: self.stats.__setitem__(m.service, (time.monotonic(), m.counters)))
+
+    def fresh(self, since: float, timeout: float = 5.0) -> bool:
+        """A pose, a goal and the learner's and odometry's stats that all arrived after ``since``."""
+        return wait_until(lambda: self.poses and self.poses[-1][0] > since and self.goals
+                          and self.goals[-1][0] > since
+                          and all(self.stats.get(s, (0,))[0] > since for s in ("learner", "odometry")), timeout)
+
+    def state(self) -> dict:
+        pose, goal = self.poses[-1][1], self.goals[-1][1]
+        learner, odom = self.stats["learner"][1], self.stats["odometry"][1]
+        return {"pose": (pose.x, pose.y), "goal": goal.id, "phase": learner["phase"], "loads": learner["loads"],
+                "saves": learner["saves"], "origin_resets": odom["origin_resets"]}
+
+
+@pytest.fixture(scope="module")
+def k3_stack(certs, tls_router, tmp_path_factory):
+    """sim, odometry, goals and a waiting learner on robot k3, each with its identity; yields (watched, map dir)."""
+    maps = tmp_path_factory.mktemp("maps")
+    specs = [["sim", "--realtime", "--rate", "20", "--arena", "open", "--no-noise"], ["odometry"],
+             ["goals", "--goal", "0.1,0.1"], ["learner", "--config", "paper", "--wait", "--map", str(maps / "map.npz")]]
+    procs = [Proc([s[0], "--zenoh-config", str(certs / f"{s[0]}.json5"), "--connect", tls_router, "--robot", "k3",
+                   *s[1:]]) for s in specs]
+    try:
+        with Bus(replace(as_identity(certs, tls_router, "recorder"), robot="k3")) as bus:
+            watched = Watched(bus)
+            up = wait_until(lambda: {s for _, s in bus.alive_services("k3", timeout=0.5)} >= set(s[0] for s in specs)
+                            and watched.fresh(0.0, 0.1), 40.0)
+            assert up, [p.stop() for p in procs]
+            yield watched, maps
+    finally:
+        for p in reversed(procs):
+            p.stop()
+
+
+def _request(what: str, before: dict, who: str) -> P.Request:
+    """A request that would change ``before`` if it were carried out."""
+    far = max(SPOTS, key=lambda s: math.dist(s, before["pose"]))
+    return {"phase": P.PhaseRequest(phase="test" if before["phase"] == "learn" else "learn"),
+            "goal": P.GoalRequest(x=0.2, y=-0.1),
+            "reset": P.ResetRequest(use_pose=True, x=far[0], y=far[1]),
+            "save": P.SaveRequest(path=f"probe-{who}.npz"),
+            "load": P.LoadRequest(path="map.npz")}[what]
+
+
+def _effect(what: str, before: dict, after: dict, req: P.Request, maps: Path, who: str) -> str:
+    """'' when the request left no trace, else what it changed."""
+    if what == "phase":
+        return f"phase {before['phase']} -> {after['phase']}" if after["phase"] != before["phase"] else ""
+    if what == "goal":
+        return f"goal {before['goal']} -> {after['goal']}" if after["goal"] != before["goal"] else ""
+    if what == "reset":
+        moved = math.dist(before["pose"], after["pose"])
+        resets = after["origin_resets"] - before["origin_resets"]
+        return f"robot moved {moved * 1000:.0f} mm, odometry reset {resets}x" if moved > 1e-6 or resets else ""
+    if what == "save":
+        return f"wrote {req.path}" if (maps / req.path).exists() else ""
+    return f"loaded {after['loads'] - before['loads']}x" if after["loads"] != before["loads"] else ""
+
+
+@pytest.mark.parametrize("what", REQUESTS)
+@pytest.mark.parametrize("who", CALLERS)
+def test_only_the_operator_may_call_requests(who, what, certs, tls_router, k3_stack):
+    """Allowed (operator): answered and carried out. Everyone else: no answer and no trace."""
+    watched, maps = k3_stack
+    with Bus(replace(as_identity(certs, tls_router, who), robot="k3")) as caller:
+        if who == "operator" and what == "load":
+            assert caller.call(P.SaveRequest(path="map.npz"))[0]["ok"]  # something to load
+        assert watched.fresh(time.monotonic())
+        before = watched.state()
+        req = _request(what, before, who)
+        replies = caller.call(req, timeout=3.0, all_servers=True)
+    assert watched.fresh(time.monotonic())
+    effect = _effect(what, before, watched.state(), req, maps, who)
+    servers = sorted(r.get("service", "?") for r in replies)
+    outcome = f"answered by {servers or 'nobody'}; {effect or 'nothing changed'}"
+    if who == "operator":
+        expect = {"phase": ["learner"], "goal": ["goals"], "reset": ["odometry", "sim"], "save": ["learner"],
+                  "load": ["learner"]}[what]
+        ok = servers == expect and all(r["ok"] for r in replies) and bool(effect)
+    else:
+        ok = not replies and not effect
+    reliability.record("attacks", f"srv/{what} called as {who}", outcome, ok)
+    assert ok, (outcome, replies)
+
+
+IMPOSTORS = ("recorder", "learner", "sim", "intruder")
+
+
+@pytest.mark.parametrize("who", IMPOSTORS)
+def test_no_identity_can_answer_for_another_service(who, certs, tls_router, k3_stack):
+    """A queryable on srv/goal declared by anyone but ``goals`` is never asked; the operator hears goals only."""
+    asked: list[P.Request] = []
+    with Bus(replace(as_identity(certs, tls_router, who), robot="k3")) as impostor:
+        impostor.serve(P.GoalRequest, lambda req: asked.append(req) or {"id": 99, "x": 0.0, "y": 0.0})
+        time.sleep(0.5)  # let the router see the queryable (if it lets it through)
+        with Bus(replace(as_identity(certs, tls_router, "operator"), robot="k3")) as operator:
+            replies = operator.call(P.GoalRequest(x=0.05, y=0.05), all_servers=True)
+    servers = sorted(r.get("service", "?") for r in replies)
+    ok = servers == ["goals"] and not asked  # goals answering is the control: the request itself went through
+    reliability.record("attacks", f"answer srv/goal as {who}",
+                       f"operator got answers from {servers}; the impostor was asked {len(asked)}x", ok)
+    assert ok, (servers, asked)
+
+
+@pytest.mark.parametrize("who", IMPOSTORS)
+def test_no_identity_can_hold_another_services_token(who, certs, tls_router):
+    """A fake ``alive/driver`` (no driver runs) is not seen; a token of one's own name is (the control)."""
+    own = who
+    with Bus(replace(as_identity(certs, tls_router, who), robot="k9")) as impostor:
+        impostor.alive("driver")
+        impostor.alive(own)
+        with Bus(replace(as_identity(certs, tls_router, "operator"), robot="k9")) as operator:
+            wait_until(lambda: operator.alive_services("k9", timeout=0.5), 3.0)
+            seen = {s for _, s in operator.alive_services("k9", timeout=1.0)}
+    expect_own = who != "intruder"  # outside the policy: not even its own token
+    ok = "driver" not in seen and (own in seen) == expect_own
+    reliability.record("attacks", f"liveliness token alive/driver as {who}", f"operator sees {sorted(seen)}", ok)
+    assert ok, seen
