@@ -17,6 +17,8 @@ from .fields import spec
 PI = math.pi
 INT32 = (-(2**31), 2**31 - 1)
 WHEEL_WIRE_LIMIT = 127  # the D command's range; the configured limit (default 10) is applied by the robot side
+ARENA_LIMIT = 10.0  # [m] |x|, |y| of a goal or a placed pose: the arenas are under a few metres
+TOLERANCE_RANGE = (0.001, 1.0)  # [m] a goal's reach tolerance
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -108,9 +110,10 @@ class Goal(Message):
     DOC = "The goal manager's current goal, in the odometry frame. Republished once a second (latched)."
     PUBLISHERS, SUBSCRIBERS = "goals", "learner, recorder"
     id: int = spec("int", "goal number, from 0", lo=0)
-    x: float = spec("float", "goal position", unit="m")
-    y: float = spec("float", "goal position", unit="m")
-    tolerance: float = spec("float", "reached when the odometry pose is closer than this", unit="m", lo=0.0)
+    x: float = spec("float", "goal position", unit="m", lo=-ARENA_LIMIT, hi=ARENA_LIMIT)
+    y: float = spec("float", "goal position", unit="m", lo=-ARENA_LIMIT, hi=ARENA_LIMIT)
+    tolerance: float = spec("float", "reached when the odometry pose is closer than this", unit="m",
+                            lo=TOLERANCE_RANGE[0], hi=TOLERANCE_RANGE[1])
     status: str = spec("enum", "goal state", choices=("active", "reached", "cancelled"))
 
 
@@ -142,7 +145,7 @@ class Episode(Message):
     success: bool = spec("bool", "the goal was reached")
     steps: int = spec("int", "odometry updates during the attempt", lo=0)
     path_length: float = spec("float", "odometry path length", unit="m", lo=0.0)
-    collisions: int = spec("int", "sim contacts during the attempt (0 without a sim)", lo=0)
+    collisions: int = spec("int", "sim contacts during the attempt (0 without a sim)", lo=0, hi=INT32[1])
     reason: str = spec("str", "why it ended: reached, timeout, cancelled, phase", default="")
 
 
@@ -156,7 +159,7 @@ class SimPose(Message):
     y: float = spec("float", "arena position", unit="m")
     theta: float = spec("float", "heading, CCW, 0 along +x", unit="rad", lo=-PI, hi=PI)
     collided: bool = spec("bool", "the body touched a wall during the last step")
-    collisions: int = spec("int", "contacts since start or reset", lo=0, default=0)
+    collisions: int = spec("int", "contacts since start or reset", lo=0, hi=INT32[1], default=0)
 
 
 @dataclass(frozen=True, kw_only=True)

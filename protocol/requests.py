@@ -10,6 +10,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from .fields import spec
+from .messages import ARENA_LIMIT, PI, TOLERANCE_RANGE
+
+_XY = {"unit": "m", "lo": -ARENA_LIMIT, "hi": ARENA_LIMIT}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -26,9 +29,10 @@ class GoalRequest(Request):
     SCHEMA = "khepera.GoalRequest/1"
     DOC = "Set the active goal (odometry frame). Reply: the Goal's fields."
     SERVERS = "goals"
-    x: float = spec("float", "goal position", unit="m")
-    y: float = spec("float", "goal position", unit="m")
-    tolerance: float = spec("float", "reach tolerance; 0 keeps the manager's default", unit="m", lo=0.0, default=0.0)
+    x: float = spec("float", "goal position", **_XY)
+    y: float = spec("float", "goal position", **_XY)
+    tolerance: float = spec("float", "reach tolerance; 0 keeps the manager's default", unit="m", lo=0.0,
+                            hi=TOLERANCE_RANGE[1], default=0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,13 +68,15 @@ class ResetRequest(Request):
     SCHEMA = "khepera.ResetRequest/1"
     DOC = (
         "Place the simulated robot (arena frame; no pose = the arena's start) and reset the odometry origin"
-        " to the robot's pose. Served by the sim and the odometry: query it with target ALL."
+        " to the robot's pose. Served by the sim and the odometry: query it with target ALL. All or nothing:"
+        " Bus.call first sends it with check=true, and only when every server accepts sends it for real."
     )
     SERVERS = "sim, odometry"
-    x: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
-    y: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
-    theta: float = spec("float", "arena heading (with use_pose)", unit="rad", default=0.0)
+    x: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)
+    y: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)
+    theta: float = spec("float", "arena heading (with use_pose)", unit="rad", lo=-2 * PI, hi=2 * PI, default=0.0)
     use_pose: bool = spec("bool", "place at x, y, theta instead of the arena's start", default=False)
+    check: bool = spec("bool", "only say whether the reset would be carried out; change nothing", default=False)
 
 
 REQUESTS: tuple[type[Request], ...] = (GoalRequest, PhaseRequest, SaveRequest, LoadRequest, ResetRequest)

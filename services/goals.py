@@ -45,13 +45,15 @@ from pathlib import Path
 
 import numpy as np
 
-from khepera.protocol import Episode, Goal, GoalRequest, LearnerStep, Message, Odometry, SimPose
+from khepera.protocol import Episode, Goal, GoalRequest, LearnerStep, Message, Odometry, ProtocolError, SimPose, validate
+from khepera.protocol.messages import ARENA_LIMIT, INT32, TOLERANCE_RANGE
 
 from .core import Core, ServiceError
 
 Point = tuple[float, float]
 GoalSource = Callable[[], "Point | None"]
 AT_GOAL = ("next", "stop", "continue")
+MAX_CONTACTS_PER_POSE = 100  # a larger rise of SimPose.collisions between two poses is forged or broken: ignored
 
 
 @dataclass(frozen=True)
@@ -66,8 +68,8 @@ class GoalConfig:
     def __post_init__(self):
         if self.at_goal not in AT_GOAL:
             raise ValueError(f"at_goal must be one of {', '.join(AT_GOAL)}, got {self.at_goal!r}")
-        if not self.tolerance > 0:
-            raise ValueError("tolerance must be > 0 [m]")
+        if not TOLERANCE_RANGE[0] <= self.tolerance <= TOLERANCE_RANGE[1]:
+            raise ValueError(f"tolerance must be within {TOLERANCE_RANGE[0]} .. {TOLERANCE_RANGE[1]} [m]")
         if self.timeout_steps < 0:
             raise ValueError("timeout_steps must be >= 0 (0: no timeout)")
         if not self.republish_period > 0:
@@ -80,8 +82,8 @@ def parse_goal(text: str) -> Point:
     if len(parts) != 2:
         raise ValueError(f"a goal is X,Y in metres, got {text!r}")
     x, y = float(parts[0]), float(parts[1])
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise ValueError(f"goal coordinates must be finite, got {text!r}")
+    if not (abs(x) <= ARENA_LIMIT and abs(y) <= ARENA_LIMIT):  # also refuses nan and inf
+        raise ValueError(f"goal coordinates must be finite and within ±{ARENA_LIMIT:g} m, got {text!r}")
     return x, y
 
 
@@ -157,7 +159,7 @@ class GoalCore(Core):
         self.phase = config.initial_phase
         self.goal: Goal | None = None
         self.attempt: _Attempt | None = None
-        self.counts = {"goals": 0, "episodes": 0, "successes": 0, "failures": 0}
+        self.counts = {"goals": 0, "episodes": 0, "successes": 0, "failures": 0, "implausible_contacts": 0}
         self._pending: list[Message] = []
         self._last_pose: Point | None = None
         self._sim_collisions: int | None = None
@@ -205,8 +207,12 @@ class GoalCore(Core):
 
     def _on_sim_pose(self, msg: SimPose) -> None:
         last, self._sim_collisions = self._sim_collisions, msg.collisions
-        if self.attempt is not None and last is not None and msg.collisions > last:
-            self.attempt.collisions += msg.collisions - last
+        if self.attempt is None or last is None or msg.collisions <= last:
+            return
+        if msg.collisions - last > MAX_CONTACTS_PER_POSE:
+            self.counts["implausible_contacts"] += 1  # a forged or broken count: not the attempt's contacts
+            return
+        self.attempt.collisions = min(self.attempt.collisions + msg.collisions - last, INT32[1])
 
     def _set_phase(self, phase: str) -> None:
         if phase == self.phase:
@@ -284,9 +290,11 @@ class GoalCore(Core):
         return {GoalRequest: self._serve_goal}
 
     def _serve_goal(self, request: GoalRequest) -> dict:
-        if not (math.isfinite(request.x) and math.isfinite(request.y)):
-            raise ServiceError("goal coordinates must be finite")
         tolerance = request.tolerance or self.config.tolerance
+        try:  # the request's ranges are checked at decode; this checks the goal it makes (e.g. tolerance)
+            validate(Goal(id=0, x=request.x, y=request.y, tolerance=tolerance, status="active"))
+        except ProtocolError as exc:
+            raise ServiceError(str(exc)) from None
         if self.goal is not None and self.goal.status == "active":
             self._close(False, "cancelled")
             self._publish_status("cancelled")

@@ -163,6 +163,8 @@ class OdometryCore(Core):
         return {ResetRequest: self._reset}
 
     def _reset(self, request: ResetRequest) -> dict:
+        if request.check:  # nothing here can refuse a reset: the sim's check decides (Bus.call)
+            return {"checked": True}
         x, y, theta, _, _ = self.integrator.pose()
         self.integrator.reset()
         self.origin_resets += 1

@@ -24,6 +24,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import zenoh
@@ -149,7 +150,20 @@ class Bus:
         self._keep.append(self.session.declare_queryable(key_expr, on_query))
 
     def call(self, request: P.Request, *, timeout: float = 5.0, all_servers: bool = False) -> list[dict]:
-        """Query a service; one reply dict per answering server (empty if none answered)."""
+        """Query a service; one reply dict per answering server (empty if none answered).
+
+        A request with a ``check`` field (srv/reset) is all or nothing: every server first checks it
+        (``check=true``, nothing changes), and it is sent for real only when all of them accept; else the
+        replies are the refusals, and the servers that would have accepted say they did nothing."""
+        if getattr(request, "check", None) is False:
+            checks = self._query(replace(request, check=True), timeout, all_servers)
+            if not all(r.get("ok") for r in checks):
+                return [r if not r.get("ok") else {"ok": False, "service": r.get("service", ""),
+                                                   "error": "not carried out: another server refused"}
+                        for r in checks]
+        return self._query(request, timeout, all_servers)
+
+    def _query(self, request: P.Request, timeout: float, all_servers: bool) -> list[dict]:
         key_expr = P.key(type(request), self.robot)
         target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
         replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,

@@ -15,7 +15,8 @@ Two clocks:
   ``cmd_timeout`` seconds (the PROTOCOL.md watchdog).
 
 Stamps are simulated seconds. ``srv/reset`` places the robot (the arena's
-start unless a pose is given) and zeroes the contact count.
+start unless a pose is given) and zeroes the contact count; with ``check`` it
+only says whether it could (the first phase of an all-or-nothing reset).
 """
 
 from __future__ import annotations
@@ -118,6 +119,10 @@ class SimCore(Core):
 
     def _reset(self, req: ResetRequest) -> dict:
         pose = (req.x, req.y, req.theta) if req.use_pose else None
+        if req.check:  # the first phase of an all-or-nothing reset: would it work?
+            if pose is not None and not self.world.arena.is_free(req.x, req.y, self.world.radius - 1e-9):
+                raise ServiceError(f"pose ({req.x:.3f}, {req.y:.3f}) overlaps a wall or lies outside the arena")
+            return {"server": "sim", "checked": True}
         try:
             self.last = self.world.reset(pose, keep_counters=True)
         except ValueError as exc:
