@@ -20,7 +20,8 @@ from typing import Any
 
 from khepera.protocol import Encoders, Message, Proximity, WheelCommand
 
-from .core import Core
+from .core import Core, LogLimiter
+from .stale import is_stale
 from .driver import DriverConfig, KheperaLink, LinkError, PortLost
 
 log = logging.getLogger("khepera.driver")
@@ -92,6 +93,8 @@ class DriverCore(Core):
         self._rate = RateMeter()
         self._log_at: float | None = None
         self.polls = self.rejected = self.clamped = self.watchdog_stops = 0
+        self.stale_commands = 0  # cmd/wheels older than cmd_timeout by their stamp, dropped
+        self._stale_log = LogLimiter()
 
     # --- lifecycle ---------------------------------------------------------
 
@@ -135,6 +138,11 @@ class DriverCore(Core):
         if not (_is_int(msg.left) and _is_int(msg.right)):
             self.rejected += 1
             log.warning("rejected cmd/wheels from %s: non-integer speeds %r, %r", msg.source, msg.left, msg.right)
+            return []
+        if is_stale(msg.stamp, now, self.config.cmd_timeout):  # by the driver's clock (services/stale.py)
+            self.stale_commands += 1
+            self._stale_log.warn(log, "stale", now, "dropped a stale cmd/wheels from %s: %.2f s old (%d so far)",
+                                 msg.source, now - msg.stamp, self.stale_commands)
             return []
         limit = self.config.wheel_limit
         speeds = (max(-limit, min(limit, int(msg.left))), max(-limit, min(limit, int(msg.right))))
@@ -246,7 +254,7 @@ class DriverCore(Core):
         return {
             "poll_hz": round(self._rate.hz, 2), "poll_hz_target": self.config.poll_hz, "link": self.state,
             "firmware": self.firmware, "polls": self.polls, "cmd_rejected": self.rejected,
-            "cmd_clamped": self.clamped, "watchdog_stops": self.watchdog_stops,
+            "cmd_clamped": self.clamped, "watchdog_stops": self.watchdog_stops, "stale_commands": self.stale_commands,
             "wheels": list(self._sent) if self._sent else None, **self.link.counters(),
         }
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 from khepera.protocol import Encoders, Message, Proximity, ResetRequest, SimPose, WheelCommand
 from khepera.services.core import Core, ServiceError
+from khepera.services.stale import is_stale
 
 from .arena import load_arena
 from .world import Observation, World
@@ -70,7 +71,7 @@ class SimCore(Core):
         self.last_cmd = None  # wall time of the last command
         self.last_tick = None
         self.stopped_by_watchdog = False
-        self.counts = {"commands": 0, "steps": 0, "idle_repeats": 0, "watchdog_stops": 0}
+        self.counts = {"commands": 0, "steps": 0, "idle_repeats": 0, "watchdog_stops": 0, "stale_commands": 0}
         self.last = self.world.observe()
 
     def _publish(self, obs: Observation) -> list[Message]:
@@ -79,6 +80,9 @@ class SimCore(Core):
 
     def on_message(self, msg: WheelCommand, now: float) -> list[Message]:
         self.counts["commands"] += 1
+        if is_stale(msg.stamp, self.world.time, self.config.cmd_timeout):  # by simulated time (services/stale.py)
+            self.counts["stale_commands"] += 1
+            return []
         self.last_cmd = now
         if not self.config.lockstep:
             self.world.set_speeds(msg.left, msg.right)
