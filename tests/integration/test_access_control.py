@@ -180,6 +180,34 @@ def test_other_identities_may_not_spoof_sensors(certs, tls_router, tls_sim):
     assert not seen, outcome
 
 
+FORGERIES = {  # case: (identity, message it forges; the real sim publishes the same key)
+    "stats/sim as learner": ("learner", P.Stats(service="sim", counters={"forged": 1})),
+    "sim/pose as driver": ("driver", P.SimPose(x=0.123456, y=0.0, theta=0.0, collided=False)),
+    "sim/pose as recorder": ("recorder", P.SimPose(x=0.123456, y=0.0, theta=0.0, collided=False)),
+}
+
+
+@pytest.mark.parametrize("case", list(FORGERIES))
+def test_no_identity_may_publish_for_another_service(case, certs, tls_router, tls_sim):
+    bus, poses, stats = tls_sim
+    who, msg = FORGERIES[case]
+
+    def forged() -> list[P.Message]:
+        return [m for m in poses + stats if getattr(m, "x", None) == 0.123456 or "forged" in getattr(m, "counters", {})]
+
+    n_poses = len(poses)
+    with Bus(as_identity(certs, tls_router, who)) as fake:
+        time.sleep(0.3)
+        for _ in range(10):
+            fake.publish(replace(msg, stamp=time.time()))
+            time.sleep(0.05)
+    wait_until(lambda: len(poses) > n_poses + 10, 5.0)  # the real sim's poses keep coming: the control
+    outcome = f"{len(forged())} of 10 forged messages delivered; {len(poses) - n_poses} real poses meanwhile"
+    ok = not forged() and len(poses) > n_poses + 10
+    reliability.record("attacks", f"put {case}", outcome, ok)
+    assert ok, outcome
+
+
 # -- the default configuration -------------------------------------------------------------------------------------
 
 def test_the_default_options_listen_on_loopback_only():

@@ -34,6 +34,30 @@ def test_the_router_policy_names_every_identity_and_denies_by_default():
     assert sensors == {"driver", "sim"}
 
 
+def _granted(acl: dict, message: str, flow: str, key: str) -> set[str]:
+    """The subjects some policy gives a rule that allows ``message`` on ``flow`` with exactly ``key`` listed."""
+    rules = {r["id"] for r in acl["rules"]
+             if message in r["messages"] and flow in r["flows"] and key in r["key_exprs"] and r["permission"] == "allow"}
+    return {s for p in acl["policies"] if rules & set(p["rules"]) for s in p["subjects"]}
+
+
+def test_only_the_operator_calls_and_only_the_named_service_serves():
+    acl = json.loads(zenoh.Config.from_file(str(shipped_config("router-tls.json5"))).get_json("access_control"))
+    assert _granted(acl, "query", "ingress", "khepera/*/srv/**") == {"operator"}
+    assert _granted(acl, "reply", "egress", "khepera/*/srv/**") == {"operator"}
+    servers = {"phase": {"learner"}, "save": {"learner"}, "load": {"learner"}, "goal": {"goals"},
+               "reset": {"sim", "odometry"}}
+    for name, who in servers.items():
+        key = f"khepera/*/srv/{name}"
+        assert _granted(acl, "declare_queryable", "ingress", key) == who, name
+        assert _granted(acl, "reply", "ingress", key) == who, name
+        assert _granted(acl, "query", "egress", key) == who, name
+    for who in ("learner", "driver", "sim", "odometry", "obstacles", "goals", "recorder"):
+        assert _granted(acl, "liveliness_token", "ingress", f"khepera/*/alive/{who}") == {who}
+        assert _granted(acl, "put", "ingress", f"khepera/*/stats/{who}") == {who}
+    assert _granted(acl, "put", "ingress", "khepera/*/sim/**") == {"sim"}
+
+
 def test_made_configs_have_no_placeholders_and_load(certs):
     for name in ["router.json5", *(f"{i}.json5" for i in IDENTITIES if i != "router")]:
         text = (certs / name).read_text()
