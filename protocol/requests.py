@@ -1,7 +1,8 @@
 """Service requests: zenoh queryables under ``<ns>/srv/...`` (``PROTOCOL.md``).
 
 Each request is a msgpack map in the query payload; each reply a msgpack map
-``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``.
+``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``, with ``service``: the
+name of the service that answered (services/runtime.py adds it).
 """
 
 from __future__ import annotations
