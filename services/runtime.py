@@ -4,7 +4,8 @@
 validates and stamps ``seq`` per key; ``subscribe`` decodes and validates
 before a callback sees a message, and counts received / invalid samples per
 key (bad input is logged once per key and interval, counted, dropped);
-``serve`` answers queryables and always drops the query; ``call`` queries a
+``serve`` answers queryables (each reply names the answering service in
+``service``) and always drops the query; ``call`` queries a
 service; ``alive`` declares the liveliness token ``<ns>/alive/<service>``.
 
 ``run_service`` feeds one queue into one loop that drives a pure
@@ -23,7 +24,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import zenoh
@@ -127,19 +128,20 @@ class Bus:
               via: Callable[[Callable[[], None]], None] | None = None) -> None:
         """Answer ``<ns>/<cls.SUFFIX>``; ``via`` runs the answer elsewhere (the service loop)."""
         key_expr = P.key(cls, self.robot)
+        tag = {"service": self.service} if self.service else {}  # every reply names the service that answered
 
         def answer(query: zenoh.Query) -> None:
             with query:  # a query is finalised only when dropped
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
                     req = P.decode(cls, payload) if payload else P.from_dict(cls, {})
-                    reply = P.reply_ok(**handler(req))
+                    reply = P.reply_ok(**{**handler(req), **tag})
                 except (P.ProtocolError, ServiceError) as exc:
                     self.counters[key_expr]["errors"] += 1
-                    reply = P.reply_error(str(exc))
+                    reply = P.pack({"ok": False, "error": str(exc), **tag})
                 except Exception as exc:  # a handler bug must not kill the service
                     log.exception("request on %s failed", key_expr)
-                    reply = P.reply_error(f"internal error: {type(exc).__name__}: {exc}")
+                    reply = P.pack({"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}", **tag})
                 query.reply(key_expr, reply)
                 self.counters[key_expr]["served"] += 1
 
@@ -152,7 +154,20 @@ class Bus:
         self._keep.append(self.session.declare_queryable(key_expr, on_query))
 
     def call(self, request: P.Request, *, timeout: float = 5.0, all_servers: bool = False) -> list[dict]:
-        """Query a service; one reply dict per answering server (empty if none answered)."""
+        """Query a service; one reply dict per answering server (empty if none answered).
+
+        A request with a ``check`` field (srv/reset) is all or nothing: every server first checks it
+        (``check=true``, nothing changes), and it is sent for real only when all of them accept; else the
+        replies are the refusals, and the servers that would have accepted say they did nothing."""
+        if getattr(request, "check", None) is False:
+            checks = self._query(replace(request, check=True), timeout, all_servers)
+            if not all(r.get("ok") for r in checks):
+                return [r if not r.get("ok") else {"ok": False, "service": r.get("service", ""),
+                                                   "error": "not carried out: another server refused"}
+                        for r in checks]
+        return self._query(request, timeout, all_servers)
+
+    def _query(self, request: P.Request, timeout: float, all_servers: bool) -> list[dict]:
         key_expr = P.key(type(request), self.robot)
         target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
         replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,

@@ -15,7 +15,8 @@ Two clocks:
   ``cmd_timeout`` seconds (the PROTOCOL.md watchdog).
 
 Stamps are simulated seconds. ``srv/reset`` places the robot (the arena's
-start unless a pose is given) and zeroes the contact count.
+start unless a pose is given) and zeroes the contact count; with ``check`` it
+only says whether it could (the first phase of an all-or-nothing reset).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 
 from khepera.protocol import Encoders, Message, Proximity, ResetRequest, SimPose, WheelCommand
 from khepera.services.core import Core, ServiceError
+from khepera.services.stale import is_stale
 
 from .arena import load_arena
 from .world import Observation, World
@@ -69,7 +71,7 @@ class SimCore(Core):
         self.last_cmd = None  # wall time of the last command
         self.last_tick = None
         self.stopped_by_watchdog = False
-        self.counts = {"commands": 0, "steps": 0, "idle_repeats": 0, "watchdog_stops": 0}
+        self.counts = {"commands": 0, "steps": 0, "idle_repeats": 0, "watchdog_stops": 0, "stale_commands": 0}
         self.last = self.world.observe()
 
     def _publish(self, obs: Observation) -> list[Message]:
@@ -78,6 +80,9 @@ class SimCore(Core):
 
     def on_message(self, msg: WheelCommand, now: float) -> list[Message]:
         self.counts["commands"] += 1
+        if is_stale(msg.stamp, self.world.time, self.config.cmd_timeout):  # by simulated time (services/stale.py)
+            self.counts["stale_commands"] += 1
+            return []
         self.last_cmd = now
         if not self.config.lockstep:
             self.world.set_speeds(msg.left, msg.right)
@@ -118,6 +123,10 @@ class SimCore(Core):
 
     def _reset(self, req: ResetRequest) -> dict:
         pose = (req.x, req.y, req.theta) if req.use_pose else None
+        if req.check:  # the first phase of an all-or-nothing reset: would it work?
+            if pose is not None and not self.world.arena.is_free(req.x, req.y, self.world.radius - 1e-9):
+                raise ServiceError(f"pose ({req.x:.3f}, {req.y:.3f}) overlaps a wall or lies outside the arena")
+            return {"server": "sim", "checked": True}
         try:
             self.last = self.world.reset(pose, keep_counters=True)
         except ValueError as exc:
