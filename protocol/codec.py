@@ -92,8 +92,8 @@ def reply_ok(**fields: Any) -> bytes:
     return pack({"ok": True, **fields})
 
 
-def reply_error(error: str) -> bytes:
-    return pack({"ok": False, "error": error})
+def reply_error(error: str, **fields: Any) -> bytes:
+    return pack({"ok": False, "error": error, **{k: v for k, v in fields.items() if v}})
 
 
 def decode_reply(payload: bytes) -> dict[str, Any]:

@@ -128,13 +128,13 @@ class Bus:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
                     req = P.decode(cls, payload) if payload else P.from_dict(cls, {})
-                    reply = P.reply_ok(**handler(req))
+                    reply = P.reply_ok(**{**handler(req), **({"service": self.service} if self.service else {})})
                 except (P.ProtocolError, ServiceError) as exc:
                     self.counters[key_expr]["errors"] += 1
-                    reply = P.reply_error(str(exc))
+                    reply = P.reply_error(str(exc), service=self.service)
                 except Exception as exc:  # a handler bug must not kill the service
                     log.exception("request on %s failed", key_expr)
-                    reply = P.reply_error(f"internal error: {type(exc).__name__}: {exc}")
+                    reply = P.reply_error(f"internal error: {type(exc).__name__}: {exc}", service=self.service)
                 query.reply(key_expr, reply)
                 self.counters[key_expr]["served"] += 1
 
@@ -148,6 +148,11 @@ class Bus:
 
     def call(self, request: P.Request, *, timeout: float = 5.0, all_servers: bool = False) -> list[dict]:
         """Query a service; one reply dict per answering server (empty if none answered)."""
+        return [r for _, r in self.call_from(request, timeout=timeout, all_servers=all_servers)]
+
+    def call_from(self, request: P.Request, *, timeout: float = 5.0,
+                  all_servers: bool = False) -> list[tuple[str, dict]]:
+        """Like :meth:`call`, each reply with the zenoh id of the session that sent it ('' if unknown)."""
         key_expr = P.key(type(request), self.robot)
         target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
         replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,
@@ -155,13 +160,14 @@ class Bus:
                                    consolidation=zenoh.ConsolidationMode.NONE)  # servers reply on one key
         out = []
         for reply in replies:
+            zid = str(reply.replier_id) if reply.replier_id is not None else ""
             if reply.ok is None:
-                out.append({"ok": False, "error": "error reply"})
+                out.append((zid, {"ok": False, "error": "error reply"}))
                 continue
             try:
-                out.append(P.decode_reply(reply.ok.payload.to_bytes()))
+                out.append((zid, P.decode_reply(reply.ok.payload.to_bytes())))
             except P.ProtocolError as exc:
-                out.append({"ok": False, "error": f"undecodable reply: {exc}"})
+                out.append((zid, {"ok": False, "error": f"undecodable reply: {exc}"}))
         return out
 
     # -- liveliness ---------------------------------------------------------

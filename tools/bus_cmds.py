@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import os
 import queue
 import sys
 import threading
@@ -101,18 +103,41 @@ def echo(zopts, key: str, count: int | None, as_json: bool, timeout: float | Non
             sys.stdout.flush()
 
 
+MAX_PUB_RATE = 1000.0  # [Hz]: above it, pub is a load generator, not a tool
+MAX_PUB_COUNT = 10_000_000
+
+
+def _finite(ctx, param, value):
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number")
+    return value
+
+
+def default_source() -> str:
+    """The ``source`` of what this process publishes: unique per process on this host."""
+    return f"user-{os.getpid()}"
+
+
 @click.command("pub")
 @zenoh_options
 @click.argument("key")
 @click.argument("fields")
-@click.option("-r", "--rate", type=click.FloatRange(min=0.0, min_open=True), default=None,
-              help="Publish repeatedly at this rate [Hz] until Ctrl-C.")
-@click.option("-n", "--count", type=click.IntRange(min=1), default=None, help="Publish N times (with --rate).")
-@click.option("--wait", default=0.5, show_default=True, help="Seconds to wait for subscribers before the first put.")
+@click.option("-r", "--rate", type=click.FloatRange(min=0.0, max=MAX_PUB_RATE, min_open=True), default=None,
+              callback=_finite, help=f"Publish repeatedly at this rate [Hz] until Ctrl-C (at most {MAX_PUB_RATE:g}).")
+@click.option("-n", "--count", type=click.IntRange(min=1, max=MAX_PUB_COUNT), default=None,
+              help="Publish N times (with --rate).")
+@click.option("--wait", type=click.FloatRange(min=0.0, max=60.0), default=0.5, show_default=True, callback=_finite,
+              help="Seconds to wait for subscribers before the first put.")
 def pub(zopts, key: str, fields: str, rate: float | None, count: int | None, wait: float) -> None:
     """Publish FIELDS (a JSON object) on KEY, validated against the key's schema.
 
-    Example: khepera pub cmd/wheels '{"left": 3, "right": 3}'
+    A message with a ``source`` field (cmd/wheels) gets ``user-<pid>`` unless FIELDS sets it,
+    so two ``khepera pub`` processes number their messages apart.
+
+    \b
+    Examples:
+      khepera pub cmd/wheels '{"left": 3, "right": 3}'
+      khepera pub cmd/wheels '{"left": 0, "right": 0}' --rate 10 --count 20
     """
     full = P.resolve(key, zopts.robot)
     try:
@@ -122,6 +147,8 @@ def pub(zopts, key: str, fields: str, rate: float | None, count: int | None, wai
             raise click.BadParameter("FIELDS must be a JSON object", param_hint="FIELDS")
         data.setdefault("stamp", time.time())
         data.setdefault("seq", 0)  # the bus numbers what it publishes
+        if "source" in {f.name for f in dataclasses.fields(cls)}:
+            data.setdefault("source", default_source())
         msg = P.from_dict(cls, data)
     except json.JSONDecodeError as exc:
         raise click.BadParameter(f"not JSON: {exc}", param_hint="FIELDS") from None
@@ -153,7 +180,15 @@ SERVICES = {r.SUFFIX.split("/", 1)[1]: r for r in P.REQUESTS}
 def call(zopts, service: str, fields: str, timeout: float) -> None:
     """Call SERVICE (srv/<service>) with FIELDS (a JSON object) and print every reply.
 
-    Example: khepera call goal '{"x": 0.2, "y": 0.2}'
+    Each reply is one JSON line, after the service that sent it (its "service" field
+    and its zenoh id). Two replies that claim the same service name are flagged: one of
+    them is an impostor or a second copy (exit 1).
+
+    \b
+    Examples:
+      khepera call goal '{"x": 0.2, "y": 0.2}'
+      khepera call phase '{"phase": "test"}'
+      khepera call reset            (answered by the sim and the odometry)
     """
     cls = SERVICES[service]
     try:
@@ -161,10 +196,26 @@ def call(zopts, service: str, fields: str, timeout: float) -> None:
     except (json.JSONDecodeError, P.ProtocolError) as exc:
         raise click.BadParameter(str(exc), param_hint="FIELDS") from None
     with _bus(zopts) as bus:
-        replies = bus.call(req, timeout=timeout, all_servers=True)
+        replies = bus.call_from(req, timeout=timeout, all_servers=True)
     if not replies:
         raise click.ClickException(f"no service answered on {P.key(cls, zopts.robot)}")
-    for r in replies:
-        click.echo(json.dumps(r, default=lambda v: v if not isinstance(v, float) or math.isfinite(v) else None))
-    if not all(r.get("ok") for r in replies):
+    for zid, r in replies:
+        click.echo(f"{r.get('service', '?')} ({zid or 'unknown zid'}): " + json.dumps(r, default=_json_default))
+    twice = duplicate_services(replies)
+    for name, zids in twice.items():
+        click.echo(f"warning: {len(zids)} answers claim to be {name!r} (zids {', '.join(zids)}): "
+                   "an impostor or a second copy of the service", err=True)
+    if twice or not all(r.get("ok") for _, r in replies):
         sys.exit(1)
+
+
+def _json_default(v):
+    return v if not isinstance(v, float) or math.isfinite(v) else None
+
+
+def duplicate_services(replies: list[tuple[str, dict]]) -> dict[str, list[str]]:
+    """Service names that answered more than once, with the zenoh ids of the answers."""
+    by_name: dict[str, list[str]] = {}
+    for zid, r in replies:
+        by_name.setdefault(str(r.get("service", "?")), []).append(zid or "?")
+    return {name: zids for name, zids in by_name.items() if len(zids) > 1}
