@@ -7,13 +7,15 @@ from .messages import (
     BY_SCHEMA, TOPICS, Encoders, Episode, Goal, LearnerStep, Message, Obstacle, Odometry, Proximity, SimPose, Stats,
     WheelCommand,
 )
-from .requests import REQUESTS, GoalRequest, LoadRequest, PhaseRequest, Request, ResetRequest, SaveRequest
+from .requests import (
+    REQUESTS, GoalRequest, LoadRequest, ParamsRequest, PhaseRequest, Request, ResetRequest, SaveRequest,
+)
 
 MSGPACK = "application/msgpack"
 
 __all__ = [
     "BY_SCHEMA", "DEFAULT_ROBOT", "MSGPACK", "REQUESTS", "TOPICS", "Encoders", "Episode", "Goal", "GoalRequest",
-    "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "PhaseRequest", "ProtocolError", "Proximity",
+    "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "ParamsRequest", "PhaseRequest", "ProtocolError", "Proximity",
     "Request", "ResetRequest", "SaveRequest", "SimPose", "Stats", "WheelCommand", "alive_key", "alive_pattern",
     "decode", "decode_reply", "encode", "from_dict", "key", "message_type", "ns", "pack", "reply_error", "reply_ok",
     "request_type", "resolve", "stats_key", "to_dict", "unpack", "validate",

@@ -73,4 +73,16 @@ class ResetRequest(Request):
     use_pose: bool = spec("bool", "place at x, y, theta instead of the arena's start", default=False)
 
 
-REQUESTS: tuple[type[Request], ...] = (GoalRequest, PhaseRequest, SaveRequest, LoadRequest, ResetRequest)
+@dataclass(frozen=True, kw_only=True)
+class ParamsRequest(Request):
+    SUFFIX = "srv/params"
+    SCHEMA = "khepera.ParamsRequest/1"
+    DOC = (
+        "Read a running service's effective parameters (read-only). Served by every service: query it with"
+        " target ALL. Reply: {service, params} (params: the map --params reads, tables as maps)."
+    )
+    SERVERS = "every service"
+
+
+REQUESTS: tuple[type[Request], ...] = (GoalRequest, PhaseRequest, SaveRequest, LoadRequest, ResetRequest,
+                                       ParamsRequest)

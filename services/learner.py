@@ -19,14 +19,14 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from khepera.protocol import (
     Goal, LearnerStep, LoadRequest, Message, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
 )
 
 from .core import Core, ServiceError
-from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ
+from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ, SomQConfig, variant
 from .somq_store import MapFileError
 
 log = logging.getLogger(__name__)
@@ -45,6 +45,18 @@ class LearnerConfig:
     bounds: tuple[float, float, float, float] = DEFAULT_BOUNDS  # [m] odometry-frame workspace, for scaling
     source: str = "learner"
     wait: bool = False  # start halted: act only once srv/phase starts a phase
+    # SomQConfig options laid over the named configuration (a [somq] table, --set somq.beta=0.5)
+    somq: tuple[tuple[str, object], ...] = field(default=(), metadata={"table": SomQConfig})
+
+
+def somq_config_of(config: LearnerConfig) -> SomQConfig:
+    """The named configuration, or a variant of it with the ``somq`` options (its fingerprint differs)."""
+    base = CONFIGS[config.config]
+    changes = dict(config.somq)
+    if not changes:
+        return base
+    name = str(changes.pop("name", "")) or base.name + "+" + ",".join(f"{k}={v}" for k, v in sorted(changes.items()))
+    return variant(base, name, **changes)
 
 
 class LearnerCore(Core):
@@ -57,6 +69,9 @@ class LearnerCore(Core):
         if config.phase not in ("learn", "test"):
             raise ValueError(f"phase must be learn or test, not {config.phase!r}")
         self.config = config
+        self.somq_config = somq_config_of(config)
+        log.info("SOM-Q configuration %s (fingerprint %s)%s", self.somq_config.name, self.somq_config.fingerprint(),
+                 f", a variant of {config.config}: {dict(config.somq)}" if config.somq else "")
         self.tick_period = config.autosave_period if config.map_path else None
         self.somq = self._initial_map()
         self.phase = config.phase
@@ -72,10 +87,10 @@ class LearnerCore(Core):
     def _initial_map(self) -> SomQ:
         c = self.config
         if c.map_path and os.path.exists(c.map_path):
-            somq = SomQ.load(c.map_path, CONFIGS[c.config])  # MapFileError: refused, nothing half-loaded
+            somq = SomQ.load(c.map_path, self.somq_config)  # MapFileError: refused, nothing half-loaded
             log.info("loaded the map %s", c.map_path)
             return somq
-        return SomQ(CONFIGS[c.config], seed=c.seed, bounds=c.bounds)
+        return SomQ(self.somq_config, seed=c.seed, bounds=c.bounds)
 
     # ---- inputs -----------------------------------------------------------
     def on_message(self, msg: Message, now: float) -> list[Message]:
@@ -189,7 +204,7 @@ class LearnerCore(Core):
         if not path:
             raise ServiceError("no map file: give a path or start the learner with --map FILE")
         try:
-            self.somq = SomQ.load(path, CONFIGS[self.config.config])
+            self.somq = SomQ.load(path, self.somq_config)
         except (MapFileError, OSError) as exc:
             raise ServiceError(str(exc)) from None
         self.somq.reset_episode()

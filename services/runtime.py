@@ -14,6 +14,7 @@ on SIGINT / SIGTERM.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import queue
@@ -160,7 +161,7 @@ class Bus:
                                    consolidation=zenoh.ConsolidationMode.NONE)  # servers reply on one key
         out = []
         for reply in replies:
-            zid = str(reply.replier_id) if reply.replier_id is not None else ""
+            zid = str(getattr(reply.replier_id, "zid", reply.replier_id) or "")  # an EntityGlobalId from zenoh 1.1
             if reply.ok is None:
                 out.append((zid, {"ok": False, "error": "error reply"}))
                 continue
@@ -231,8 +232,9 @@ class ServiceRunner:
     STATS_PERIOD = 1.0  # [s]
     QUEUE_SIZE = 10000
 
-    def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None):
+    def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None, params: dict | None = None):
         self.core, self.bus = core, bus
+        self.params = params if params is not None else _config_map(core)
         self.stop = stop or threading.Event()
         self.inbox: queue.Queue = queue.Queue(self.QUEUE_SIZE)
         self.dropped = 0
@@ -250,6 +252,7 @@ class ServiceRunner:
             self.bus.subscribe(cls, lambda msg, k: self._enqueue(("msg", msg)))
         for cls, handler in self.core.requests().items():
             self.bus.serve(cls, handler, via=self._run_in_loop)
+        self.bus.serve(P.ParamsRequest, lambda req: {"params": self.params})  # read-only: no need for the loop
         self.bus.alive(self.core.name)
 
     def _run_in_loop(self, fn: Callable[[], None]) -> None:
@@ -320,9 +323,17 @@ class ServiceRunner:
             log.info("%s stopped", self.core.name)
 
 
-def run_service(core: Core, opts: ZenohOptions, stop: threading.Event | None = None) -> None:
-    """Open a session, run ``core`` until SIGINT / SIGTERM (or ``stop``), close cleanly."""
+def _config_map(core: Core) -> dict:
+    """A core's ``config`` dataclass as a plain map (srv/params when the command gave none)."""
+    config = getattr(core, "config", None)
+    return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else {}
+
+
+def run_service(core: Core, opts: ZenohOptions, stop: threading.Event | None = None,
+                params: dict | None = None) -> None:
+    """Open a session, run ``core`` until SIGINT / SIGTERM (or ``stop``), close cleanly;
+    ``params`` (the effective parameters) answer srv/params."""
     stop = stop or threading.Event()
     install_stop_handlers(stop)
     with Bus(opts, service=core.name) as bus:
-        ServiceRunner(core, bus, stop).run()
+        ServiceRunner(core, bus, stop, params).run()

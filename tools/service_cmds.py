@@ -6,52 +6,52 @@ import click
 
 from khepera.services.core import Core
 from khepera.services.zconfig import ZenohOptions
-from khepera.tools.params import build, params_options
+from khepera.tools.params import effective, params_options, plain
 from khepera.tools.zopts import zenoh_options
 
+PARAMS_EPILOG = """\b
+Parameters: an explicit flag beats --set, which beats the --params file, which beats the default.
+  khepera {name} --dump-params > {name}.toml     # the effective parameters, as TOML
+  khepera {name} --params {name}.toml --set {example}
+"""
 
-def config_of(cls: type, params_file: str | None, sets: tuple[str, ...], **given):
-    """``cls`` from the options given (None = not given), then the --params file, then --set."""
-    return build(cls, cls(**{k: v for k, v in given.items() if v is not None}), params_file, sets)
 
-
-def serve(core: Core, zopts: ZenohOptions) -> None:
-    """Run ``core`` until SIGINT / SIGTERM; a session that cannot open is one clear error."""
+def serve(core: Core, zopts: ZenohOptions, config=None) -> None:
+    """Run ``core`` until SIGINT / SIGTERM (srv/params answers ``config``); a session that cannot open is one
+    clear error."""
     from khepera.services.runtime import run_service
 
     try:
-        run_service(core, zopts)
+        run_service(core, zopts, params=plain(config) if config is not None else None)
     except ConnectionError as exc:
         raise click.ClickException(str(exc)) from None
 
 
-@click.command("odometry")
+@click.command("odometry", epilog=PARAMS_EPILOG.format(name="odometry", example="wheel_base=0.053"))
 @zenoh_options
 @params_options
-def odometry(zopts, params_file, sets) -> None:
+def odometry(zopts, params) -> None:
     """Integrate sensors/encoders into odometry (origin = start pose or srv/reset)."""
     from khepera.services.odometry import OdometryConfig, OdometryCore
 
-    serve(OdometryCore(build(OdometryConfig, None, params_file, sets)), zopts)
+    config = effective(OdometryConfig, params)
+    serve(OdometryCore(config), zopts, config)
 
 
-@click.command("obstacles")
+@click.command("obstacles", epilog=PARAMS_EPILOG.format(name="obstacles", example="cruise=4.0"))
 @zenoh_options
 @params_options
 @click.option("--front-threshold", type=int, default=None, help="Front IR sum above which an obstacle is near [3000].")
 @click.option("--back-threshold", type=int, default=None, help="Back IR sum above which an obstacle is near [1000].")
-def obstacles(zopts, params_file, sets, front_threshold, back_threshold) -> None:
+def obstacles(zopts, params, front_threshold, back_threshold) -> None:
     """Detect obstacles from IR sums and propose a Braitenberg avoidance action."""
-    import dataclasses
-
     from khepera.services.obstacles import ObstacleConfig, ObstacleCore
 
-    config = build(ObstacleConfig, None, params_file, sets)
-    overrides = {k: v for k, v in (("front_threshold", front_threshold), ("back_threshold", back_threshold)) if v is not None}
-    serve(ObstacleCore(dataclasses.replace(config, **overrides)), zopts)
+    config = effective(ObstacleConfig, params, front_threshold=front_threshold, back_threshold=back_threshold)
+    serve(ObstacleCore(config), zopts, config)
 
 
-@click.command("sim")
+@click.command("sim", epilog=PARAMS_EPILOG.format(name="sim", example="rate=50"))
 @zenoh_options
 @params_options
 @click.option("--arena", default=None, help="Shipped arena (paper, open, wall, maze) or a .toml/.json/.map file.")
@@ -64,13 +64,13 @@ def obstacles(zopts, params_file, sets, front_threshold, back_threshold) -> None
 @click.option("--pty", "pty_link", default=None, metavar="PATH",
               help="Serve the Khepera serial protocol on a pseudo-terminal linked at PATH (the driver then "
                    "publishes the sensors; the sim publishes only sim/pose).")
-def sim(zopts, params_file, sets, arena, seed, lockstep, rate, no_noise, cmd_timeout, pty_link) -> None:
+def sim(zopts, params, arena, seed, lockstep, rate, no_noise, cmd_timeout, pty_link) -> None:
     """The simulated Khepera I: publishes sensors and sim/pose, obeys cmd/wheels."""
     from khepera.sim.service import SimConfig
 
     given = {"arena": arena, "seed": seed, "lockstep": lockstep, "rate": rate, "cmd_timeout": cmd_timeout,
              "noise": False if no_noise else None}
-    config = config_of(SimConfig, params_file, sets, **given)
+    config = effective(SimConfig, params, **given)
     if pty_link:
         from khepera.sim.pty_service import run_pty
 
@@ -81,7 +81,7 @@ def sim(zopts, params_file, sets, arena, seed, lockstep, rate, no_noise, cmd_tim
         core = SimCore(config)
     except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
         raise click.BadParameter(f"cannot load the arena: {exc}", param_hint="--arena") from None
-    serve(core, zopts)
+    serve(core, zopts, config)
 
 
 def _floats(text: str, n: int, hint: str) -> tuple[float, ...]:
@@ -128,7 +128,7 @@ def _goal_source(goal, goals_file, arena, random_goals, seed):
     return G.goal_list(points or [G.to_start_frame(a.goal, a.start)])
 
 
-@click.command("goals")
+@click.command("goals", epilog=PARAMS_EPILOG.format(name="goals", example="timeout_steps=600"))
 @zenoh_options
 @params_options
 @click.option("--goal", multiple=True, metavar="X,Y", help="A goal in the odometry frame [m] (repeatable: in order).")
@@ -140,20 +140,22 @@ def _goal_source(goal, goals_file, arena, random_goals, seed):
 @click.option("--tolerance", type=click.FloatRange(min=0.0, min_open=True), default=None, help="[m] [0.03]")
 @click.option("--at-goal", type=click.Choice(["next", "stop", "continue"]), default=None,
               help="What happens once a goal is reached [next].")
-def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed, tolerance, at_goal) -> None:
+def goals(zopts, params, goal, goals_file, arena, random_goals, seed, tolerance, at_goal) -> None:
     """Hold the goal (latched), decide when it is reached, publish episodes."""
     from khepera.services.goals import GoalConfig, GoalCore
 
     given = {"tolerance": tolerance, "at_goal": at_goal}
-    config = config_of(GoalConfig, params_file, sets, **given)
+    config = effective(GoalConfig, params, **given)
     try:
         source = _goal_source(goal, goals_file, arena, random_goals, seed)
     except (ValueError, FileNotFoundError) as exc:
         raise click.BadParameter(str(exc)) from None
-    serve(GoalCore(config, source), zopts)
+    serve(GoalCore(config, source), zopts, config)
 
 
-@click.command("learner")
+@click.command("learner", epilog=PARAMS_EPILOG.format(name="learner", example="somq.beta=0.5")
+               + "\nSOM-Q options: --set somq.OPTION=VALUE or a [somq] table, laid over --config (a variant:\n"
+               "its map fingerprint differs from the named configuration's).")
 @zenoh_options
 @params_options
 @click.option("--config", "somq_config", default=None, help="SOM-Q configuration: paper, graph [graph].")
@@ -167,7 +169,7 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
 @click.option("--bounds", default=None, metavar="XMIN,YMIN,XMAX,YMAX",
               help="Workspace in the odometry frame [m], for scaling the map's inputs [-0.3,-0.3,0.3,0.3].")
 @click.option("--wait", is_flag=True, help="Do not act until srv/phase starts a phase.")
-def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps, test_steps, seed,
+def learner(zopts, params, somq_config, map_path, phase, learn_steps, test_steps, seed,
             autosave_period, bounds, wait) -> None:
     """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
     from khepera.services.learner import LearnerConfig, LearnerCore
@@ -176,45 +178,48 @@ def learner(zopts, params_file, sets, somq_config, map_path, phase, learn_steps,
     given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
-    config = config_of(LearnerConfig, params_file, sets, **given)
+    config = effective(LearnerConfig, params, **given)
     try:
         core = LearnerCore(config)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
     except MapFileError as exc:
         raise click.ClickException(f"refusing the map: {exc}") from None
-    serve(core, zopts)
+    serve(core, zopts, config)
 
 
-@click.command("driver")
+@click.command("driver", epilog=PARAMS_EPILOG.format(name="driver --port /dev/ttyUSB0", example="retries=5"))
 @zenoh_options
 @params_options
-@click.option("--port", required=True, help="Serial port or pyserial URL (/dev/ttyUSB0, socket://host:port).")
+@click.option("--port", default=None, help="Serial port or pyserial URL (/dev/ttyUSB0, socket://host:port); "
+                                           "required here or as port in --params.")
 @click.option("--baud", type=int, default=None, help="[bit/s] [38400]")
 @click.option("--poll-hz", type=click.FloatRange(min=0.1, max=200), default=None, help="N and H polls per second [20].")
 @click.option("--cmd-timeout", type=click.FloatRange(min=0.01), default=None, help="Wheel watchdog [s] [0.5].")
 @click.option("--wheel-limit", type=click.IntRange(1, 127), default=None, help="|speed| limit [10].")
 @click.option("--wait-for-port", type=click.FloatRange(min=0.0), default=5.0, show_default=True,
               help="Seconds to wait for a device path to appear (a pty still starting) before giving up.")
-def driver(zopts, params_file, sets, port, baud, poll_hz, cmd_timeout, wheel_limit, wait_for_port) -> None:
+def driver(zopts, params, port, baud, poll_hz, cmd_timeout, wheel_limit, wait_for_port) -> None:
     """Drive a Khepera I over its serial link: cmd/wheels -> D; N, H -> sensors."""
     from khepera.services.driver import DriverConfig, PortNotFound
     from khepera.services.driver_core import DriverCore
 
     given = {"port": port, "baud": baud, "poll_hz": poll_hz, "cmd_timeout": cmd_timeout, "wheel_limit": wheel_limit}
-    config = config_of(DriverConfig, params_file, sets, **given)
-    _wait_for_path(port, wait_for_port)
+    if port is None and not params.file and not any(s.startswith("port=") for s in params.sets):
+        raise click.UsageError("Missing option '--port' (or port in --params).")
+    config = effective(DriverConfig, params, **given)
+    _wait_for_path(config.port, wait_for_port)
     core = DriverCore(config)
     try:
         firmware = core.connect()
     except PortNotFound as exc:
         click.echo(f"Error: {exc}", err=True)
         raise SystemExit(2) from None
-    click.echo(f"driver: {port} at {config.baud} baud, 8N2; firmware {firmware or '(not answering yet)'}", err=True)
+    click.echo(f"driver: {config.port} at {config.baud} baud, 8N2; firmware {firmware or '(not answering yet)'}", err=True)
     from khepera.services.driver_guard import Guard
 
-    guard = Guard(port, config.baud)  # stops the wheels if this process dies (before any zenoh session opens)
+    guard = Guard(config.port, config.baud)  # stops the wheels if this process dies (before any zenoh session opens)
     try:
-        serve(core, zopts)
+        serve(core, zopts, config)
     finally:
         guard.done()

@@ -50,3 +50,17 @@ def test_pub_refuses_non_finite_and_absurd_rates_and_counts(argv, capsys):
         main(["pub", "cmd/wheels", '{"left": 0, "right": 0}', *argv])
     err = capsys.readouterr().err
     assert exc.value.code == 2 and argv[0] in err, err
+
+
+def test_srv_params_returns_each_running_services_effective_parameters(spawn, tmp_path):
+    f = tmp_path / "o.toml"
+    f.write_text("front_threshold = 2000\ncruise = 4.0\n")
+    spawn("obstacles", "--params", str(f), "--front-threshold", "2800")
+    spawn("learner", "--config", "paper", "--set", "somq.beta=0.5", "--wait")
+    _alive(spawn, "obstacles", "learner")
+    code, out = spawn("call", "params", "--timeout", "2").wait()
+    assert code == 0, out
+    replies = {line.split(" ", 1)[0]: json.loads(line.split(": ", 1)[1]) for line in out.splitlines() if ": {" in line}
+    assert replies["obstacles"]["params"]["front_threshold"] == 2800  # the flag beat the file
+    assert replies["obstacles"]["params"]["cruise"] == 4.0
+    assert replies["learner"]["params"]["config"] == "paper" and replies["learner"]["params"]["somq"] == {"beta": 0.5}

@@ -44,10 +44,11 @@ _values = st.recursive(_leaf, lambda c: st.lists(c, max_size=9) | st.dictionarie
 @given(data=st.data())
 def test_random_maps_only_raise_protocol_error(cls, data):
     names = [n for n, _ in specs(cls)]
-    keys = st.sampled_from(names) | st.text(max_size=8)
+    known = st.sampled_from(names) if names else st.nothing()  # srv/params has no fields
+    keys = known | st.text(max_size=8)
     base = P.to_dict(data.draw(messages(cls)))
     mutation = data.draw(st.dictionaries(keys, _values, max_size=len(names)))
-    drop = data.draw(st.lists(st.sampled_from(names), max_size=2))
+    drop = data.draw(st.lists(known, max_size=2 if names else 0))
     wire = {k: v for k, v in {**base, **mutation}.items() if k not in drop}
     try:
         out = P.decode(cls, msgpack.packb(wire, use_bin_type=True))
