@@ -30,7 +30,7 @@ import zenoh
 
 from khepera import protocol as P
 from khepera.services.core import Core, LogLimiter, ServiceError
-from khepera.services.zconfig import ZenohOptions, build_config
+from khepera.services.zconfig import ZenohOptions, build_config, zenoh_message
 
 log = logging.getLogger("khepera.runtime")
 
@@ -44,11 +44,12 @@ class Bus:
 
     def __init__(self, opts: ZenohOptions, *, service: str = ""):
         self.opts, self.robot, self.service = opts, opts.robot, service
+        conf = build_config(opts)  # ZenohConfigError: the user's config, not the network
         try:
-            self.session = zenoh.open(build_config(opts))
+            self.session = zenoh.open(conf)
         except zenoh.ZError as exc:
             where = ", ".join(opts.settings().get("connect/endpoints", [])) or "the configured endpoints"
-            raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
+            raise ConnectionError(f"cannot open a zenoh session ({zenoh_message(exc)}); is a router running at {where}? "
                                   "start one with `khepera router` or use `khepera up`") from None
         self.counters: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         self._pubs: dict[str, Any] = {}

@@ -81,18 +81,47 @@ class ZenohOptions:
         if self.mode == "client":
             # wait a little for a router that is still starting, instead of failing at once
             out["connect/timeout_ms"] = {"router": -1, "peer": -1, "client": 5000}
-        out.update({k: json.loads(v) for k, v in self.extra})
         return out
 
 
+class ZenohConfigError(ValueError):
+    """A zenoh configuration that zenoh refuses: a broken JSON5 file, an unknown key, a mistyped value."""
+
+
+_RUST_PATH = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+
+
+_PEST = re.compile(r"-->\s*(\d+):(\d+).*=\s*(.+)$", re.S)  # the JSON5 parser's "--> 3:27 ... = expected ..."
+_JSON5_MSG = re.compile(r'msg: "((?:[^"\\]|\\.)*)"')  # Json5Err(Message { msg: "...", ... })
+
+
+def zenoh_message(exc: Exception) -> str:
+    """zenoh's error text in one line, without the Rust source path it ends with."""
+    text = _RUST_PATH.sub("", str(exc)).strip()
+    pest = _PEST.search(text)
+    if pest:
+        return f"line {pest.group(1)}, column {pest.group(2)}: {pest.group(3).strip()}"
+    msg = _JSON5_MSG.search(text) or re.fullmatch(r'Str\("(.*)"\)', text)
+    if msg:
+        return msg.group(1).replace('\\"', '"')
+    return " ".join(text.split())
+
+
 def build_config(opts: ZenohOptions):
-    """A ``zenoh.Config`` for these options."""
+    """A ``zenoh.Config`` for these options; what zenoh refuses is a :class:`ZenohConfigError` naming the file
+    (and zenoh's line) or the key."""
     import zenoh
 
-    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    try:
+        conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ZenohConfigError(f"zenoh config file {opts.config_file}: {zenoh_message(exc)}") from None
     settings = {**file_gaps(conf, opts.mode), **opts.settings()} if opts.config_file else opts.settings()
-    for key, value in settings.items():
-        conf.insert_json5(key, json.dumps(value))
+    for key, value in [*((k, json.dumps(v)) for k, v in settings.items()), *opts.extra]:
+        try:
+            conf.insert_json5(key, value)
+        except zenoh.ZError as exc:
+            raise ZenohConfigError(f"zenoh config key {key!r} = {value}: {zenoh_message(exc)}") from None
     return conf
 
 
@@ -119,9 +148,13 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether a router could listen on ``port`` now, bound the way zenoh binds (SO_REUSEADDR, as tokio's
+    listeners do): the TIME_WAIT sockets a router that just stopped leaves behind do not count as taken."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
+            s.listen(1)
         except OSError:
             return False
     return True

@@ -8,6 +8,8 @@ import sys
 
 import click
 
+from khepera.services.zconfig import ZenohConfigError
+
 # name -> (module, attribute, one-line help); modules are imported only when the command runs
 COMMANDS = {
     "router": ("khepera.tools.router_cmd", "command", "Run a zenoh router session (loopback by default)."),
@@ -79,6 +81,9 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         sys.exit(130)
+    except ZenohConfigError as exc:
+        click.echo(f"Error: {exc}", err=True)
+        sys.exit(2)
     except (ConnectionError, OSError) as exc:
         if debug:
             raise

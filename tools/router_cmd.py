@@ -9,7 +9,7 @@ import threading
 import click
 
 from khepera.services.runtime import install_stop_handlers
-from khepera.services.zconfig import DEFAULT_ENDPOINT, ZenohOptions, build_config
+from khepera.services.zconfig import DEFAULT_ENDPOINT, ZenohOptions, build_config, zenoh_message
 
 log = logging.getLogger("khepera.router")
 
@@ -28,7 +28,7 @@ def open_router(listen: tuple[str, ...], connect: tuple[str, ...] = (), config_f
     try:
         return zenoh.open(conf), endpoints
     except zenoh.ZError as exc:
-        raise ConnectionError(f"cannot start the router on {endpoints}: {exc}") from None
+        raise ConnectionError(f"cannot start the router on {endpoints}: {zenoh_message(exc)}") from None
 
 
 @click.command("router")

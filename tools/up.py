@@ -47,11 +47,22 @@ def wait_for_port(host: str, port: int, timeout: float = 10.0) -> bool:
 
 def embedded_router(zopts: ZenohOptions, port: int | None) -> tuple[ServiceSpec, ZenohOptions, int]:
     """A router spec on a free loopback port, and the options that connect to it."""
-    if port is None:
-        port = DEFAULT_PORT if port_is_free(DEFAULT_PORT) else free_port()
+    port = choose_port() if port is None else port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     spec = ServiceSpec("router", "router", ["--listen", endpoint], zenoh=False)
     return spec, dataclasses.replace(zopts, connect=(endpoint,), mode="client"), port
+
+
+def choose_port(preferred: int = DEFAULT_PORT) -> int:
+    """``preferred`` if a router can listen on it now (a stack that just stopped does not hold it), else a free
+    port, said loudly: tools that default to ``preferred`` will not find this stack."""
+    if port_is_free(preferred):
+        return preferred
+    other = free_port()
+    click.secho(f"khepera up: port {preferred} is taken (another router or stack is listening on it); the embedded "
+                f"router uses port {other} instead. Tools in other shells need KHEPERA_CONNECT=tcp/127.0.0.1:{other} "
+                f"(or stop the other one, or pick a port with --router-port)", err=True, fg="yellow", bold=True)
+    return other
 
 
 def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool, log_level: str,
@@ -75,8 +86,9 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
 @click.option("-f", "--file", "launch_file", type=click.Path(exists=True, dir_okay=False),
               help="A TOML launch file of [[service]] tables (command, args, name).")
 @click.option("--restart", is_flag=True, help="Restart a service that dies instead of stopping everything.")
-@click.option("--router-port", type=click.IntRange(1, 65535), default=None,
-              help="Port of the embedded router [default: 7447 if free, else a free port].")
+@click.option("--router-port", type=click.IntRange(0, 65535), default=None,
+              help="Port of the embedded router; 0: any free port [default: 7447, or a free port with a warning "
+                   "when 7447 is taken].")
 @click.pass_context
 def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, restart: bool,
             router_port: int | None) -> None:
