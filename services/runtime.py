@@ -219,6 +219,15 @@ class Bus:
         self.close()
 
 
+def valid_key_expr(text: str) -> bool:
+    """Whether zenoh takes ``text`` as a canonical key expression (``a/*/b``, ``a/**``; not ``a//b``, ``**/**``)."""
+    try:
+        zenoh.KeyExpr(text)
+    except (zenoh.ZError, ValueError, TypeError):
+        return False
+    return True
+
+
 def install_stop_handlers(stop: threading.Event) -> None:
     """SIGINT and SIGTERM set ``stop`` (main thread only)."""
     if threading.current_thread() is not threading.main_thread():

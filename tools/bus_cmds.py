@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 import queue
@@ -14,8 +15,14 @@ import time
 import click
 
 from khepera import protocol as P
+from khepera.protocol.fields import specs
+from khepera.services.core import LogLimiter
 from khepera.services.runtime import Bus, install_stop_handlers
+from khepera.tools import topic_stats as T
+from khepera.tools.inspect_cmds import complete_key, resolve_pattern
 from khepera.tools.zopts import zenoh_options
+
+log = logging.getLogger("khepera.echo")
 
 
 def _bus(zopts) -> Bus:
@@ -25,82 +32,125 @@ def _bus(zopts) -> Bus:
         raise click.ClickException(str(exc)) from None
 
 
-@click.command("ps")
+@click.command("ps", epilog="""\b
+Examples:
+  khepera ps
+  khepera ps --stats        # rates out and in per key, invalid input, state (phase, link, ...)
+  khepera ps --watch
+""")
 @zenoh_options
 @click.option("--all-robots", is_flag=True, help="List every robot's services, not only --robot's.")
 @click.option("--timeout", default=1.0, show_default=True, help="Seconds to wait for liveliness replies.")
 @click.option("--watch", is_flag=True, help="Keep running and print services as they come and go.")
-@click.option("--stats", "with_stats", is_flag=True, help="Also show each service's counters (from stats/<service>).")
+@click.option("--stats", "with_stats", is_flag=True,
+              help="Also show each service's rates and state (from two of its stats/<service>, ~2 s).")
 def ps(zopts, all_robots: bool, timeout: float, watch: bool, with_stats: bool) -> None:
     """List the live services (their liveliness tokens <ns>/alive/<service>)."""
     robot = "*" if all_robots else zopts.robot
     with _bus(zopts) as bus:
-        if not watch:
-            stats: dict[str, P.Stats] = {}
-            if with_stats:
-                bus.subscribe(P.Stats, lambda m, k: stats.__setitem__(k, m), key=f"khepera/{robot}/stats/*")
-            rows = bus.alive_services(robot, timeout=timeout)
-            if with_stats:
-                time.sleep(1.2)  # stats come once a second
-            for r, service in rows:
-                st = stats.get(f"khepera/{r}/stats/{service}")
-                click.echo(f"{r}\t{service}" + (f"\t{_stats_line(st)}" if st else ""))
-            if not rows:
-                click.echo("no live services", err=True)
+        if watch:
+            stop = threading.Event()
+            install_stop_handlers(stop)
+            bus.watch_alive(lambda key, up: click.echo(f"{'+' if up else '-'} {key}"), robot)
+            stop.wait()
             return
-        stop = threading.Event()
-        install_stop_handlers(stop)
-        bus.watch_alive(lambda key, up: click.echo(f"{'+' if up else '-'} {key}"), robot)
-        stop.wait()
+        history: dict[str, list[P.Stats]] = {}
+        if with_stats:
+            bus.subscribe(P.Stats, lambda m, k: history.setdefault(k, []).append(m), key=f"khepera/{robot}/stats/*")
+        rows = bus.alive_services(robot, timeout=timeout)
+        if with_stats:  # stats come once a second: two of each give the rates
+            deadline = time.monotonic() + 2.5
+            while time.monotonic() < deadline and any(len(history.get(P.stats_key(s, r), [])) < 2 for r, s in rows):
+                time.sleep(0.05)
+        for r, service in rows:
+            seen = history.get(P.stats_key(service, r), [])
+            line = T.service_line(seen[-2] if len(seen) > 1 else None, seen[-1]) if seen else ""
+            click.echo(f"{r}\t{service}" + (f"\t{line}" if line else ""))
+        if not rows:
+            click.echo("no live services", err=True)
 
 
-def _stats_line(st: P.Stats) -> str:
-    c = dict(st.counters)
-    keys = c.pop("keys", {}) or {}
-    total = {k: sum(int(v.get(k, 0)) for v in keys.values() if isinstance(v, dict))
-             for k in ("received", "invalid", "published")}
-    extra = {k: v for k, v in c.items() if k not in ("pid", "host") and not isinstance(v, (dict, list))}
-    shown = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in list(extra.items())[:8])
-    return (f"pid {c.get('pid')}@{c.get('host')}  in {total['received']} (invalid {total['invalid']}) "
-            f"out {total['published']}  {shown}")
-
-
-def _jsonable(msg: P.Message) -> dict:
-    return P.to_dict(msg)
-
-
-@click.command("echo")
+@click.command("echo", epilog="""\b
+Examples:
+  khepera echo odometry
+  khepera echo 'sensors/**' --count 10
+  khepera echo '**'                          (everything of --robot)
+  khepera echo sensors/proximity --field values.2 --field stamp
+  khepera echo odometry --json | jq .x
+""")
 @zenoh_options
-@click.argument("key")
+@click.argument("key", shell_complete=complete_key)
 @click.option("-n", "--count", type=click.IntRange(min=1), default=None, help="Exit after N messages.")
-@click.option("--json", "as_json", is_flag=True, help="One JSON object per line.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object per line (full precision).")
+@click.option("-f", "--field", "fields", multiple=True, metavar="PATH",
+              help="Print only this field (repeatable): x, values.2, counters.steps.")
 @click.option("--timeout", type=float, default=None, help="Exit (code 1) if nothing arrives for this many seconds.")
-def echo(zopts, key: str, count: int | None, as_json: bool, timeout: float | None) -> None:
-    """Print decoded, validated messages on KEY (full, or relative: odometry, sensors/proximity)."""
-    full = P.resolve(key, zopts.robot)
-    try:
-        cls = P.message_type(full.replace("*", "x") if full.endswith("stats/*") else full)
-    except P.ProtocolError as exc:
-        raise click.BadParameter(str(exc), param_hint="KEY") from None
+def echo(zopts, key: str, count: int | None, as_json: bool, fields: tuple[str, ...], timeout: float | None) -> None:
+    """Print decoded, validated messages on KEY, each after its key.
+
+    KEY is full (khepera/k1/odometry) or relative (odometry, sensors/proximity) and may
+    hold wildcards ('*' one chunk, '**' any): each sample is then decoded by its schema.
+    """
+    full, cls = resolve_pattern(key, zopts.robot)
+    if cls is not None:
+        _check_fields(cls, fields)
     inbox: queue.Queue = queue.Queue()
     stop = threading.Event()
     install_stop_handlers(stop)
     with _bus(zopts) as bus:
-        bus.subscribe(cls, lambda msg, k: inbox.put((k, msg)), key=full)
+        if cls is not None:
+            bus.subscribe(cls, lambda msg, k: inbox.put((k, P.to_dict(msg))), key=full)
+        else:
+            bus.subscribe_raw(full, lambda k, payload, enc, _: _decode_any(inbox, k, payload, enc))
         seen, last = 0, time.monotonic()
         while not stop.is_set() and (count is None or seen < count):
             try:
-                k, msg = inbox.get(timeout=0.1)
+                k, data = inbox.get(timeout=0.1)
             except queue.Empty:
                 if timeout is not None and time.monotonic() - last > timeout:
                     raise click.ClickException(f"no message on {full} for {timeout} s")
                 continue
             seen, last = seen + 1, time.monotonic()
-            if as_json:
-                click.echo(json.dumps({"key": k, **_jsonable(msg)}))
-            else:
-                click.echo(f"{k}: {msg}")
+            click.echo(_echo_line(k, data, fields, as_json))
             sys.stdout.flush()
+
+
+def _check_fields(cls: type, fields: tuple[str, ...]) -> None:
+    names = [n for n, _ in specs(cls)]
+    for f in fields:
+        if f.split(".")[0] not in names:
+            raise click.BadParameter(f"{cls.SCHEMA} has no field {f.split('.')[0]!r}; fields: {', '.join(names)}",
+                                     param_hint="--field")
+
+
+_skipped = LogLimiter()
+
+
+def _decode_any(inbox: queue.Queue, key: str, payload: bytes, encoding: str) -> None:
+    """A sample of a wildcard subscription, decoded by its schema (or its key); what does not decode is skipped."""
+    cls = P.BY_SCHEMA.get(T.schema_of(encoding))
+    try:
+        cls = cls or P.message_type(key)
+        inbox.put((key, P.to_dict(P.decode(cls, payload))))
+    except P.ProtocolError as exc:
+        if _skipped.ok(key):
+            log.warning("skipped a sample on %s: %s", key, exc)
+
+
+def _echo_line(key: str, data: dict, fields: tuple[str, ...], as_json: bool) -> str:
+    if as_json:
+        picked = {f: _field_or_none(data, f) for f in fields} if fields else data
+        return json.dumps({"key": key, **picked}, default=_json_default)
+    if fields:
+        return f"{key}: " + " ".join(f"{f}={T.fmt_value(_field_or_none(data, f))}" for f in fields)
+    return T.line(key, data)
+
+
+def _field_or_none(data: dict, path: str):
+    try:
+        return T.get_field(data, path)
+    except KeyError:
+        return None
 
 
 MAX_PUB_RATE = 1000.0  # [Hz]: above it, pub is a load generator, not a tool
@@ -120,7 +170,7 @@ def default_source() -> str:
 
 @click.command("pub")
 @zenoh_options
-@click.argument("key")
+@click.argument("key", shell_complete=complete_key)
 @click.argument("fields")
 @click.option("-r", "--rate", type=click.FloatRange(min=0.0, max=MAX_PUB_RATE, min_open=True), default=None,
               callback=_finite, help=f"Publish repeatedly at this rate [Hz] until Ctrl-C (at most {MAX_PUB_RATE:g}).")
@@ -142,6 +192,9 @@ def pub(zopts, key: str, fields: str, rate: float | None, count: int | None, wai
     full = P.resolve(key, zopts.robot)
     try:
         cls = P.message_type(full)
+    except P.ProtocolError:
+        raise click.BadParameter(T.unknown_key(key), param_hint="KEY") from None
+    try:
         data = json.loads(fields)
         if not isinstance(data, dict):
             raise click.BadParameter("FIELDS must be a JSON object", param_hint="FIELDS")
