@@ -51,6 +51,8 @@ class LearnerConfig:
 
 def somq_config_of(config: LearnerConfig) -> SomQConfig:
     """The named configuration, or a variant of it with the ``somq`` options (its fingerprint differs)."""
+    if config.config not in CONFIGS:
+        raise ValueError(f"unknown learner configuration {config.config!r}; known: {', '.join(CONFIGS)}")
     base = CONFIGS[config.config]
     changes = dict(config.somq)
     if not changes:
@@ -64,12 +66,10 @@ class LearnerCore(Core):
     inputs = (Odometry, Obstacle, Goal)
 
     def __init__(self, config: LearnerConfig = LearnerConfig()):
-        if config.config not in CONFIGS:
-            raise ValueError(f"unknown learner configuration {config.config!r}; known: {', '.join(CONFIGS)}")
+        self.somq_config = somq_config_of(config)  # ValueError: an unknown configuration or a bad option
         if config.phase not in ("learn", "test"):
             raise ValueError(f"phase must be learn or test, not {config.phase!r}")
         self.config = config
-        self.somq_config = somq_config_of(config)
         log.info("SOM-Q configuration %s (fingerprint %s)%s", self.somq_config.name, self.somq_config.fingerprint(),
                  f", a variant of {config.config}: {dict(config.somq)}" if config.somq else "")
         self.tick_period = config.autosave_period if config.map_path else None

@@ -16,6 +16,7 @@ import functools
 import json
 import math
 import tomllib
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -200,9 +201,15 @@ def dump_params(config: Any) -> str:
     return dumps(plain(config))
 
 
-def effective(cls: type, params: ParamArgs, **given: Any) -> Any:
-    """The config of a service command; with ``--dump-params`` it is printed and the command exits 0."""
+def effective(cls: type, params: ParamArgs, check: Callable[[Any], Any] | None = None, **given: Any) -> Any:
+    """The config of a service command (``check`` raises ValueError on what the dataclass cannot see); with
+    ``--dump-params`` it is printed and the command exits 0."""
     config = build(cls, params, **given)
+    if check is not None:
+        try:
+            check(config)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--params / --set") from None
     if params.dump:
         click.echo(dump_params(config), nl=False)
         click.get_current_context().exit(0)

@@ -172,13 +172,13 @@ def goals(zopts, params, goal, goals_file, arena, random_goals, seed, tolerance,
 def learner(zopts, params, somq_config, map_path, phase, learn_steps, test_steps, seed,
             autosave_period, bounds, wait) -> None:
     """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
-    from khepera.services.learner import LearnerConfig, LearnerCore
+    from khepera.services.learner import LearnerConfig, LearnerCore, somq_config_of
     from khepera.services.somq_store import MapFileError
 
     given = {"config": somq_config, "map_path": map_path, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
-    config = effective(LearnerConfig, params, **given)
+    config = effective(LearnerConfig, params, check=somq_config_of, **given)
     try:
         core = LearnerCore(config)
     except ValueError as exc:

@@ -70,6 +70,7 @@ def test_somq_options_from_a_table_and_from_set_make_a_variant(tmp_path):
 @pytest.mark.parametrize("argv, needle", [
     (["--set", "somq.nosuch=1"], "unknown somq option"), (["--set", "somq.beta=abc"], "not a float"),
     (["--set", "somq=1"], "somq.OPTION"), (["--set", "somq.beta=nan"], "somq.beta"),
+    (["--set", "somq.neighbourhood=bogus"], "neighbourhood"), (["--config", "nosuch"], "unknown learner configuration"),
 ])
 def test_bad_somq_options_are_usage_errors(argv, needle):
     out = CliRunner().invoke(cli, ["learner", *argv, "--dump-params"])
