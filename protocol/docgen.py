@@ -26,7 +26,8 @@ its full, current field reference.
   `ProtocolError`; fields not listed are ignored (the contract only adds fields).
   Ints must be msgpack ints (not bools, not floats); floats must be finite.
 - Liveliness: every service declares `khepera/<robot>/alive/<service>`.
-- Services reply `{"ok": true, ...}` or `{"ok": false, "error": "..."}`.
+- Services reply `{"ok": true, ...}` or `{"ok": false, "error": "..."}`; a reply from a service
+  also carries `"service": "<name>"` (who answered).
 """
 
 
