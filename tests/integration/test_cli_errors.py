@@ -109,6 +109,10 @@ def test_bad_types_choices_and_missing_arguments(files, capsys):
         (["plot"], 2, "Missing argument"), (["demo", "--learn-steps", "0"], 2, "range"),
         (["bench", "--seeds", "0"], 2, "range"), (["bench", "--configs", "nosuch"], 2, "unknown configuration"),
         (["perf", "--only", "bogus"], 2, "bogus"),
+        (["show", "nosuch"], 2, "neither a key nor a service"), (["hz", "nosuch"], 2, "known keys"),
+        (["bw", "a/**/**"], 2, "not a zenoh key expression"), (["topics", "--duration", "0"], 2, "range"),
+        (["echo", "odometry", "--field", "nosuch"], 2, "fields: stamp"), (["pub", "cmd/wheels", "{}", "--rate", "nan"], 2, "finite"),
+        (["learner", "--set", "somq.nosuch=1"], 2, "unknown somq option"), (["ps", "--cfg", "nosuch/key:1"], 2, "unknown key"),
     ]
     check_cases(cases, capsys, "wrong arguments (bad type, bad choice, missing required)")
 
