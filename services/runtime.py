@@ -15,6 +15,7 @@ on SIGINT / SIGTERM.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import queue
@@ -31,7 +32,7 @@ import zenoh
 
 from khepera import protocol as P
 from khepera.services.core import Core, LogLimiter, ServiceError
-from khepera.services.zconfig import ZenohOptions, build_config
+from khepera.services.zconfig import ZenohOptions, build_config, zenoh_message
 
 log = logging.getLogger("khepera.runtime")
 
@@ -46,11 +47,12 @@ class Bus:
     def __init__(self, opts: ZenohOptions, *, service: str = "", express: bool = True):
         self.opts, self.robot, self.service = opts, opts.robot, service
         self.express = express  # send each put at once (control latency) rather than batch (throughput)
+        conf = build_config(opts)  # ZenohConfigError: the user's config, not the network
         try:
-            self.session = zenoh.open(build_config(opts))
+            self.session = zenoh.open(conf)
         except zenoh.ZError as exc:
             where = ", ".join(opts.settings().get("connect/endpoints", [])) or "the configured endpoints"
-            raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
+            raise ConnectionError(f"cannot open a zenoh session ({zenoh_message(exc)}); is a router running at {where}? "
                                   "start one with `khepera router` or use `khepera up`") from None
         self.counters: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         self._pubs: dict[str, Any] = {}
@@ -154,20 +156,25 @@ class Bus:
         self._keep.append(self.session.declare_queryable(key_expr, on_query))
 
     def call(self, request: P.Request, *, timeout: float = 5.0, all_servers: bool = False) -> list[dict]:
-        """Query a service; one reply dict per answering server (empty if none answered).
+        """Query a service; one reply dict per answering server (empty if none answered)."""
+        return [r for _, r in self.call_from(request, timeout=timeout, all_servers=all_servers)]
+
+    def call_from(self, request: P.Request, *, timeout: float = 5.0,
+                  all_servers: bool = False) -> list[tuple[str, dict]]:
+        """Like :meth:`call`, each reply with the zenoh id of the session that sent it ('' if unknown).
 
         A request with a ``check`` field (srv/reset) is all or nothing: every server first checks it
         (``check=true``, nothing changes), and it is sent for real only when all of them accept; else the
         replies are the refusals, and the servers that would have accepted say they did nothing."""
         if getattr(request, "check", None) is False:
             checks = self._query(replace(request, check=True), timeout, all_servers)
-            if not all(r.get("ok") for r in checks):
-                return [r if not r.get("ok") else {"ok": False, "service": r.get("service", ""),
-                                                   "error": "not carried out: another server refused"}
-                        for r in checks]
+            if not all(r.get("ok") for _, r in checks):
+                return [(z, r if not r.get("ok") else {"ok": False, "service": r.get("service", ""),
+                                                       "error": "not carried out: another server refused"})
+                        for z, r in checks]
         return self._query(request, timeout, all_servers)
 
-    def _query(self, request: P.Request, timeout: float, all_servers: bool) -> list[dict]:
+    def _query(self, request: P.Request, timeout: float, all_servers: bool) -> list[tuple[str, dict]]:
         key_expr = P.key(type(request), self.robot)
         target = zenoh.QueryTarget.ALL if all_servers else zenoh.QueryTarget.BEST_MATCHING
         replies = self.session.get(key_expr, payload=P.encode(request), target=target, timeout=timeout,
@@ -175,13 +182,14 @@ class Bus:
                                    consolidation=zenoh.ConsolidationMode.NONE)  # servers reply on one key
         out = []
         for reply in replies:
+            zid = str(getattr(reply.replier_id, "zid", reply.replier_id) or "")  # an EntityGlobalId from zenoh 1.1
             if reply.ok is None:
-                out.append({"ok": False, "error": "error reply"})
+                out.append((zid, {"ok": False, "error": "error reply"}))
                 continue
             try:
-                out.append(P.decode_reply(reply.ok.payload.to_bytes()))
+                out.append((zid, P.decode_reply(reply.ok.payload.to_bytes())))
             except P.ProtocolError as exc:
-                out.append({"ok": False, "error": f"undecodable reply: {exc}"})
+                out.append((zid, {"ok": False, "error": f"undecodable reply: {exc}"}))
         return out
 
     # -- liveliness ---------------------------------------------------------
@@ -231,6 +239,15 @@ class Bus:
         self.close()
 
 
+def valid_key_expr(text: str) -> bool:
+    """Whether zenoh takes ``text`` as a canonical key expression (``a/*/b``, ``a/**``; not ``a//b``, ``**/**``)."""
+    try:
+        zenoh.KeyExpr(text)
+    except (zenoh.ZError, ValueError, TypeError):
+        return False
+    return True
+
+
 def install_stop_handlers(stop: threading.Event) -> None:
     """SIGINT and SIGTERM set ``stop`` (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
@@ -258,8 +275,9 @@ class ServiceRunner:
     STATS_PERIOD = 1.0  # [s]
     QUEUE_SIZE = 10000
 
-    def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None):
+    def __init__(self, core: Core, bus: Bus, stop: threading.Event | None = None, params: dict | None = None):
         self.core, self.bus = core, bus
+        self.params = params if params is not None else _config_map(core)
         self.stop = stop or threading.Event()
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.dropped = 0
@@ -277,6 +295,7 @@ class ServiceRunner:
             self.bus.subscribe(cls, lambda msg, k: self._enqueue(msg))
         for cls, handler in self.core.requests().items():
             self.bus.serve(cls, handler, via=self._run_in_loop)
+        self.bus.serve(P.ParamsRequest, lambda req: {"params": self.params})  # read-only: no need for the loop
         self.bus.alive(self.core.name)
 
     def _run_in_loop(self, fn: Callable[[], None]) -> None:
@@ -347,9 +366,17 @@ class ServiceRunner:
             log.info("%s stopped", self.core.name)
 
 
-def run_service(core: Core, opts: ZenohOptions, stop: threading.Event | None = None) -> None:
-    """Open a session, run ``core`` until SIGINT / SIGTERM (or ``stop``), close cleanly."""
+def _config_map(core: Core) -> dict:
+    """A core's ``config`` dataclass as a plain map (srv/params when the command gave none)."""
+    config = getattr(core, "config", None)
+    return dataclasses.asdict(config) if dataclasses.is_dataclass(config) else {}
+
+
+def run_service(core: Core, opts: ZenohOptions, stop: threading.Event | None = None,
+                params: dict | None = None) -> None:
+    """Open a session, run ``core`` until SIGINT / SIGTERM (or ``stop``), close cleanly;
+    ``params`` (the effective parameters) answer srv/params."""
     stop = stop or threading.Event()
     install_stop_handlers(stop)
     with Bus(opts, service=core.name) as bus:
-        ServiceRunner(core, bus, stop).run()
+        ServiceRunner(core, bus, stop, params).run()

@@ -8,12 +8,18 @@ import sys
 
 import click
 
+from khepera.services.zconfig import ZenohConfigError
+
 # name -> (module, attribute, one-line help); modules are imported only when the command runs
 COMMANDS = {
     "router": ("khepera.tools.router_cmd", "command", "Run a zenoh router session (loopback by default)."),
     "up": ("khepera.tools.up", "command", "Start a set of services, each its own process."),
     "ps": ("khepera.tools.bus_cmds", "ps", "List live services (liveliness tokens)."),
-    "echo": ("khepera.tools.bus_cmds", "echo", "Print decoded messages of a key."),
+    "topics": ("khepera.tools.inspect_cmds", "topics", "List the keys on the network: schema, rate, publishers."),
+    "echo": ("khepera.tools.bus_cmds", "echo", "Print decoded messages of a key (wildcards, --field)."),
+    "hz": ("khepera.tools.inspect_cmds", "hz", "Rate of a key and the spread of its period."),
+    "bw": ("khepera.tools.inspect_cmds", "bw", "Bandwidth of a key and its sample sizes."),
+    "show": ("khepera.tools.inspect_cmds", "show", "Fields of a key's message or a service's request."),
     "pub": ("khepera.tools.bus_cmds", "pub", "Publish a validated message."),
     "call": ("khepera.tools.bus_cmds", "call", "Call a service (srv/goal, srv/phase, ...)."),
     "sim": ("khepera.tools.service_cmds", "sim", "The 2D simulator service (stands in for the robot)."),
@@ -79,6 +85,9 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         sys.exit(130)
+    except ZenohConfigError as exc:
+        click.echo(f"Error: {exc}", err=True)
+        sys.exit(2)
     except (ConnectionError, OSError) as exc:
         if debug:
             raise
