@@ -4,8 +4,8 @@ from .codec import decode, decode_reply, encode, from_dict, pack, reply_error, r
 from .errors import ProtocolError
 from .keys import DEFAULT_ROBOT, alive_key, alive_pattern, key, message_type, ns, request_type, resolve, stats_key
 from .messages import (
-    BY_SCHEMA, TOPICS, Encoders, Episode, Goal, LearnerStep, Message, Obstacle, Odometry, Proximity, SimPose, Stats,
-    WheelCommand,
+    BY_SCHEMA, TOPICS, Encoders, Episode, Goal, LearnerMap, LearnerStep, Message, Obstacle, Odometry, Proximity,
+    SimPose, Stats, WheelCommand,
 )
 from .requests import REQUESTS, GoalRequest, LoadRequest, PhaseRequest, Request, ResetRequest, SaveRequest
 
@@ -13,7 +13,7 @@ MSGPACK = "application/msgpack"
 
 __all__ = [
     "BY_SCHEMA", "DEFAULT_ROBOT", "MSGPACK", "REQUESTS", "TOPICS", "Encoders", "Episode", "Goal", "GoalRequest",
-    "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "PhaseRequest", "ProtocolError", "Proximity",
+    "LearnerMap", "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "PhaseRequest", "ProtocolError", "Proximity",
     "Request", "ResetRequest", "SaveRequest", "SimPose", "Stats", "WheelCommand", "alive_key", "alive_pattern",
     "decode", "decode_reply", "encode", "from_dict", "key", "message_type", "ns", "pack", "reply_error", "reply_ok",
     "request_type", "resolve", "stats_key", "to_dict", "unpack", "validate",

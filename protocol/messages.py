@@ -132,6 +132,30 @@ class LearnerStep(Message):
 
 
 @dataclass(frozen=True, kw_only=True)
+class LearnerMap(Message):
+    SUFFIX = "learner/map"
+    SCHEMA = "khepera.LearnerMap/1"
+    DOC = (
+        "The learner's map for viewers: the active neurons (odometry frame), their utilities and the learned"
+        " links, at most once per second of wall time; stamped like learner/step (the observation's clock)."
+    )
+    PUBLISHERS, SUBSCRIBERS = "learner", "view, bridge, recorder"
+    phase: str = spec("enum", "learning or test phase", choices=("learn", "test"))
+    step: int = spec("int", "step number within the phase", lo=0)
+    neuron: tuple[int, ...] = spec("int[]", "map index of each active neuron", lo=0)
+    x: tuple[float, ...] = spec("float[]", "neuron position p, one per active neuron", unit="m")
+    y: tuple[float, ...] = spec("float[]", "neuron position p, one per active neuron", unit="m")
+    q: tuple[float, ...] = spec("float[]", "utility Wq, one per active neuron")
+    link_from: tuple[int, ...] = spec("int[]", "learned transitions: index into the neuron arrays", lo=0)
+    link_to: tuple[int, ...] = spec("int[]", "learned transitions: index into the neuron arrays", lo=0)
+    winner: int = spec("int", "index into the neuron arrays of the last winner (-1: none)", lo=-1)
+    route: tuple[int, ...] = spec("int[]", "the route the learner would follow now from the winner, as indices into"
+                                  " the neuron arrays (empty when it has no current plan)", lo=0, default=())
+    bounds: tuple[float, ...] = spec("float[]", "workspace xmin, ymin, xmax, ymax (odometry frame)", unit="m",
+                                     length=4)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Episode(Message):
     SUFFIX = "episode"
     SCHEMA = "khepera.Episode/1"
@@ -170,6 +194,6 @@ class Stats(Message):
 
 
 TOPICS: tuple[type[Message], ...] = (
-    Proximity, Encoders, WheelCommand, Odometry, Obstacle, Goal, LearnerStep, Episode, SimPose, Stats,
+    Proximity, Encoders, WheelCommand, Odometry, Obstacle, Goal, LearnerStep, Episode, SimPose, Stats, LearnerMap,
 )
 BY_SCHEMA = {cls.SCHEMA: cls for cls in TOPICS}

@@ -26,6 +26,7 @@ from khepera.protocol import (
 )
 
 from .core import Core, ServiceError
+from .learner_map import MapThrottle, map_message
 from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ
 from .somq_store import MapFileError
 
@@ -45,6 +46,7 @@ class LearnerConfig:
     bounds: tuple[float, float, float, float] = DEFAULT_BOUNDS  # [m] odometry-frame workspace, for scaling
     source: str = "learner"
     wait: bool = False  # start halted: act only once srv/phase starts a phase
+    map_period: float = 1.0  # [s] wall time between learner/map messages (0: never)
 
 
 class LearnerCore(Core):
@@ -68,6 +70,8 @@ class LearnerCore(Core):
         self.halted = config.wait  # budget spent, goal reached in test, or waiting for srv/phase
         self.dirty = False
         self.counts = {"steps": 0, "saves": 0, "unpaired": 0, "clock_restarts": 0}
+        self.map_throttle = MapThrottle(config.map_period)
+        self.now = 0.0  # [s] wall time of the message being handled (learner/map is throttled on it)
 
     def _initial_map(self) -> SomQ:
         c = self.config
@@ -79,6 +83,7 @@ class LearnerCore(Core):
 
     # ---- inputs -----------------------------------------------------------
     def on_message(self, msg: Message, now: float) -> list[Message]:
+        self.now = now
         if isinstance(msg, Goal):
             return self._on_goal(msg)
         if isinstance(msg, Odometry):
@@ -134,10 +139,17 @@ class LearnerCore(Core):
         self.dirty = self.dirty or self.phase == "learn"
         out: list[Message] = [WheelCommand(stamp=odom.stamp, left=res.left, right=res.right, source=self.config.source),
                               step]
+        out += self._map(odom.stamp, int(res.winner))
         if self._budget() and self.step >= self._budget():
             log.info("%s phase: %d steps done, stopping the wheels", self.phase, self.step)
             out += self._halt(odom.stamp)
         return out
+
+    def _map(self, stamp: float, winner: int) -> list[Message]:
+        """The map for viewers, at most once per ``map_period`` of wall time."""
+        if not self.config.map_period or not self.map_throttle.due(self.now):
+            return []
+        return [map_message(self.somq, stamp=stamp, phase=self.phase, step=self.step, winner=winner)]
 
     def _halt(self, stamp: float) -> list[Message]:
         if self.halted:

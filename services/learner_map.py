@@ -1,0 +1,57 @@
+"""The learner's map as a ``learner/map`` message (pure: numpy in, a message out).
+
+Only active neurons are listed; ``link_from``/``link_to`` and ``route`` index
+into the listed neurons. The route follows the planner's best successors from
+the winner, and is empty when the planner has no plan for the current goal
+(it plans in the test phase; learning invalidates the plan).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from khepera.protocol import LearnerMap
+
+from . import somq_plan
+from .somq import P, Q, SomQ
+
+MAP_PERIOD = 1.0  # [s] of wall time between two learner/map messages
+
+
+def map_message(somq: SomQ, *, stamp: float, phase: str, step: int, winner: int) -> LearnerMap:
+    active = np.flatnonzero(somq.active)
+    index = {int(j): i for i, j in enumerate(active)}
+    pos = somq.metres(somq.weights[active][:, P]) if active.size else np.zeros((0, 2))
+    sym = somq.links[np.ix_(active, active)]
+    sym = np.triu((sym + sym.T) > 0, 1)
+    frm, to = np.nonzero(sym)
+    return LearnerMap(stamp=stamp, phase=phase, step=step, neuron=tuple(int(j) for j in active),
+                      x=tuple(float(v) for v in pos[:, 0]), y=tuple(float(v) for v in pos[:, 1]),
+                      q=tuple(_finite(v) for v in somq.weights[active, Q]),
+                      link_from=tuple(int(v) for v in frm), link_to=tuple(int(v) for v in to),
+                      winner=index.get(int(winner), -1), route=_route(somq, winner, index),
+                      bounds=tuple(somq.bounds))
+
+
+def _route(somq: SomQ, winner: int, index: dict[int, int]) -> tuple[int, ...]:
+    succ = getattr(somq, "_succ", None)
+    if succ is None or somq._plan_key is None or winner < 0:
+        return ()
+    return tuple(index[n] for n in somq_plan.route(int(winner), succ) if n in index)
+
+
+def _finite(v: float) -> float:
+    return float(v) if np.isfinite(v) else 0.0
+
+
+class MapThrottle:
+    """True at most once per ``period`` seconds of the clock it is given (wall time)."""
+
+    def __init__(self, period: float = MAP_PERIOD):
+        self.period, self.last = period, None
+
+    def due(self, now: float) -> bool:
+        if self.last is not None and 0 <= now - self.last < self.period:
+            return False
+        self.last = now
+        return True
