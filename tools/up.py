@@ -69,6 +69,32 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
     return launcher, ", ".join(zopts.connect) or "(from --zenoh-config)"
 
 
+def sim_arena(specs: list[ServiceSpec]) -> str | None:
+    """The ``--arena`` of the stack's sim (what the view and the bridge draw), if any."""
+    for spec in specs:
+        if spec.command == "sim":
+            args = spec.args
+            for i, a in enumerate(args):
+                if a == "--arena" and i + 1 < len(args):
+                    return args[i + 1]
+                if a.startswith("--arena="):
+                    return a.split("=", 1)[1]
+            return "paper"  # the sim's default arena
+    return None
+
+
+def viewer_specs(specs: list[ServiceSpec], view: bool, http: str, foxglove: bool, ws: str) -> list[ServiceSpec]:
+    """The page (``--view``) and the Foxglove bridge (``--foxglove``) as two more services."""
+    arena = sim_arena(specs)
+    extra = ["--arena", arena] if arena else []
+    out = []
+    if view:
+        out.append(ServiceSpec("view", "view", ["--http", http, *extra]))
+    if foxglove:
+        out.append(ServiceSpec("bridge", "bridge", ["--ws", ws, *extra]))
+    return out
+
+
 @click.command("up")
 @zenoh_options
 @click.argument("services", nargs=-1)
@@ -77,9 +103,15 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
 @click.option("--restart", is_flag=True, help="Restart a service that dies instead of stopping everything.")
 @click.option("--router-port", type=click.IntRange(1, 65535), default=None,
               help="Port of the embedded router [default: 7447 if free, else a free port].")
+@click.option("--view", is_flag=True, help="Also serve the live page (khepera view) on --http.")
+@click.option("--http", default="127.0.0.1:8080", show_default=True, metavar="HOST:PORT",
+              help="Address of the --view page.")
+@click.option("--foxglove", is_flag=True, help="Also run the Foxglove WebSocket bridge (khepera bridge) on --ws.")
+@click.option("--ws", default="127.0.0.1:8765", show_default=True, metavar="HOST:PORT",
+              help="Address of the --foxglove bridge.")
 @click.pass_context
 def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, restart: bool,
-            router_port: int | None) -> None:
+            router_port: int | None, view: bool, http: str, foxglove: bool, ws: str) -> None:
     """Start SERVICES, each a quoted khepera command line, e.g.
 
       khepera up "sim --arena paper" odometry obstacles goals
@@ -96,6 +128,14 @@ def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, rest
         specs += load_launch_file(launch_file)
     if not specs:
         raise click.UsageError("name at least one service, e.g. khepera up sim odometry")
+    from khepera.tools.view_model import parse_hostport
+
+    for value, name, default in ((http, "--http", 8080), (ws, "--ws", 8765)):
+        try:
+            parse_hostport(value, default)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint=name) from None
+    specs += viewer_specs(specs, view, http, foxglove, ws)
     stop = threading.Event()
     install_stop_handlers(stop)
     log_level = ctx.find_root().params.get("log_level", "info")
