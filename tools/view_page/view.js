@@ -291,4 +291,5 @@ function connect() {
 }
 
 setInterval(render, 50);
+setInterval(() => { S.dirty = true; }, 1000);  // redraw once a second even when nothing arrives
 connect();
