@@ -28,6 +28,7 @@ COMMANDS = {
     "recover": ("khepera.tools.record_cmds", "recover", "Rebuild an MCAP file a crash left unfinished."),
     "plot": ("khepera.tools.record_cmds", "plot", "Plot a recording (Fig. 4, trajectory, IR, wheels)."),
     "view": ("khepera.tools.view_cmd", "command", "Watch the robot live in a browser page, or play a recording."),
+    "bridge": ("khepera.tools.bridge_cmd", "command", "Serve the robot's keys to Foxglove over its WebSocket."),
     "demo": ("khepera.tools.demo", "command", "The paper's experiment end to end, in the simulator."),
     "bench": ("khepera.tools.bench", "command", "Learning quality over arenas x seeds, with baselines."),
     "bench-ablation": ("khepera.tools.bench_ablation", "main", "The option table of docs/algorithm.md (leave-one-out)."),
