@@ -26,6 +26,7 @@ COMMANDS = {
     "replay": ("khepera.tools.record_cmds", "replay", "Republish an MCAP recording onto zenoh."),
     "info": ("khepera.tools.record_cmds", "info", "Summarise an MCAP recording."),
     "recover": ("khepera.tools.record_cmds", "recover", "Rebuild an MCAP file a crash left unfinished."),
+    "convert": ("khepera.tools.record_cmds", "convert", "Rewrite a recording as json with the Foxglove channels."),
     "plot": ("khepera.tools.record_cmds", "plot", "Plot a recording (Fig. 4, trajectory, IR, wheels)."),
     "view": ("khepera.tools.view_cmd", "command", "Watch the robot live in a browser page, or play a recording."),
     "bridge": ("khepera.tools.bridge_cmd", "command", "Serve the robot's keys to Foxglove over its WebSocket."),

@@ -59,7 +59,7 @@ def stack_specs(arena: str, config: str, seed: int, learn: int, test: int, out: 
         ServiceSpec("learner", "learner", ["--config", config, "--seed", str(seed), "--learn-steps", str(learn),
                                            "--test-steps", str(test), "--map", str(out / "map.npz"), "--wait",
                                            f"--bounds={b}"]),
-        ServiceSpec("recorder", "record", [str(out / "run.mcap"), "--arena", arena]),
+        ServiceSpec("recorder", "record", [str(out / "run.mcap"), "--arena", arena, "--foxglove"]),
     ]
 
 

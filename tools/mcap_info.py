@@ -33,6 +33,8 @@ class _ChannelStats:
         self.first = msg.log_time if not self.count else min(self.first, msg.log_time)
         self.last = max(self.last, msg.log_time)
         self.count += 1
+        if self.channel.message_encoding not in (JSON, MSGPACK):  # e.g. the standard Foxglove channels (protobuf)
+            return
         data = _peek(self.channel.message_encoding, msg.data)
         if data is None:
             self.invalid += 1

@@ -3,7 +3,9 @@
 One channel per zenoh key, one ``jsonschema`` schema per schema name (generated
 from the protocol), ``log_time`` = receive time, ``publish_time`` = the message's
 ``stamp``, ``sequence`` = its ``seq``. Payloads are kept as the raw msgpack bytes,
-or transcoded to json (``json=True``) so Foxglove can plot them. The open chunk
+or transcoded to json (``json=True``) so Foxglove can plot them; with ``foxglove``
+(a ``tools.foxglove_map.FoxgloveMapper``) the standard Foxglove channels of the
+bridge are written alongside, protobuf, same ``log_time``. The open chunk
 is flushed every ``flush_period``, so a killed recorder loses about that much.
 
 Threads: every public method takes an internal lock, so zenoh callback threads
@@ -85,11 +87,14 @@ class Recorder:
 
     def __init__(self, out: str | IO[bytes], *, json: bool = False, metadata: dict[str, dict[str, Any]] | None = None,
                  compression: str = "zstd", flush_period: float = 1.0,  # [s]
-                 clock: Callable[[], int] = time.time_ns, chunk_size: int = 1 << 20):  # [bytes]
+                 clock: Callable[[], int] = time.time_ns, chunk_size: int = 1 << 20,  # [bytes]
+                 foxglove: Any = None):  # a tools.foxglove_map.FoxgloveMapper: also write the standard channels
         if compression not in COMPRESSION:
             raise RecordError(f"unknown compression {compression!r}; use one of {sorted(COMPRESSION)}")
         self.path = out if isinstance(out, str) else getattr(out, "name", "<stream>")
         self.json = json
+        self.foxglove = foxglove
+        self._valid: Message | None = None
         self._flush_ns = int(flush_period * 1e9)
         self._clock = clock
         self._lock = threading.Lock()
@@ -131,10 +136,13 @@ class Recorder:
                 channel, body, publish_ns, seq = self._prepare(key, bytes(payload), schema_name, cls, recv_ns)
                 self._writer.add_message(channel, recv_ns, body, publish_ns, seq & 0xFFFFFFFF)
                 self._count(key, recv_ns)
+                if self.foxglove is not None and self._valid is not None:
+                    self._write_foxglove(key, self._valid, recv_ns, publish_ns)
                 self._maybe_flush()
 
     def _prepare(self, key: str, payload: bytes, schema_name: str | None, cls: type[Message] | None,
                  recv_ns: int) -> tuple[int, bytes, int, int]:
+        self._valid = None  # the decoded message, for the Foxglove channels
         if cls is None:
             self._counts.unknown += 1
             return self._channel(key, schema_name or "", MSGPACK), payload, recv_ns, 0
@@ -146,8 +154,22 @@ class Recorder:
             raw = self._channel(key, cls.SCHEMA, MSGPACK, invalid=self.json)
             return raw, payload, recv_ns, 0
         self._gaps.observe((key, msg.source) if hasattr(msg, "source") else key, msg.seq)
+        self._valid = msg
         body = _json_bytes(data, msg) if self.json else payload
         return self._channel(key, cls.SCHEMA, JSON if self.json else MSGPACK), body, _ns(msg.stamp), msg.seq
+
+    def _write_foxglove(self, key: str, msg: Message, recv_ns: int, publish_ns: int) -> None:
+        """The standard Foxglove messages of ``msg`` (``tools/foxglove_map.py``), protobuf, on their own channels."""
+        from .foxglove_map import schema_of
+
+        for topic, fox in self.foxglove.map(key, to_dict(msg), recv_ns):
+            cache = (topic, "", "protobuf")
+            if cache not in self._channels:
+                name, encoding, data = schema_of(fox)
+                if name not in self._schemas:
+                    self._schemas[name] = self._writer.register_schema(name, encoding, data)
+                self._channels[cache] = self._writer.register_channel(topic, "protobuf", self._schemas[name], {})
+            self._writer.add_message(self._channels[cache], recv_ns, fox.encode(), publish_ns, 0)
 
     def _type(self, key: str, schema_name: str | None) -> type[Message] | None:
         cache = (key, schema_name)

@@ -92,13 +92,16 @@ def keep_previous(out: str) -> str | None:
 @click.argument("out", type=click.Path(dir_okay=False))
 @click.option("--keys", multiple=True, default=("khepera/**",), show_default=True,
               help="Key expressions to record (repeatable).")
-@click.option("--json", "as_json", is_flag=True, help="Transcode to json + jsonschema (Foxglove can plot it).")
+@click.option("--json/--msgpack", "as_json", default=True, show_default=True,
+              help="Messages as json + jsonschema (Foxglove opens it), or the compact msgpack wire bytes.")
+@click.option("--foxglove", "foxglove", is_flag=True,
+              help="Also write the standard Foxglove channels (poses, IR, goal, arena, map; as khepera bridge).")
 @click.option("--compression", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many seconds.")
 @click.option("--arena", default=None, help="Arena name to store in the metadata (for plots).")
 @click.option("--name", default="recorder", show_default=True, help="Service name (liveliness) of this recorder.")
-def record(zopts, out, keys, as_json, compression, duration, arena, name) -> None:
+def record(zopts, out, keys, as_json, foxglove, compression, duration, arena, name) -> None:
     """Record every sample of KEYS to OUT.mcap until Ctrl-C (or --duration)."""
     from khepera.services.runtime import Bus, install_stop_handlers
     from khepera.tools.mcap_meta import standard_metadata
@@ -114,7 +117,8 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
     if aside:
         log.warning("%s exists: kept it as %s (run khepera recover on it if it is unfinished)", out, aside)
     try:
-        recorder = Recorder(out, json=as_json, metadata=meta, compression=compression)
+        recorder = Recorder(out, json=as_json, metadata=meta, compression=compression,
+                            foxglove=foxglove_mapper(arena) if foxglove else None)
     except RecordError as exc:
         raise click.ClickException(str(exc)) from None
     try:
@@ -132,6 +136,32 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
         finally:
             summary = session.finish()
     click.echo(summary.format(), err=True)
+
+
+def foxglove_mapper(arena: str | None):
+    """The Foxglove mapping of ``--foxglove`` (the arena's walls and start pose when one is named)."""
+    from khepera.tools.foxglove_map import FoxgloveMapper
+    from khepera.tools.view_cmd import load_arena_option
+
+    return FoxgloveMapper(load_arena_option(arena))
+
+
+@click.command("convert")
+@click.argument("src", type=click.Path(exists=True, dir_okay=False))
+@click.argument("dst", type=click.Path(dir_okay=False))
+@click.option("--arena", default=None, help="Arena for the Foxglove channels [from the recording's metadata].")
+@click.option("--no-foxglove", is_flag=True, help="Only json + jsonschema, without the standard Foxglove channels.")
+def convert(src, dst, arena, no_foxglove) -> None:
+    """Rewrite a recording (e.g. msgpack) as json + jsonschema with the standard Foxglove channels."""
+    from khepera.tools.mcap_convert import ConvertError
+    from khepera.tools.mcap_convert import convert as do_convert
+
+    require_mcap(src)
+    try:
+        report = do_convert(src, dst, arena=arena, foxglove=not no_foxglove)
+    except ConvertError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(report, err=True)
 
 
 @click.command("replay")

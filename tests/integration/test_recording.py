@@ -29,7 +29,7 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     spawn("sim", "--realtime", "--rate", "50", "--arena", "open")
     spawn("odometry")
     spawn("obstacles")
-    recorders = [spawn("record", str(a), "--arena", "open", "--name", "rec-a"),
+    recorders = [spawn("record", str(a), "--msgpack", "--arena", "open", "--name", "rec-a"),
                  spawn("record", str(b), "--json", "--name", "rec-b")]
     killed = spawn("record", str(c), "--name", "rec-c")
     with Bus(ZenohOptions(connect=(router,))) as bus:
