@@ -9,6 +9,7 @@ discounted return and reward (Fig. 4), the wheel commands and the IR readings, a
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import foxglove.layouts as fl
 
@@ -50,12 +51,8 @@ def render(robot: str = "k1") -> str:
 
 
 def main(argv: list[str]) -> int:
-    text = render()
-    if len(argv) > 1:
-        with open(argv[1], "w", encoding="utf-8") as f:
-            f.write(text)
-    else:
-        sys.stdout.write(text)
+    """Write the layout to ``argv[1]``, or print it."""
+    Path(argv[1]).write_text(render(), encoding="utf-8") if len(argv) > 1 else sys.stdout.write(render())
     return 0
 
 
