@@ -146,8 +146,8 @@ class LearnerCore(Core):
         return out
 
     def _map(self, stamp: float, winner: int) -> list[Message]:
-        """The map for viewers, at most once per ``map_period`` of wall time."""
-        if not self.config.map_period or not self.map_throttle.due(self.now):
+        """The map for viewers, at most once per ``map_period`` of wall time, and at the first step of a phase."""
+        if not self.config.map_period or not self.map_throttle.due(self.now, force=self.step == 1):
             return []
         return [map_message(self.somq, stamp=stamp, phase=self.phase, step=self.step, winner=winner)]
 

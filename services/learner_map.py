@@ -50,8 +50,8 @@ class MapThrottle:
     def __init__(self, period: float = MAP_PERIOD):
         self.period, self.last = period, None
 
-    def due(self, now: float) -> bool:
-        if self.last is not None and 0 <= now - self.last < self.period:
+    def due(self, now: float, force: bool = False) -> bool:
+        if not force and self.last is not None and 0 <= now - self.last < self.period:
             return False
         self.last = now
         return True

@@ -48,12 +48,12 @@ def test_throttle_passes_once_per_period_and_after_a_clock_jump_back():
     assert [t.due(s) for s in (0.0, 0.5, 0.99, 1.0, 1.5, 0.2)] == [True, False, False, True, False, True]
 
 
-def _feed(core: LearnerCore, steps: int, wall_step: float) -> list[P.LearnerMap]:
+def _feed(core: LearnerCore, steps: int, wall_step: float, t0: float = 0.0, w0: float = 0.0) -> list[P.LearnerMap]:
     out = core.on_message(P.Goal(stamp=0.0, id=0, x=0.2, y=0.0, tolerance=0.03, status="active"), 0.0)
     for i in range(1, steps + 1):
-        now = i * wall_step
-        core.on_message(P.Odometry(stamp=i * 0.1, x=0, y=0, theta=0, v=0, omega=0), now)
-        out += core.on_message(P.Obstacle(stamp=i * 0.1, near=False, front_sum=0, back_sum=0, avoid_left=5,
+        now = w0 + i * wall_step
+        core.on_message(P.Odometry(stamp=t0 + i * 0.1, x=0, y=0, theta=0, v=0, omega=0), now)
+        out += core.on_message(P.Obstacle(stamp=t0 + i * 0.1, near=False, front_sum=0, back_sum=0, avoid_left=5,
                                           avoid_right=5), now)
     return [m for m in out if isinstance(m, P.LearnerMap)]
 
@@ -61,4 +61,9 @@ def _feed(core: LearnerCore, steps: int, wall_step: float) -> list[P.LearnerMap]
 def test_learner_publishes_its_map_at_most_once_per_wall_second():
     maps = _feed(LearnerCore(LearnerConfig()), 100, 0.05)  # 100 steps over 5 wall seconds
     assert 4 <= len(maps) <= 6, len(maps)
+    core = LearnerCore(LearnerConfig())
+    assert len(_feed(core, 10, 0.01)) == 1  # 10 steps in 0.1 s: one map
+    core._phase(P.PhaseRequest(phase="test"))
+    test_maps = _feed(core, 2, 0.001, t0=10.0, w0=0.2)  # within a second of the last map
+    assert [m.phase for m in test_maps] == ["test"]  # a new phase brings a map at once
     assert _feed(LearnerCore(LearnerConfig(map_period=0.0)), 20, 0.05) == []
