@@ -149,7 +149,8 @@ class LearnerCore(Core):
         """The map for viewers, at most once per ``map_period`` of wall time, and at the first step of a phase."""
         if not self.config.map_period or not self.map_throttle.due(self.now, force=self.step == 1):
             return []
-        return [map_message(self.somq, stamp=stamp, phase=self.phase, step=self.step, winner=winner)]
+        goal = (self.goal.x, self.goal.y) if self.goal is not None else None
+        return [map_message(self.somq, stamp=stamp, phase=self.phase, step=self.step, winner=winner, goal=goal)]
 
     def _halt(self, stamp: float) -> list[Message]:
         if self.halted:

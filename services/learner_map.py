@@ -1,9 +1,11 @@
 """The learner's map as a ``learner/map`` message (pure: numpy in, a message out).
 
 Only active neurons are listed; ``link_from``/``link_to`` and ``route`` index
-into the listed neurons. The route follows the planner's best successors from
-the winner, and is empty when the planner has no plan for the current goal
-(it plans in the test phase; learning invalidates the plan).
+into the listed neurons. The route follows the best successors from the
+winner towards the goal, planned here over the links learned so far with the
+learner's own costs (``somq_plan.plan_costs``, on copies: the learner is not
+touched), in both phases; it is empty for configurations without replay
+planning or without a goal.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from .somq import P, Q, SomQ
 MAP_PERIOD = 1.0  # [s] of wall time between two learner/map messages
 
 
-def map_message(somq: SomQ, *, stamp: float, phase: str, step: int, winner: int) -> LearnerMap:
+def map_message(somq: SomQ, *, stamp: float, phase: str, step: int, winner: int,
+                goal: tuple[float, float] | None = None) -> LearnerMap:
     active = np.flatnonzero(somq.active)
     index = {int(j): i for i, j in enumerate(active)}
     pos = somq.metres(somq.weights[active][:, P]) if active.size else np.zeros((0, 2))
@@ -29,14 +32,17 @@ def map_message(somq: SomQ, *, stamp: float, phase: str, step: int, winner: int)
                       x=tuple(float(v) for v in pos[:, 0]), y=tuple(float(v) for v in pos[:, 1]),
                       q=tuple(_finite(v) for v in somq.weights[active, Q]),
                       link_from=tuple(int(v) for v in frm), link_to=tuple(int(v) for v in to),
-                      winner=index.get(int(winner), -1), route=_route(somq, winner, index),
+                      winner=index.get(int(winner), -1), route=_route(somq, winner, index, goal),
                       bounds=tuple(somq.bounds))
 
 
-def _route(somq: SomQ, winner: int, index: dict[int, int]) -> tuple[int, ...]:
-    succ = getattr(somq, "_succ", None)
-    if succ is None or somq._plan_key is None or winner < 0:
+def _route(somq: SomQ, winner: int, index: dict[int, int], goal: tuple[float, float] | None) -> tuple[int, ...]:
+    c = somq.config
+    if c.planning != "replay" or goal is None or winner < 0 or not somq.active[winner]:
         return ()
+    rate = somq.near_hits / np.maximum(somq.visits, 1)
+    _, succ = somq_plan.plan_costs(somq.metres(somq.weights[:, P]), somq.links, somq.active, rate, goal,
+                                   c.goal_radius, c.unknown_factor, c.near_penalty)
     return tuple(index[n] for n in somq_plan.route(int(winner), succ) if n in index)
 
 

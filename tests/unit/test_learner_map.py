@@ -34,13 +34,16 @@ def test_map_lists_active_neurons_and_links_within_range():
     assert P.decode(P.LearnerMap, P.encode(msg)) == msg
 
 
-def test_route_appears_once_the_planner_has_a_plan():
+def test_route_is_planned_on_copies_towards_the_goal():
     somq = SomQ(CONFIGS["graph"], seed=1)
     winner = _walk(somq, 300)
-    assert map_message(somq, stamp=0, phase="learn", step=0, winner=winner).route == ()
-    winner = _walk(somq, 1, "test")
-    route = map_message(somq, stamp=0, phase="test", step=1, winner=winner).route
-    assert route and route[0] == map_message(somq, stamp=0, phase="test", step=1, winner=winner).winner
+    assert map_message(somq, stamp=0, phase="learn", step=0, winner=winner).route == ()  # no goal given
+    before = somq.weights.copy()
+    msg = map_message(somq, stamp=0, phase="learn", step=0, winner=winner, goal=(0.2, 0.1))
+    assert msg.route and msg.route[0] == msg.winner and len(set(msg.route)) == len(msg.route)
+    assert (somq.weights == before).all(), "publishing the map changed the learner"
+    paper = SomQ(CONFIGS["paper"], seed=1)
+    assert map_message(paper, stamp=0, phase="learn", step=0, winner=_walk(paper, 50), goal=(0.2, 0.1)).route == ()
 
 
 def test_throttle_passes_once_per_period_and_after_a_clock_jump_back():
