@@ -153,6 +153,8 @@ class LearnerMap(Message):
                                   " the neuron arrays (empty when it has no current plan)", lo=0, default=())
     bounds: tuple[float, ...] = spec("float[]", "workspace xmin, ymin, xmax, ymax (odometry frame)", unit="m",
                                      length=4)
+    value: tuple[float, ...] = spec("float[]", "planned utility towards the current goal, one per active neuron"
+                                    " (0: no route; empty without replay planning)", default=())
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -28,22 +28,28 @@ def map_message(somq: SomQ, *, stamp: float, phase: str, step: int, winner: int,
     sym = somq.links[np.ix_(active, active)]
     sym = np.triu((sym + sym.T) > 0, 1)
     frm, to = np.nonzero(sym)
+    route, value = _plan(somq, winner, index, goal)
     return LearnerMap(stamp=stamp, phase=phase, step=step, neuron=tuple(int(j) for j in active),
                       x=tuple(float(v) for v in pos[:, 0]), y=tuple(float(v) for v in pos[:, 1]),
                       q=tuple(_finite(v) for v in somq.weights[active, Q]),
                       link_from=tuple(int(v) for v in frm), link_to=tuple(int(v) for v in to),
-                      winner=index.get(int(winner), -1), route=_route(somq, winner, index, goal),
-                      bounds=tuple(somq.bounds))
+                      winner=index.get(int(winner), -1), route=route, bounds=tuple(somq.bounds),
+                      value=tuple(_finite(v) for v in value[active]) if value is not None else ())
 
 
-def _route(somq: SomQ, winner: int, index: dict[int, int], goal: tuple[float, float] | None) -> tuple[int, ...]:
+def _plan(somq: SomQ, winner: int, index: dict[int, int],
+          goal: tuple[float, float] | None) -> tuple[tuple[int, ...], np.ndarray | None]:
+    """(route from the winner, planned utility per neuron) towards ``goal``; ((), None) without a plan."""
     c = somq.config
-    if c.planning != "replay" or goal is None or winner < 0 or not somq.active[winner]:
-        return ()
+    if c.planning != "replay" or goal is None:
+        return (), None
     rate = somq.near_hits / np.maximum(somq.visits, 1)
-    _, succ = somq_plan.plan_costs(somq.metres(somq.weights[:, P]), somq.links, somq.active, rate, goal,
-                                   c.goal_radius, c.unknown_factor, c.near_penalty)
-    return tuple(index[n] for n in somq_plan.route(int(winner), succ) if n in index)
+    cost, succ = somq_plan.plan_costs(somq.metres(somq.weights[:, P]), somq.links, somq.active, rate, goal,
+                                      c.goal_radius, c.unknown_factor, c.near_penalty)
+    value = np.where(np.isfinite(cost), c.gamma_plan ** (np.where(np.isfinite(cost), cost, 0) / c.step_length), 0.0)
+    if winner < 0 or not somq.active[winner]:
+        return (), value
+    return tuple(index[n] for n in somq_plan.route(int(winner), succ) if n in index), value
 
 
 def _finite(v: float) -> float:

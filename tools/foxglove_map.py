@@ -143,11 +143,12 @@ class FoxgloveMapper:
 
     def _map(self, m: dict, ts: F.Timestamp) -> list[tuple[str, Any]]:
         pts = list(zip(m["x"], m["y"]))
-        lo, hi = (min(m["q"]), max(m["q"])) if m["q"] else (0.0, 0.0)
+        u = m["value"] if len(m.get("value", ())) == len(m["q"]) else m["q"]  # the planned utility if any
+        lo, hi = (min(u), max(u)) if u else (0.0, 0.0)
         size = F.Vector3(x=0.008, y=0.008, z=0.008)
         spheres = [F.SpherePrimitive(pose=_pose(x, y, 0, 0.004), size=size,
                                      color=_colour((q - lo) / (hi - lo) if hi > lo else 0.5))
-                   for (x, y), q in zip(pts, m["q"])]
+                   for (x, y), q in zip(pts, u)]
         links = [p for a, b in zip(m["link_from"], m["link_to"]) for p in (pts[a], pts[b])]
         lines = [_line(links, F.LinePrimitiveLineType.LineList, F.Color(r=0.5, g=0.5, b=0.5, a=0.5), 1.0, 0.002)]
         if len(m["route"]) > 1:

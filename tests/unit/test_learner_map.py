@@ -42,6 +42,8 @@ def test_route_is_planned_on_copies_towards_the_goal():
     msg = map_message(somq, stamp=0, phase="learn", step=0, winner=winner, goal=(0.2, 0.1))
     assert msg.route and msg.route[0] == msg.winner and len(set(msg.route)) == len(msg.route)
     assert (somq.weights == before).all(), "publishing the map changed the learner"
+    assert len(msg.value) == len(msg.x) and all(0.0 <= v <= 1.0 for v in msg.value)
+    assert msg.value[msg.route[-1]] > msg.value[msg.route[0]]  # utility grows along the route
     paper = SomQ(CONFIGS["paper"], seed=1)
     assert map_message(paper, stamp=0, phase="learn", step=0, winner=_walk(paper, 50), goal=(0.2, 0.1)).route == ()
 

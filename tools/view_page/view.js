@@ -93,9 +93,10 @@ function drawMap(ctx, M, m) {
     m.route.forEach((i, j) => { const p = pts[i]; if (j) ctx.lineTo(M.x(p.x), M.y(p.y)); else ctx.moveTo(M.x(p.x), M.y(p.y)); });
     ctx.stroke();
   }
-  const lo = Math.min(...m.q), hi = Math.max(...m.q);
+  const u = m.value && m.value.length === m.q.length ? m.value : m.q;  // the planned utility when there is one
+  const lo = Math.min(...u), hi = Math.max(...u);
   pts.forEach((p, i) => {
-    ctx.fillStyle = utilityColour(m.q[i], lo, hi);
+    ctx.fillStyle = utilityColour(u[i], lo, hi);
     ctx.beginPath(); ctx.arc(M.x(p.x), M.y(p.y), i === m.winner ? 6 : 4, 0, 2 * Math.PI); ctx.fill();
   });
 }
