@@ -144,11 +144,10 @@ class FoxgloveMapper:
     def _map(self, m: dict, ts: F.Timestamp) -> list[tuple[str, Any]]:
         pts = list(zip(m["x"], m["y"]))
         u = m["value"] if len(m.get("value", ())) == len(m["q"]) else m["q"]  # the planned utility if any
-        lo, hi = (min(u), max(u)) if u else (0.0, 0.0)
+        rank = _ranks(u)  # planned utilities fall off geometrically: colour by rank, as the page does
         size = F.Vector3(x=0.008, y=0.008, z=0.008)
-        spheres = [F.SpherePrimitive(pose=_pose(x, y, 0, 0.004), size=size,
-                                     color=_colour((q - lo) / (hi - lo) if hi > lo else 0.5))
-                   for (x, y), q in zip(pts, u)]
+        spheres = [F.SpherePrimitive(pose=_pose(x, y, 0, 0.004), size=size, color=_colour(r / max(1, len(u) - 1)))
+                   for (x, y), r in zip(pts, rank)]
         links = [p for a, b in zip(m["link_from"], m["link_to"]) for p in (pts[a], pts[b])]
         lines = [_line(links, F.LinePrimitiveLineType.LineList, F.Color(r=0.5, g=0.5, b=0.5, a=0.5), 1.0, 0.002)]
         if len(m["route"]) > 1:
@@ -158,6 +157,15 @@ class FoxgloveMapper:
 
     HANDLERS = {"sim/pose": _sim_pose, "odometry": _odometry, "sensors/proximity": _proximity, "goal": _goal,
                 "learner/map": _map}
+
+
+def _ranks(values: list[float]) -> list[int]:
+    """Each value's rank from 0 (ties share the lowest)."""
+    ordered = sorted(values)
+    first = {}
+    for r, v in enumerate(ordered):
+        first.setdefault(v, r)
+    return [first[v] for v in values]
 
 
 def _ir_distance(value: int, table) -> float | None:

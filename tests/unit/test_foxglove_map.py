@@ -68,3 +68,9 @@ def test_the_shipped_layout_is_the_generated_one_and_names_mapped_topics():
     topics = json.loads(committed)["content"]["items"][0]["content"]["config"]["topics"]
     mapped = {t.rsplit("/", 1)[-1] for t in topics}
     assert mapped <= {"arena", "goal", "ir", "map", "truth", "odometry"}
+
+
+def test_ranks_share_ties():
+    from khepera.tools.foxglove_map import _ranks
+
+    assert _ranks([0.5, 0.0, 0.5, 1.0]) == [1, 0, 1, 3] and _ranks([]) == []

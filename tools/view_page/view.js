@@ -67,6 +67,12 @@ function utilityColour(q, lo, hi) {
   return `rgb(${r},${g},${b})`;
 }
 
+function ranks(values) {  // ties share the lowest rank
+  const order = values.map((v, i) => [v, i]).sort((a, b) => a[0] - b[0]), out = new Array(values.length);
+  order.forEach(([v, i], r) => { out[i] = r && v === order[r - 1][0] ? out[order[r - 1][1]] : r; });
+  return out;
+}
+
 function drawTrail(ctx, M, k, T, toArena, colour, dash) {
   const n = upto(k, T);
   if (!n) return;
@@ -94,9 +100,9 @@ function drawMap(ctx, M, m) {
     ctx.stroke();
   }
   const u = m.value && m.value.length === m.q.length ? m.value : m.q;  // the planned utility when there is one
-  const lo = Math.min(...u), hi = Math.max(...u);
+  const rank = ranks(u);  // by rank: planned utilities fall off geometrically, a linear scale hides them
   pts.forEach((p, i) => {
-    ctx.fillStyle = utilityColour(u[i], lo, hi);
+    ctx.fillStyle = utilityColour(rank[i], 0, Math.max(1, u.length - 1));
     ctx.beginPath(); ctx.arc(M.x(p.x), M.y(p.y), i === m.winner ? 6 : 4, 0, 2 * Math.PI); ctx.fill();
   });
 }
