@@ -13,6 +13,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -34,14 +35,16 @@ class Bridge:
         self._lock = threading.Lock()
         self.sent = 0
 
-    def _channel(self, topic: str, name: str, encoding: str, schema_encoding: str, data: bytes) -> Any:
+    def _channel(self, topic: str, encoding: str, schema: Callable[[], tuple[str, str, bytes]]) -> Any:
+        """The channel of ``topic``, made on first use with ``schema()`` = (name, schema encoding, data)."""
         import foxglove
 
         ch = self._channels.get(topic)
         if ch is None:
-            schema = foxglove.Schema(name=name, encoding=schema_encoding, data=data)
-            ch = self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding=encoding,
-                                                          context=self.context)
+            name, schema_encoding, data = schema()
+            ch = self._channels[topic] = foxglove.Channel(
+                topic, schema=foxglove.Schema(name=name, encoding=schema_encoding, data=data),
+                message_encoding=encoding, context=self.context)
         return ch
 
     def _due(self, key: str, suffix: str, now: int) -> bool:
@@ -63,16 +66,11 @@ class Bridge:
             if not self._due(key, cls.SUFFIX, now):
                 return
             fields = to_dict(msg)
-            schema = json.dumps(json_schema(cls)).encode() if key not in self._channels else b""
-            self._channel(key, cls.SCHEMA, "json", "jsonschema", schema).log(fields, log_time=now)
+            self._channel(key, "json", lambda: (cls.SCHEMA, "jsonschema", json.dumps(json_schema(cls)).encode())) \
+                .log(fields, log_time=now)
             for topic, fox in self.mapper.map(key, fields, now):
-                self._channel(topic, *_protobuf(schema_of(fox))).log(fox.encode(), log_time=now)
+                self._channel(topic, "protobuf", lambda f=fox: schema_of(f)).log(fox.encode(), log_time=now)
             self.sent += 1
-
-
-def _protobuf(schema: tuple[str, str, bytes]) -> tuple[str, str, str, bytes]:
-    name, encoding, data = schema
-    return name, "protobuf", encoding, data
 
 
 def ws_address(text: str) -> tuple[str, int]:
