@@ -65,9 +65,10 @@ class FoxgloveMapper:
     """Per stream state: the arena (walls, start pose) and whether ground truth drives ``base_link``."""
 
     def __init__(self, arena: Any = None):
-        from khepera.tools.view_model import sensors
+        from khepera.tools.view_model import ir_table, sensors
 
         self.arena = arena
+        self.ir_table = ir_table()
         self.start = tuple(float(v) for v in arena.start) if arena is not None else (0.0, 0.0, 0.0)
         self.sensors = sensors()
         self.truth_seen = False
@@ -104,11 +105,9 @@ class FoxgloveMapper:
                 ("odometry", F.PoseInFrame(timestamp=ts, frame_id=ODOM, pose=_pose(m["x"], m["y"], m["theta"])))]
 
     def _proximity(self, m: dict, ts: F.Timestamp) -> list[tuple[str, Any]]:
-        from khepera.sim.constants import IR_TABLE
-
         points, colours = [], []
         for (sx, sy, sa), v in zip(self.sensors, m["values"]):
-            d = _ir_distance(v, IR_TABLE)
+            d = _ir_distance(v, self.ir_table)
             length = 0.03 if d is None else d
             points += [(sx, sy), (sx + length * math.cos(sa), sy + length * math.sin(sa))]
             c = F.Color(r=1.0, g=0.55, b=0.0, a=0.3) if d is None else F.Color(r=0.86, g=0.24, b=0.0, a=0.95)
@@ -168,14 +167,13 @@ def _ranks(values: list[float]) -> list[int]:
     return [first[v] for v in values]
 
 
-def _ir_distance(value: int, table) -> float | None:
-    """An IR reading as a distance [m] from the calibration table (None: nothing within range)."""
+def _ir_distance(value: int, table: list[list[float]]) -> float | None:
+    """An IR reading as a distance [m] from the calibration pairs (None: nothing within range)."""
     if value >= table[0][0]:
-        return float(table[0][1]) / 1000.0
+        return table[0][1]
     for (v1, d1), (v0, d0) in zip(table[1:], table[:-1]):
         if value >= v1:
-            f = (value - v1) / (v0 - v1)
-            return float(d1 + f * (d0 - d1)) / 1000.0
+            return d1 + (value - v1) / (v0 - v1) * (d0 - d1)
     return None
 
 

@@ -101,13 +101,20 @@ def sensors() -> list[list[float]]:
     return [[x / 1000.0, y / 1000.0, math.radians(a)] for x, y, a in SENSOR_POSES_MM]
 
 
+def ir_table() -> list[list[float]]:
+    """The IR calibration as [reading, distance (m)] pairs, readings falling with distance."""
+    from khepera.sim.constants import IR_TABLE
+
+    return [[float(v), float(d) / 1000.0] for v, d in IR_TABLE]
+
+
 def hello(mode: str, robot: str, arena: Any = None, source: str = "") -> dict[str, Any]:
     """The first message of a page's WebSocket: what stays fixed during the session."""
-    from khepera.sim.constants import BODY_RADIUS, IR_TABLE
+    from khepera.sim.constants import BODY_RADIUS
 
     return {"type": "hello", "mode": mode, "robot": robot, "source": source, "arena": arena_dict(arena),
             "sensors": sensors(), "body_radius": BODY_RADIUS,
-            "ir_table": [[float(v), d / 1000.0] for v, d in IR_TABLE]}  # reading -> distance [m]
+            "ir_table": ir_table()}
 
 
 def recording_entries(path: str) -> list[Entry]:

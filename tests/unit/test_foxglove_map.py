@@ -6,6 +6,7 @@ from khepera.protocol import Goal, Odometry, SimPose, to_dict
 from khepera.sim.arena import load_arena
 from khepera.sim.constants import IR_TABLE
 from khepera.tools.foxglove_map import FoxgloveMapper, _ir_distance, schema_of
+from khepera.tools.view_model import ir_table
 from tests.foxglove_ws import protobuf_fields
 
 
@@ -53,8 +54,10 @@ def test_ir_map_and_unmapped_keys():
 
 
 def test_ir_distance_follows_the_calibration_table():
-    assert _ir_distance(1023, IR_TABLE) == 0.008 and _ir_distance(0, IR_TABLE) is None
-    assert 0.02 < _ir_distance(300, IR_TABLE) < 0.03
+    table = ir_table()
+    assert _ir_distance(1023, table) == 0.008 and _ir_distance(0, table) is None
+    assert 0.02 < _ir_distance(300, table) < 0.03
+    assert [_ir_distance(int(v), table) for v, _ in IR_TABLE] == [d / 1000 for _, d in IR_TABLE]
 
 
 def test_the_shipped_layout_is_the_generated_one_and_names_mapped_topics():
