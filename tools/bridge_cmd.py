@@ -27,8 +27,9 @@ ALWAYS = {"goal", "episode", "learner/map"}
 class Bridge:
     """Decoded messages in (any thread), Foxglove channels out; one lock keeps channel creation single."""
 
-    def __init__(self, context: Any, mapper: Any, max_rate: float = 30.0):  # [Hz] per key, 0: every message
-        self.context, self.mapper = context, mapper
+    def __init__(self, context: Any, mapper: Any, max_rate: float = 30.0,  # [Hz] per key, 0: every message
+                 clock: Callable[[], int] = time.time_ns):  # [ns]
+        self.context, self.mapper, self.clock = context, mapper, clock
         self.period_ns = int(1e9 / max_rate) if max_rate > 0 else 0
         self._channels: dict[str, Any] = {}
         self._last: dict[str, int] = {}
@@ -61,7 +62,7 @@ class Bridge:
         from khepera.protocol.jsonschema import json_schema
         from khepera.tools.foxglove_map import schema_of
 
-        now = time.time_ns()
+        now = self.clock()
         with self._lock:
             if not self._due(key, cls.SUFFIX, now):
                 return
