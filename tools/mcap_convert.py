@@ -36,21 +36,31 @@ def convert(src: str, dst: str, *, arena: str | None = None, foxglove: bool = Tr
         rec = Recorder(dst, json=True, metadata=meta, foxglove=mapper)
     except RecordError as exc:
         raise ConvertError(str(exc)) from None
-    skipped = 0
     try:
-        for log_time, key, schema, encoding, payload in iter_messages(src):
-            try:
-                wire = to_msgpack(schema, encoding, payload)
-            except ProtocolError:  # a Foxglove channel of the input, or a corrupt json message
-                skipped += 1
-                continue
-            rec.on_sample(key, wire, schema or None, log_time)
+        skipped = _copy(src, rec)
         summary = rec.close()
     except (RecordError, ValueError, OSError) as exc:
-        rec.close() if not isinstance(exc, RecordError) else None
         raise ConvertError(f"converting {src} failed: {exc}") from None
+    finally:
+        try:
+            rec.close()  # idempotent; finishes the file if reading the input failed
+        except RecordError:
+            pass
     return f"{dst}: {summary.messages} messages as json" + (" with the Foxglove channels" if mapper else "") + \
         f", {skipped} not carried over (Foxglove channels are rebuilt), {summary.invalid} invalid kept raw"
+
+
+def _copy(src: str, rec: Recorder) -> int:
+    """Every message of ``src`` through ``rec`` with its log time; returns how many were not carried over."""
+    skipped = 0
+    for log_time, key, schema, encoding, payload in iter_messages(src):
+        try:
+            wire = to_msgpack(schema, encoding, payload)
+        except ProtocolError:  # a Foxglove channel of the input, or a corrupt json message
+            skipped += 1
+            continue
+        rec.on_sample(key, wire, schema or None, log_time)
+    return skipped
 
 
 def _arena(name: str | None):
