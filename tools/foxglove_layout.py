@@ -1,53 +1,62 @@
-"""The Foxglove layout shipped as ``docs/foxglove/khepera.json``, built with ``foxglove.layouts``.
+"""The Foxglove layout shipped as ``docs/foxglove/khepera.json``.
 
 ``python -m khepera.tools.foxglove_layout docs/foxglove/khepera.json`` writes it (robot ``k1``); the
-test suite fails when the committed file differs. Left: a 3D panel in the ``arena`` frame with the walls,
-the robot (ground truth and odometry), its IR rays, the goal and the learner's map. Right: plots of the
-discounted return and reward (Fig. 4), the wheel commands and the IR readings, and the latest episode.
+test suite fails when the committed file differs. It is in the app's own layout format (what *Export
+layout* writes and *Import from file* reads: ``configById`` panels, a ``layout`` tree of splits).
+Left: a 3D panel in the ``arena`` frame with the walls, the robot (ground truth and odometry), its IR
+rays, the goal and the learner's map. Right: plots of the discounted return and reward (Fig. 4), the
+wheel commands and the IR readings, and the latest episode.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
-
-import foxglove.layouts as fl
+from typing import Any
 
 from khepera.tools.foxglove_map import ARENA, VIZ
 
 
-def _plot(title: str, series: list[tuple[str, str]]) -> fl.PlotPanel:
-    return fl.PlotPanel(title=title, config=fl.PlotConfig(
-        paths=[fl.PlotSeries(value=v, label=label) for v, label in series], show_legend=True))
+def _plot(title: str, series: list[tuple[str, str]]) -> dict[str, Any]:
+    return {"title": title, "paths": [{"value": v, "label": label, "enabled": True, "timestampMethod": "receiveTime"}
+                                      for v, label in series],
+            "showLegend": True, "legendDisplay": "floating", "showXAxisLabels": True, "showYAxisLabels": True,
+            "isSynced": True, "xAxisVal": "timestamp"}
 
 
-def layout(robot: str = "k1") -> fl.Layout:
+def _three_d(ns: str) -> dict[str, Any]:
+    topics: dict[str, Any] = {f"{ns}/{VIZ}/{t}": {"visible": True} for t in ("arena", "goal", "ir", "map")}
+    topics[f"{ns}/{VIZ}/truth"] = {"visible": True, "type": "arrow", "color": "#1f77b4ff"}
+    topics[f"{ns}/{VIZ}/odometry"] = {"visible": True, "type": "arrow", "color": "#aaaaaaff"}
+    return {"followTf": ARENA, "followMode": "follow-none", "topics": topics,
+            "cameraState": {"perspective": False, "distance": 0.6, "phi": 0, "thetaOffset": 0,
+                            "target": [0.15, 0.15, 0], "targetOffset": [0, 0, 0], "targetOrientation": [0, 0, 0, 1],
+                            "fovy": 45, "near": 0.001, "far": 100},
+            "scene": {"backgroundColor": "#ffffffff"}}
+
+
+def layout(robot: str = "k1") -> dict[str, Any]:
     ns = f"khepera/{robot}"
-    scene = {f"{ns}/{VIZ}/{t}": fl.BaseRendererSceneUpdateTopicSettings(visible=True)
-             for t in ("arena", "goal", "ir", "map")}
-    poses = {f"{ns}/{VIZ}/truth": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow", color="#1f77b4"),
-             f"{ns}/{VIZ}/odometry": fl.BaseRendererPoseTopicSettings(visible=True, type="arrow", color="#aaaaaa")}
-    three = fl.ThreeDeePanel(title="arena", config=fl.ThreeDeeConfig(
-        follow_tf=ARENA, fixed_frame=ARENA, follow_mode="follow-none", topics={**scene, **poses}))
     step = f"{ns}/learner/step"
-    plots = fl.SplitContainer(direction="column", items=[
-        fl.SplitItem(content=_plot("Fig. 4: discounted return", [(f"{step}.discounted_return", "G"),
-                                                                  (f"{step}.reward", "reward")])),
-        fl.SplitItem(content=_plot("wheels", [(f"{ns}/cmd/wheels.left", "left"), (f"{ns}/cmd/wheels.right", "right")])),
-        fl.SplitItem(content=_plot("IR", [(f"{ns}/sensors/proximity.values[{i}]", f"IR {i}") for i in range(8)])),
-        fl.SplitItem(content=fl.RawMessagesPanel(title="episodes", config=fl.RawMessagesConfig(
-            topic_path=f"{ns}/episode"))),
-    ])
-    return fl.Layout(content=fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(proportion=3, content=three), fl.SplitItem(proportion=2, content=plots)]))
+    panels = {
+        "3D!arena": _three_d(ns),
+        "Plot!fig4": _plot("Fig. 4: discounted return", [(f"{step}.discounted_return", "G"), (f"{step}.reward", "r")]),
+        "Plot!wheels": _plot("wheels", [(f"{ns}/cmd/wheels.left", "left"), (f"{ns}/cmd/wheels.right", "right")]),
+        "Plot!ir": _plot("IR", [(f"{ns}/sensors/proximity.values[{i}]", f"IR {i}") for i in range(8)]),
+        "RawMessages!episodes": {"topicPath": f"{ns}/episode", "expansion": "all"},
+    }
+    side = {"direction": "column", "splitPercentage": 30, "first": "Plot!fig4",
+            "second": {"direction": "column", "splitPercentage": 33, "first": "Plot!wheels",
+                       "second": {"direction": "column", "splitPercentage": 50, "first": "Plot!ir",
+                                  "second": "RawMessages!episodes"}}}
+    return {"configById": panels, "globalVariables": {}, "userNodes": {}, "linkedGlobalVariables": [],
+            "playbackConfig": {"speed": 1, "messageOrder": "receiveTime"},
+            "layout": {"direction": "row", "splitPercentage": 60, "first": "3D!arena", "second": side}}
 
 
 def render(robot: str = "k1") -> str:
-    import json
-
-    return json.dumps(json.loads(layout(robot).to_json()), indent=2) + "\n"
-
-
+    return json.dumps(layout(robot), indent=2) + "\n"
 
 
 def main(argv: list[str]) -> int:

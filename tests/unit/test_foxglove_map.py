@@ -68,9 +68,14 @@ def test_the_shipped_layout_is_the_generated_one_and_names_mapped_topics():
 
     committed = (Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "khepera.json").read_text()
     assert committed == render(), "stale: python -m khepera.tools.foxglove_layout docs/foxglove/khepera.json"
-    topics = json.loads(committed)["content"]["items"][0]["content"]["config"]["topics"]
-    mapped = {t.rsplit("/", 1)[-1] for t in topics}
+    data = json.loads(committed)
+    mapped = {t.rsplit("/", 1)[-1] for t in data["configById"]["3D!arena"]["topics"]}
     assert mapped <= {"arena", "goal", "ir", "map", "truth", "odometry"}
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(data["layout"])) == sorted(data["configById"])  # every panel placed once
 
 
 def test_ranks_share_ties():
