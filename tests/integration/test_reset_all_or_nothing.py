@@ -29,7 +29,8 @@ class Seen:
 
 def _call(router: str, fields: dict) -> tuple[int, list[dict]]:
     code, out = Proc(["call", "reset", json.dumps(fields), "--connect", router]).wait()
-    return code, [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    # each reply is a line "<service> (<zid>): {json}"
+    return code, [json.loads(line[line.index("{"):]) for line in out.splitlines() if "): {" in line]
 
 
 @pytest.mark.parametrize("case", ["outside the arena", "in a wall", "a free pose (control)"])
