@@ -46,17 +46,23 @@ class DriverConfig:
     log_period: float = 10.0  # [s] between "poll rate" log lines
 
     def __post_init__(self) -> None:
-        assert self.port, "DriverConfig.port is required (a device path or a pyserial URL)"
-        assert self.baud > 0, f"baud must be positive, got {self.baud}"
-        assert self.poll_hz > 0, f"poll_hz must be positive, got {self.poll_hz}"
-        assert self.cmd_timeout > 0, f"cmd_timeout must be positive, got {self.cmd_timeout}"
-        assert 0 <= self.wheel_limit <= SPEED[1], f"wheel_limit must be within 0..{SPEED[1]}, got {self.wheel_limit}"
-        assert self.reply_timeout > 0, f"reply_timeout must be positive, got {self.reply_timeout}"
-        assert self.retries >= 0, f"retries must be >= 0, got {self.retries}"
+        """Refuse a setting that would make the driver unsafe or unable to run (ValueError, kept under -O)."""
         lo, hi = self.reconnect_backoff
-        assert 0 < lo <= hi, f"reconnect_backoff must be (first, longest) with 0 < first <= longest, got {(lo, hi)}"
-        assert self.give_up_after is None or self.give_up_after > 0, "give_up_after must be positive or None"
-        assert self.refresh > 0, f"refresh must be positive, got {self.refresh}"
+        checks = (
+            (bool(self.port), "port is required (a device path or a pyserial URL)"),
+            (self.baud > 0, f"baud must be positive, got {self.baud}"),
+            (self.poll_hz > 0, f"poll_hz must be positive, got {self.poll_hz}"),
+            (self.cmd_timeout > 0, f"cmd_timeout must be positive, got {self.cmd_timeout}"),
+            (0 <= self.wheel_limit <= SPEED[1], f"wheel_limit must be within 0..{SPEED[1]}, got {self.wheel_limit}"),
+            (self.reply_timeout > 0, f"reply_timeout must be positive, got {self.reply_timeout}"),
+            (self.retries >= 0, f"retries must be >= 0, got {self.retries}"),
+            (0 < lo <= hi, f"reconnect_backoff must be (first, longest) with 0 < first <= longest, got {(lo, hi)}"),
+            (self.give_up_after is None or self.give_up_after > 0, "give_up_after must be positive or None"),
+            (self.refresh > 0, f"refresh must be positive, got {self.refresh}"),
+        )
+        for ok, why in checks:
+            if not ok:
+                raise ValueError(f"DriverConfig: {why}")
 
 
 class LinkError(Exception):
@@ -76,6 +82,10 @@ class PortNotFound(LinkError):
     def __init__(self, port: str, reason: object):
         self.port = port
         super().__init__(f"cannot open serial port {port!r}: {reason} (check --port)")
+
+
+class Preempted(Exception):
+    """A transaction was abandoned at its ``until`` deadline (the watchdog must send D,0,0 now)."""
 
 
 class _NoReply(Exception):
@@ -113,7 +123,7 @@ class KheperaLink:
     def __init__(self, config: DriverConfig, opener: Callable[[DriverConfig], Any] = open_serial,
                  clock: Callable[[], float] = time.monotonic):
         self.config = config
-        self._opener, self._clock = opener, clock
+        self._opener, self.clock = opener, clock
         self._ser: Any = None
         self._lines = LineBuffer()
         self._ready: deque[bytes] = deque()
@@ -164,23 +174,23 @@ class KheperaLink:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def handshake(self, retries: int | None = None) -> str:
+    def handshake(self, retries: int | None = None, until: float | None = None) -> str:
         """Ask the firmware version (B); returns e.g. ``"BIOS 5.02, protocol 5.01"``."""
-        bios, proto = self.transact("B", retries=retries)
+        bios, proto = self.transact("B", retries=retries, until=until)
         self.firmware = (str(bios), str(proto))
         return f"BIOS {bios}, protocol {proto}"
 
-    def set_speeds(self, left: int, right: int) -> None:
+    def set_speeds(self, left: int, right: int, until: float | None = None) -> None:
         """D: wheel speeds [pulses / 10 ms]; the caller clamps to its limit."""
-        self.transact("D", left, right)
+        self.transact("D", left, right, until=until)
 
-    def read_proximity(self) -> tuple[int, ...]:
+    def read_proximity(self, until: float | None = None) -> tuple[int, ...]:
         """N: the 8 IR proximity values, 0..1023."""
-        return self.transact("N")  # type: ignore[return-value]
+        return self.transact("N", until=until)  # type: ignore[return-value]
 
-    def read_encoders(self) -> tuple[int, int]:
+    def read_encoders(self, until: float | None = None) -> tuple[int, int]:
         """H: the two 32-bit position counters [pulses]."""
-        left, right = self.transact("H")
+        left, right = self.transact("H", until=until)
         return int(left), int(right)
 
     def stop_wheels(self) -> bool:
@@ -201,14 +211,19 @@ class KheperaLink:
             except PortLost:
                 pass
 
-    def transact(self, letter: str, *args: int, retries: int | None = None) -> tuple[int | str, ...]:
-        """Send one command and return its reply's values, resynchronising on faults."""
+    def transact(self, letter: str, *args: int, retries: int | None = None,
+                 until: float | None = None) -> tuple[int | str, ...]:
+        """Send one command and return its reply's values, resynchronising on faults.
+
+        ``until`` (on ``clock``): raise ``Preempted`` rather than start a try or keep waiting after it.
+        """
         cmd = encode_command(letter, *args)
         if self._ser is None:
             raise PortLost(f"{self.config.port!r} is not open")
         tries = 1 + (self.config.retries if retries is None else retries)
         problems = []
         for attempt in range(tries):
+            self._check_until(until)
             if attempt:
                 self.resyncs += 1
                 self._flush()
@@ -216,7 +231,7 @@ class KheperaLink:
                 self.stale += 1  # unsolicited bytes or late replies: drop them before asking
                 self._flush()
             try:
-                return self._exchange(letter, cmd)
+                return self._exchange(letter, cmd, until)
             except WireError as exc:
                 self.garbled += 1
                 problems.append(str(exc))
@@ -227,22 +242,27 @@ class KheperaLink:
         self.failures += 1
         raise LinkError(f"{letter}: no valid reply in {tries} tries ({'; '.join(problems)})")
 
-    def _exchange(self, letter: str, cmd: bytes) -> tuple[int | str, ...]:
+    def _exchange(self, letter: str, cmd: bytes, until: float | None) -> tuple[int | str, ...]:
         self._io(self._ser.write, cmd)
         self.tx += 1
-        values = parse_reply(letter, self._read_line())
+        values = parse_reply(letter, self._read_line(until))
         self.rx += 1
         return values
 
-    def _read_line(self) -> bytes:
-        deadline = self._clock() + self.config.reply_timeout
+    def _check_until(self, until: float | None) -> None:
+        if until is not None and self.clock() >= until:
+            raise Preempted()
+
+    def _read_line(self, until: float | None = None) -> bytes:
+        deadline = self.clock() + self.config.reply_timeout
         while not self._ready:
+            self._check_until(until)
             before = self._lines.overflows
             chunk = self._io(lambda: self._ser.read(max(1, self._ser.in_waiting)))
             self._ready.extend(self._lines.feed(chunk))
             if self._lines.overflows != before:
                 raise WireError("over-long line")
-            if not self._ready and self._clock() >= deadline:
+            if not self._ready and self.clock() >= deadline:
                 raise _NoReply(cut=self._lines.pending > 0)
         return self._ready.popleft()
 

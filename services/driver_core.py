@@ -1,11 +1,18 @@
 """The driver service's logic: watchdog, clamping, polling, reconnecting.
 
 ``DriverCore`` turns ``cmd/wheels`` into D commands and polls N and H every
-tick into ``sensors/proximity`` and ``sensors/encoders``. Safety (PROTOCOL.md):
+poll into ``sensors/proximity`` and ``sensors/encoders``. Safety (PROTOCOL.md):
 the wheels get D,0,0 when commands stop for ``cmd_timeout``, on stop, and
 before a reconnect gives up; speeds are clamped to ``wheel_limit``. A fault
 never blocks a tick for long: a lost port or a robot that stops answering is
 retried on an exponential back-off schedule kept by time, not by sleeping.
+
+The watchdog has its own timer, independent of the poll rate: the core ticks
+every ``WATCHDOG_TICK`` (or faster) and polls only when a poll is due, so a
+command goes out at the next tick and the stop at the first tick after the
+deadline. A poll (or a retried D) still running at the deadline is pre-empted
+(``Preempted``): D,0,0 goes out first. A robot that is not answering gets a
+blind D,0,0 at the deadline.
 """
 
 from __future__ import annotations
@@ -21,11 +28,12 @@ from typing import Any
 from khepera.protocol import Encoders, Message, Proximity, WheelCommand
 
 from .core import Core
-from .driver import DriverConfig, KheperaLink, LinkError, PortLost
+from .driver import DriverConfig, KheperaLink, LinkError, PortLost, Preempted
 
 log = logging.getLogger("khepera.driver")
 
 RATE_SMOOTHING = 0.1  # weight of the newest poll interval in the achieved-rate average
+WATCHDOG_TICK = 0.02  # [s] longest tick period: how late after its deadline the watchdog may fire
 
 
 class Backoff:
@@ -78,7 +86,9 @@ class DriverCore(Core):
 
     def __init__(self, config: DriverConfig, link: KheperaLink | None = None):
         self.config = config
-        self.tick_period = 1.0 / config.poll_hz
+        self.poll_period = 1.0 / config.poll_hz  # [s]
+        self.tick_period = min(self.poll_period, WATCHDOG_TICK, config.cmd_timeout / 5.0)  # [s]
+        self._poll_at: float | None = None  # [s] when the next poll is due (None: at the next tick)
         self.link = link if link is not None else KheperaLink(config)
         self.state = "new"  # new -> up; up <-> lost (port gone) / mute (robot not answering)
         self.firmware = ""
@@ -149,13 +159,21 @@ class DriverCore(Core):
             return []
         if self.state == "new":
             self.connect()
+        self._watchdog(now)
         if self.state != "up":
             self._recover(now)
-            return []
+            if self.state != "up":
+                return []
         try:
-            self._drive(now)
-            values = self.link.read_proximity()
-            left, right = self.link.read_encoders()
+            until = self._until(now)
+            self._drive(now, until)
+            if not self._poll_due(now):
+                return []
+            values = self.link.read_proximity(until=until)
+            left, right = self.link.read_encoders(until=until)
+        except Preempted:
+            self._poll_at = None  # the pre-empted poll runs at the next tick
+            return self._stop_now(now)
         except LinkError as exc:
             self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, now)
             return []
@@ -164,20 +182,52 @@ class DriverCore(Core):
         self._log_rate(now)
         return [Proximity(stamp=now, values=tuple(int(v) for v in values)), Encoders(stamp=now, left=left, right=right)]
 
-    def _target(self, now: float) -> tuple[int, int]:
-        """The pending command, or (0, 0) once it is older than cmd_timeout (the watchdog)."""
-        stale = self._cmd_at is not None and now - self._cmd_at > self.config.cmd_timeout
-        if stale and self._pending != (0, 0):
-            log.warning("no cmd/wheels for %.1f s: stopping", self.config.cmd_timeout)
-            self.watchdog_stops += 1
-            self._pending = (0, 0)
-        return self._pending
+    def _poll_due(self, now: float) -> bool:
+        """True (and the next poll scheduled) when a poll is due; polls keep their cadence, not the tick's."""
+        if self._poll_at is not None and now < self._poll_at - 1e-9:
+            return False
+        due = self._poll_at if self._poll_at is not None else now
+        self._poll_at = due + self.poll_period if now - due < self.poll_period else now + self.poll_period
+        return True
 
-    def _drive(self, now: float) -> None:
-        target = self._target(now)
+    def _deadline(self, now: float) -> float | None:
+        """[s from now] until the watchdog must stop wheels that may be moving; None when they are stopped."""
+        if self._cmd_at is None or self._pending == (0, 0):
+            return None
+        return self._cmd_at + self.config.cmd_timeout - now
+
+    def _until(self, now: float) -> float | None:
+        """The watchdog deadline on the link's clock (transactions still running then are pre-empted)."""
+        left = self._deadline(now)
+        return None if left is None else self.link.clock() + left
+
+    def _watchdog(self, now: float) -> None:
+        """Stop once the last command is ``cmd_timeout`` old (every time it happens, not only the first)."""
+        left = self._deadline(now)
+        if left is not None and left <= 1e-6:  # [s] float rounding of stamps must not delay it by a tick
+            self._expire()
+
+    def _expire(self) -> None:
+        log.warning("no cmd/wheels for %.1f s: stopping", self.config.cmd_timeout)
+        self.watchdog_stops += 1
+        self._pending = (0, 0)
+        if self.state == "mute":
+            self.link.send_blind_stop()  # it may hear us even if its replies do not reach us
+
+    def _stop_now(self, now: float) -> list[Message]:
+        """The watchdog pre-empted a transaction: D,0,0 at once."""
+        self._expire()
+        try:
+            self._drive(now, None)
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, now)
+        return []
+
+    def _drive(self, now: float, until: float | None) -> None:
+        target = self._pending
         if target != self._sent or now - self._sent_at >= self.config.refresh:
             self._sent = None  # unknown until the robot confirms
-            self.link.set_speeds(*target)
+            self.link.set_speeds(*target, until=until if target != (0, 0) else None)
             self._sent, self._sent_at = target, now
 
     def _log_rate(self, now: float) -> None:
@@ -216,7 +266,10 @@ class DriverCore(Core):
         try:
             if not self.link.is_open:
                 self.link.open()
-            self.firmware = self.link.handshake(retries=1)  # a replugged robot may print its banner first
+            self.firmware = self.link.handshake(retries=1, until=self._until(now))  # may print its banner first
+        except Preempted:
+            self._expire()
+            return
         except LinkError as exc:
             if isinstance(exc, PortLost) or not self.link.is_open:
                 self.link.close(stop=False)

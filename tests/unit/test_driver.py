@@ -8,11 +8,13 @@ import math
 
 import pytest
 import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from khepera.protocol import Encoders, Proximity, WheelCommand
 from khepera.services.core import FakeBus
 from khepera.services.driver import READ_SLICE, DriverConfig, KheperaLink, LinkError, PortLost, PortNotFound, open_serial
-from khepera.services.driver_core import Backoff, DriverCore, RateMeter
+from khepera.services.driver_core import WATCHDOG_TICK, Backoff, DriverCore, RateMeter
 
 IR = (12, 0, 3, 1023, 45, 7, 150, 36)
 
@@ -32,11 +34,13 @@ class FakeRobot:
         self.clock = clock
         self.present = True  # the port exists
         self.silent = False
+        self.ignore: set[bytes] = set()  # command letters not answered
         self.garble = 0  # replies to garble
         self.cut = 0  # replies to cut (no CR LF, then silence)
         self.late = 0  # replies to deliver only after the next command
         self.error = 0  # replies replaced by z,Protocol error
         self.received: list[bytes] = []
+        self.at: list[float] = []  # clock time each command line arrived
         self.speeds = (0, 0)
         self.counters = [100, -200]
         self.opens = []  # clock times of open attempts
@@ -57,8 +61,9 @@ class FakeRobot:
 
     def reply(self, line: bytes) -> bytes:
         self.received.append(line)
+        self.at.append(self.clock.t)
         out = self.answer(line)
-        if self.silent:
+        if self.silent or line[:1] in self.ignore:
             return b""
         for fault, make in (("garble", lambda b: b"n,\x00#?" + b[3:]), ("cut", lambda b: b[:3]),
                             ("error", lambda b: b"z,Protocol error\r\n")):
@@ -273,7 +278,8 @@ def test_first_tick_handshakes_stops_and_publishes(robot):
     assert robot.received == [b"B", b"D,0,0", b"N", b"H"]
     assert out == [Proximity(stamp=0.0, values=IR), Encoders(stamp=0.0, left=100, right=-200)]
     assert core.firmware == "BIOS 5.02, protocol 5.01"
-    assert core.tick_period == pytest.approx(0.05)
+    assert core.poll_period == pytest.approx(0.05)
+    assert core.tick_period == pytest.approx(WATCHDOG_TICK)  # the watchdog's own timer, not the poll's
 
 
 def test_missing_port_is_one_clear_error(robot):
@@ -316,7 +322,7 @@ def test_watchdog_stops_the_wheels_once(robot, caplog):
     with caplog.at_level(logging.WARNING, "khepera.driver"):
         for i in range(15):
             bus.tick(i * 0.05)
-            assert robot.speeds == ((4, 4) if i * 0.05 <= 0.5 else (0, 0))
+            assert robot.speeds == ((4, 4) if i * 0.05 < 0.5 else (0, 0))
     assert [r.getMessage() for r in caplog.records] == ["no cmd/wheels for 0.5 s: stopping"]
     assert core.stats()["watchdog_stops"] == 1
 
@@ -373,7 +379,8 @@ def test_lost_port_reopens_with_backoff_and_says_so(robot, caplog):
     assert core.state == "up" and len(out) == 2
     assert any(r.getMessage().startswith("port back") for r in caplog.records)
     assert core.stats()["reconnects"] == 1  # successful reopens
-    assert robot.received[-3:] == [b"D,3,3", b"N", b"H"]  # the command is resent to the new port
+    # the command is resent to the new port in the tick that reopened it, before that tick's poll
+    assert robot.received[-5:] == [b"D,3,3", b"N", b"H", b"N", b"H"]
 
 
 def test_silent_robot_is_retried_and_stopped_blind(robot, caplog):
@@ -434,7 +441,113 @@ def test_rate_meter_averages_and_pauses():
     assert m.hz == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("kw", [{"wheel_limit": 128}, {"poll_hz": 0}, {"reconnect_backoff": (1.0, 0.5)}, {"port": ""}])
+@pytest.mark.parametrize("kw", [{"wheel_limit": 128}, {"wheel_limit": -1}, {"poll_hz": 0}, {"poll_hz": math.nan},
+                                {"cmd_timeout": 0}, {"baud": 0}, {"reply_timeout": -1}, {"retries": -1},
+                                {"reconnect_backoff": (1.0, 0.5)}, {"reconnect_backoff": (0, 1)},
+                                {"give_up_after": 0}, {"refresh": 0}, {"port": ""}])
 def test_bad_config_is_refused(kw):
-    with pytest.raises(AssertionError):
+    with pytest.raises(ValueError, match="DriverConfig: "):
         DriverConfig(**{"port": "x", **kw})
+
+
+# --- properties: the clamp and the watchdog ------------------------------------
+
+@settings(max_examples=300, deadline=None)
+@given(limit=st.integers(0, 127), left=st.integers(-(2**40), 2**40), right=st.integers(-(2**40), 2**40))
+def test_clamp_bounds_both_wheels_on_both_sides(limit, left, right):
+    robot = FakeRobot(Clock())
+    core = make_core(robot, wheel_limit=limit)
+    bus = FakeBus(core)
+    bus.send(WheelCommand(left=left, right=right), now=0.0)
+    bus.tick(0.0)
+    want = tuple(max(-limit, min(limit, v)) for v in (left, right))
+    assert robot.speeds == want
+    assert core.stats()["cmd_clamped"] == (want != (left, right))
+
+
+@settings(max_examples=60, deadline=None)
+@given(cycles=st.lists(st.tuples(st.integers(-10, 10).filter(bool), st.integers(1, 20), st.integers(0, 30)),
+                       min_size=2, max_size=8),
+       poll_hz=st.sampled_from([0.2, 1.0, 20.0]))
+def test_watchdog_fires_on_time_every_cycle(cycles, poll_hz):
+    """Cycles of commands (every 0.1 s for a while), then silence: each silence of cmd_timeout stops the wheels,
+    at the first tick at or after the deadline, whatever the poll rate."""
+    clock = Clock()
+    robot = FakeRobot(clock)
+    core = make_core(robot, cmd_timeout=0.5, poll_hz=poll_hz)
+    bus = FakeBus(core)
+    tick = core.tick_period
+    t, stops = 0.0, 0
+    for speed, commands, idle_ticks in cycles:
+        last = t
+        for _ in range(commands):
+            bus.send(WheelCommand(left=speed, right=-speed), now=t)
+            last = t
+            for _ in range(5):
+                bus.tick(t)
+                t = clock.t = round(t + tick, 6)
+        assert robot.speeds == (speed, -speed)
+        deadline = last + 0.5
+        while t < deadline + tick + idle_ticks * tick:
+            bus.tick(t)
+            assert robot.speeds == ((speed, -speed) if t < deadline - 1e-9 else (0, 0)), (t, deadline)
+            t = clock.t = round(t + tick, 6)
+        stops += 1
+        assert core.stats()["watchdog_stops"] == stops
+        stop_at = robot.at[len(robot.received) - 1 - robot.received[::-1].index(b"D,0,0")]
+        assert deadline - 1e-9 <= stop_at <= deadline + tick + 1e-9
+
+
+def test_commands_and_the_stop_do_not_wait_for_a_slow_poll(robot):
+    """At 1 poll/s a command goes out at the next tick and the stop at the deadline, not at the next poll."""
+    core = make_core(robot, poll_hz=1.0, cmd_timeout=0.5)
+    bus = FakeBus(core)
+    t = 0.0
+    while t < 0.3:
+        bus.tick(t)
+        t = robot.clock.t = round(t + core.tick_period, 6)
+    bus.send(WheelCommand(left=5, right=5), now=0.3)
+    bus.tick(0.3)
+    assert robot.speeds == (5, 5) and robot.received.count(b"N") == 1  # sent, with no poll in between
+    for i in range(1, 40):
+        bus.tick(round(0.3 + i * core.tick_period, 6))
+        if robot.speeds == (0, 0):
+            break
+    assert 0.8 - 1e-9 <= 0.3 + i * core.tick_period <= 0.8 + core.tick_period
+    assert robot.received.count(b"N") == 1 and core.stats()["watchdog_stops"] == 1
+
+
+def test_watchdog_pre_empts_a_poll_stuck_in_retries(robot):
+    """The N poll gets no reply and is retried (4 x 0.3 s): the deadline passes inside it, D,0,0 goes out then."""
+    core = make_core(robot, cmd_timeout=0.5, reply_timeout=0.3, retries=3)
+    bus = FakeBus(core)
+    bus.tick(0.0)
+    bus.send(WheelCommand(left=6, right=6), now=0.0)
+    bus.tick(0.05)  # D,6,6, then a poll
+    assert robot.speeds == (6, 6)
+    robot.ignore = {b"N"}
+    robot.clock.t = 0.1
+    bus.tick(0.1)  # the poll starts at 0.1 and waits in vain; the watchdog deadline is 0.5
+    assert robot.received[-1] == b"D,0,0" and robot.speeds == (0, 0)
+    assert robot.received[-3:] == [b"N", b"N", b"D,0,0"]  # the 2nd of 4 tries was waiting at the deadline
+    assert 0.5 <= robot.at[-1] <= 0.5 + 2 * READ_SLICE  # link clock: pre-empted within a read slice of it
+    assert core.stats()["watchdog_stops"] == 1 and core.state == "up"
+    robot.ignore = set()
+    out = bus.tick(0.6)
+    assert [type(m) for m in out] == [Proximity, Encoders]  # the pre-empted poll runs at the next tick
+
+
+def test_watchdog_sends_a_blind_stop_to_a_robot_that_stopped_answering(robot):
+    core = make_core(robot, cmd_timeout=0.5, reconnect_backoff=(5.0, 5.0))
+    bus = FakeBus(core)
+    bus.tick(0.0)
+    robot.silent = True
+    bus.send(WheelCommand(left=4, right=4), now=0.0)
+    bus.tick(0.0)  # D,4,4 reaches the robot; its reply does not come back
+    assert core.state == "mute"
+    robot.speeds = (4, 4)  # as if the blind stop sent on falling mute had been lost
+    t = 0.0
+    while robot.speeds != (0, 0) and t < 1.0:
+        t = robot.clock.t = round(t + core.tick_period, 6)
+        bus.tick(t)
+    assert 0.5 <= t <= 0.5 + core.tick_period and core.stats()["watchdog_stops"] == 1
