@@ -11,6 +11,7 @@ reconnecting) is ``DriverCore`` in ``driver_core.py``.
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import re
@@ -96,17 +97,34 @@ class _NoReply(Exception):
         super().__init__("cut reply" if cut else "no reply")
 
 
+class PortBusy(PortNotFound):
+    """Another process holds the port (its exclusive lock): two drivers must never fight over one robot."""
+
+
+BUSY = "in use by another process (it holds the port's exclusive lock; is another driver running?)"
+
+
 def open_serial(config: DriverConfig) -> serial.SerialBase:
-    """The port as the Khepera wants it: 8 data bits, no parity, 2 stop bits, no flow control."""
+    """The port as the Khepera wants it: 8 data bits, no parity, 2 stop bits, no flow control.
+
+    Opened exclusively (pyserial's ``exclusive=True``: ``flock(LOCK_EX | LOCK_NB)`` on POSIX), so a
+    second driver, or a driver reconnecting while another process took the port, cannot open it.
+    """
     return serial.serial_for_url(
         config.port, baudrate=config.baud, bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
         stopbits=serial.STOPBITS_TWO, timeout=min(READ_SLICE, config.reply_timeout),
-        xonxoff=False, rtscts=False, dsrdtr=False,
+        xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True,
     )
+
+
+def _is_busy(exc: BaseException) -> bool:
+    return "exclusively lock" in str(exc) or getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK)
 
 
 def _reason(exc: BaseException) -> str:
     """``No such file or directory`` rather than pyserial's doubled "could not open port ...: [Errno 2] ..."."""
+    if _is_busy(exc):
+        return BUSY
     code = getattr(exc, "errno", None)
     found = re.search(r"\[Errno (\d+)\]", str(exc))
     if code is None and found:
@@ -145,7 +163,7 @@ class KheperaLink:
         try:
             self._ser = self._opener(self.config)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise PortNotFound(self.config.port, _reason(exc)) from None
+            raise (PortBusy if _is_busy(exc) else PortNotFound)(self.config.port, _reason(exc)) from None
         self.reconnects += self._opened_before
         self._opened_before = True
         try:

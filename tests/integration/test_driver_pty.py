@@ -8,6 +8,7 @@ the protocol records every command line the robot received.
 
 from __future__ import annotations
 
+import logging
 import signal
 import socket
 import subprocess
@@ -19,7 +20,7 @@ import zenoh
 
 from khepera.protocol import Encoders, Proximity, WheelCommand, encode, key, validate
 from khepera.services.core import FakeBus
-from khepera.services.driver import DriverConfig, KheperaLink, LinkError, PortNotFound
+from khepera.services.driver import DriverConfig, KheperaLink, LinkError, PortBusy, PortNotFound
 from khepera.services.driver_core import DriverCore, measure_poll_rate
 from khepera.sim.arena import load_arena
 from khepera.sim.pty_server import Faults, PtyServer, SocketServer
@@ -260,3 +261,48 @@ def test_driver_process_stops_the_wheels_on_signal(robot, signum):
     assert proc.returncode == 0, out
     assert robot.world.speeds == (0, 0) and robot.received[-1] == b"D,0,0"
     assert "D,0,0 confirmed" in out
+
+
+def test_a_second_link_cannot_open_a_port_in_use(robot):
+    core, bus = started(robot)
+    with pytest.raises(PortBusy, match=f"cannot open serial port {str(robot.link)!r}: in use by another process"):
+        KheperaLink(config(robot)).open()
+    core.on_stop(time.monotonic())
+    link = KheperaLink(config(robot))  # positive control: once the first has closed it, the port opens
+    link.open()
+    assert link.handshake().startswith("BIOS")
+    link.close()
+
+
+def test_a_reconnecting_driver_does_not_take_over_a_port_held_elsewhere(robot, caplog):
+    core, bus = started(robot, reconnect_backoff=(0.1, 0.2))
+    robot.vanish()
+    run(core, bus, 5.0, until=lambda: core.state == "lost")
+    robot.reappear()
+    other = KheperaLink(config(robot))
+    other.open()  # another process got the replugged port first
+    robot.received.clear()
+    with caplog.at_level(logging.INFO, "khepera.driver"):
+        run(core, bus, 1.0)
+    assert core.state == "lost" and robot.received == []  # tried, and never wrote a byte to the robot
+    assert any("in use by another process" in r.getMessage() for r in caplog.records)
+    other.close()
+    run(core, bus, 5.0, until=lambda: core.state == "up")  # positive control: freed, it is taken
+    assert core.state == "up"
+    core.on_stop(time.monotonic())
+
+
+def test_two_driver_processes_on_one_port_the_second_exits_2(robot):
+    first = driver_process(str(robot.link), free_endpoint())
+    try:
+        line = first.stdout.readline()
+        assert "firmware BIOS" in line, line  # the first has the port and the robot answered it
+        proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "driver", "--port", str(robot.link),
+                               "--wait-for-port", "0"], capture_output=True, text=True, timeout=30)
+        assert proc.returncode == 2
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"cannot open serial port {str(robot.link)!r}: in use by another process" in lines[0]
+        assert first.poll() is None  # the first goes on driving
+    finally:
+        first.terminate()
+        first.communicate(timeout=20)
