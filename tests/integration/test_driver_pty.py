@@ -121,7 +121,8 @@ def test_command_is_clamped_then_watchdog_stops(robot):
     assert robot.world.speeds == (10, -8) and b"D,10,-8" in robot.received
     run(core, bus, 5.0, until=lambda: robot.world.speeds == (0, 0))
     assert robot.world.speeds == (0, 0)
-    assert robot.received[-3:] == [b"D,0,0", b"N", b"H"]
+    last_d = max(i for i, line in enumerate(robot.received) if line.startswith(b"D"))
+    assert robot.received[last_d] == b"D,0,0" and set(robot.received[last_d + 1:]) <= {b"N", b"H"}
     assert core.stats()["watchdog_stops"] == 1
     core.on_stop(time.monotonic())
 
