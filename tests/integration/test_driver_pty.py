@@ -8,6 +8,8 @@ the protocol records every command line the robot received.
 
 from __future__ import annotations
 
+import json
+import math
 import logging
 import signal
 import socket
@@ -228,9 +230,17 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
-def driver_process(port: str, endpoint: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "khepera.tools.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint]
+def driver_process(port: str, endpoint: str, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "khepera.tools.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def session_to(*endpoints: str) -> zenoh.Session:
+    conf = zenoh.Config()
+    for k, v in (("mode", '"peer"'), ("connect/endpoints", json.dumps(list(endpoints))),
+                 ("scouting/multicast/enabled", "false")):
+        conf.insert_json5(k, v)
+    return zenoh.open(conf)
 
 
 def test_missing_port_exits_2_with_one_line(tmp_path):
@@ -245,11 +255,8 @@ def test_missing_port_exits_2_with_one_line(tmp_path):
 def test_driver_process_stops_the_wheels_on_signal(robot, signum):
     endpoint = free_endpoint()
     proc = driver_process(str(robot.link), endpoint)
-    conf = zenoh.Config()
-    for k, v in (("mode", '"peer"'), ("connect/endpoints", f'["{endpoint}"]'), ("scouting/multicast/enabled", "false")):
-        conf.insert_json5(k, v)
     try:
-        with zenoh.open(conf) as session:
+        with session_to(endpoint) as session:
             deadline = time.monotonic() + 20.0
             while robot.world.speeds != (10, -4) and time.monotonic() < deadline:
                 session.put(key(WheelCommand), encode(WheelCommand(left=50, right=-4, source="test")))
@@ -307,3 +314,70 @@ def test_two_driver_processes_on_one_port_the_second_exits_2(robot):
     finally:
         first.terminate()
         first.communicate(timeout=20)
+
+
+def timed_spy(server) -> list[tuple[float, bytes]]:
+    """(monotonic time, command line) of every line the simulated robot handles."""
+    seen: list[tuple[float, bytes]] = []
+    handle = server.protocol.handle
+
+    def recording(line: bytes) -> bytes:
+        seen.append((time.monotonic(), bytes(line)))
+        return handle(line)
+
+    server.protocol.handle = recording
+    return seen
+
+
+def first_after(seen: list[tuple[float, bytes]], line: bytes, t: float) -> float | None:
+    return next((at for at, got in list(seen) if got == line and at >= t), None)
+
+
+def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
+    """At --poll-hz 0.2 the stop comes as soon after the last command as at 20 Hz (the control, same run).
+
+    Claim: every watchdog stop comes within cmd_timeout (0.5 s) + the control margin after the last put,
+    the margin being the worst of the 20 Hz driver's command latency and stop delay, plus one watchdog tick.
+    Before the watchdog had its own timer the slow driver stopped at its next poll, up to 5 s later.
+    """
+    from khepera.services.driver_core import WATCHDOG_TICK
+
+    servers = {name: PtyServer(world(), link=tmp_path / name, faults=Faults(seed=0)) for name in ("slow", "fast")}
+    seen = {name: timed_spy(server) for name, server in servers.items()}
+    for server in servers.values():
+        server.start()
+    endpoints = {name: free_endpoint() for name in servers}
+    procs = [driver_process(str(servers["slow"].link), endpoints["slow"], "--poll-hz", "0.2"),
+             driver_process(str(servers["fast"].link), endpoints["fast"])]
+    rows = []
+    try:
+        with session_to(*endpoints.values()) as session:
+            for cycle in range(3):
+                speed = 3 + cycle
+                moving = f"D,{speed},{speed}".encode()
+                first = time.monotonic()
+                deadline = first + 20.0
+                while time.monotonic() < deadline and not all(s.world.speeds == (speed, speed) for s in servers.values()):
+                    session.put(key(WheelCommand), encode(WheelCommand(left=speed, right=speed, source="test")))
+                    last = time.monotonic()
+                    time.sleep(0.02)
+                assert all(s.world.speeds == (speed, speed) for s in servers.values()), "the drivers did not drive"
+                stop_by = time.monotonic() + 6.0
+                while time.monotonic() < stop_by and any(s.world.speeds != (0, 0) for s in servers.values()):
+                    time.sleep(0.01)
+                stops = {n: first_after(seen[n], b"D,0,0", last) for n in servers}
+                assert stops["fast"] is not None, "the control driver never stopped"
+                control = max(stops["fast"] - last - 0.5, first_after(seen["fast"], moving, first) - first)
+                slow = (stops["slow"] - last) if stops["slow"] is not None else math.inf
+                rows.append((slow, 0.5 + max(control, 0.0) + WATCHDOG_TICK))
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.communicate(timeout=20)
+        for server in servers.values():
+            server.stop()
+    with capsys.disabled():
+        print("\nwatchdog stop after the last command at 0.2 polls/s: "
+              + ", ".join(f"{s:.3f} s (bound {b:.3f} s)" for s, b in rows))
+    assert all(s <= b for s, b in rows), rows
