@@ -9,7 +9,12 @@ Robustness rules, all counted in ``stats()``:
 - a counter reset (G,0,0, driver reconnect: both counters jump back near 0) or
   a stamp going backwards (simulator reset) re-references without moving;
 - a jump faster than ``max_speed`` over the stamp gap is rejected (no
-  Odometry published) and the next reading re-references;
+  Odometry published) and the next reading re-references; the gap that
+  bound scales with is capped at ``max_gap``, so a stamp far in the future
+  cannot buy a long jump (``stamp + 1e9`` with counters at 1e9 was once
+  80 km accepted);
+- a stamp more than ``max_stamp_gap`` after the last reading is refused
+  (``refused_stamps``) and re-references;
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
@@ -45,6 +50,8 @@ class OdometryConfig:
     wheel_base: float = WHEEL_BASE  # [m]
     max_speed: float = MAX_SPEED  # [m/s] a wheel moving faster than this between two readings is a glitch
     jump_slack: float = 0.005  # [m] added to max_speed * dt, for stamp jitter
+    max_gap: float = 1.0  # [s] the wheel travel of one reading is at most max_speed * min(dt, max_gap) + slack
+    max_stamp_gap: float = 60.0  # [s] a reading this much after the last one is refused (and re-references)
     reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
@@ -75,6 +82,7 @@ class OdometryIntegrator:
         self.config = config
         self._m_per_pulse = config.mm_per_pulse / 1000.0
         self.rejected_jumps = 0
+        self.refused_stamps = 0
         self.resets = 0
         self.reset()
 
@@ -100,13 +108,20 @@ class OdometryIntegrator:
             self.resets += 1
             log.info("wheel counters or clock reset (%d, %d, %.3f s): re-referenced", left, right, stamp)
             return self._stand_still()
+        if dt > self.config.max_stamp_gap:
+            self.refused_stamps += 1
+            return None
         m = self._m_per_pulse
         sl, sr = dl * m, dr * m
-        if max(abs(sl), abs(sr)) > self.config.max_speed * max(dt, 0.0) + self.config.jump_slack:
+        if max(abs(sl), abs(sr)) > self.max_travel(dt):
             self.rejected_jumps += 1
             return None
         self._integrate(sl, sr, dt)
         return self.x, self.y, self.theta, self.v, self.omega
+
+    def max_travel(self, dt: float) -> float:
+        """[m] the furthest a wheel can go in ``dt`` [s]: top speed over the gap, the gap capped at max_gap."""
+        return self.config.max_speed * min(max(dt, 0.0), self.config.max_gap) + self.config.jump_slack
 
     def _is_counter_reset(self, left: int, right: int, dl: int, dr: int) -> bool:
         band = self.config.reset_band
@@ -147,7 +162,8 @@ class OdometryCore(Core):
         self._check_seq(msg.seq, now)
         pose = self.integrator.update(msg.left, msg.right, msg.stamp)
         if pose is None:
-            self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump at stamp %.3f rejected", msg.stamp)
+            self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump or stamp gap at stamp %.3f "
+                                "rejected", msg.stamp)
             return []
         self.published += 1
         x, y, theta, v, omega = pose
@@ -171,6 +187,7 @@ class OdometryCore(Core):
     def stats(self) -> dict:
         i = self.integrator
         return {
-            "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "resets": i.resets,
+            "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "refused_stamps": i.refused_stamps,
+            "resets": i.resets,
             "origin_resets": self.origin_resets, "published": self.published,
         }

@@ -164,3 +164,35 @@ def test_stamp_going_back_rereferences():
     assert integ.update(30, 30, 0.0)[:3] == before[:3]
     assert integ.resets == 1
     assert integ.update(50, 50, 0.1)[0] == pytest.approx(before[0] + 20 * M)
+
+
+def test_a_far_future_stamp_buys_no_jump():
+    """Encoders{stamp: now + 1e9, left = right = 1e9} was accepted as an 80 km step."""
+    bus = FakeBus(OdometryCore())
+    bus.send(enc(0, 0, 100.0, 0))
+    assert bus.send(enc(10**9, 10**9, 100.0 + 1e9, 1)) == []
+    stats = bus.core.stats()
+    assert stats["refused_stamps"] == 1 and stats["rejected_jumps"] == 0
+    back = bus.send(enc(10**9 + 80, 10**9 + 80, 100.1, 2))  # the real clock again: re-referenced, no motion
+    assert len(back) == 1 and (back[0].x, back[0].y) == (0.0, 0.0)
+    assert bus.core.integrator.path_length == 0.0
+
+
+@pytest.mark.parametrize("dt", [1.5, 5.0, 59.0])
+def test_travel_bound_is_top_speed_over_a_capped_gap(dt):
+    integ = OdometryIntegrator()
+    cap = CFG.max_speed * CFG.max_gap + CFG.jump_slack  # [m] 1.02 m
+    integ.update(0, 0, 0.0)
+    assert integ.update(int(1.1 * cap / M), int(1.1 * cap / M), dt) is None  # 10 % beyond the cap
+    assert integ.rejected_jumps == 1
+    integ.update(0, 0, 0.0)  # stamp back: re-referenced
+    assert integ.update(int(0.9 * cap / M), int(0.9 * cap / M), dt) is not None  # within it: integrated
+    assert integ.max_travel(0.1) == pytest.approx(CFG.max_speed * 0.1 + CFG.jump_slack)
+
+
+def test_stamp_gap_beyond_the_limit_is_refused_then_rereferenced():
+    integ = OdometryIntegrator()
+    integ.update(0, 0, 0.0)
+    assert integ.update(10, 10, CFG.max_stamp_gap + 1.0) is None
+    assert integ.refused_stamps == 1
+    assert integ.update(110, 110, CFG.max_stamp_gap + 1.1)[0] == pytest.approx(100 * M)
