@@ -99,30 +99,22 @@ def keep_previous(out: str) -> str | None:
 @click.option("--arena", default=None, help="Arena name to store in the metadata (for plots).")
 @click.option("--name", default="recorder", show_default=True, help="Service name (liveliness) of this recorder.")
 def record(zopts, out, keys, as_json, compression, duration, arena, name) -> None:
-    """Record every sample of KEYS to OUT.mcap until Ctrl-C (or --duration)."""
+    """Record every sample of KEYS to OUT.mcap until Ctrl-C (or --duration).
+
+    OUT is never overwritten: an existing recording is first renamed OUT.1.mcap (OUT.2.mcap, ...),
+    and only once the zenoh session is open, so a recorder that cannot connect leaves OUT as it was.
+    """
     from khepera.services.runtime import Bus, install_stop_handlers
-    from khepera.tools.mcap_meta import standard_metadata
-    from khepera.tools.mcap_writer import Recorder, RecordError
+    from khepera.tools.mcap_writer import RecordError
 
     stop = threading.Event()
     install_stop_handlers(stop)
-    meta = standard_metadata(zopts.robot, sys.argv, **({"arena": arena} if arena else {}))
-    try:
-        aside = keep_previous(out)
-    except OSError as exc:
-        raise click.ClickException(f"cannot move the existing {out} aside: {exc}") from None
-    if aside:
-        log.warning("%s exists: kept it as %s (run khepera recover on it if it is unfinished)", out, aside)
-    try:
-        recorder = Recorder(out, json=as_json, metadata=meta, compression=compression)
-    except RecordError as exc:
-        raise click.ClickException(str(exc)) from None
     try:
         bus = Bus(zopts, service="recorder")
     except ConnectionError as exc:
-        recorder.close()
         raise click.ClickException(str(exc)) from None
     with bus:
+        recorder = _open_recorder(zopts, out, as_json, compression, arena)
         session = RecordSession(bus, recorder, tuple(keys), name)
         log.info("recording %s to %s (%s)", ", ".join(keys), out, "json" if as_json else "msgpack")
         try:
@@ -132,6 +124,24 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
         finally:
             summary = session.finish()
     click.echo(summary.format(), err=True)
+
+
+def _open_recorder(zopts, out: str, as_json: bool, compression: str, arena: str | None):
+    """A Recorder on ``out``, an existing file there first moved aside (never truncated)."""
+    from khepera.tools.mcap_meta import standard_metadata
+    from khepera.tools.mcap_writer import Recorder, RecordError
+
+    meta = standard_metadata(zopts.robot, sys.argv, **({"arena": arena} if arena else {}))
+    try:
+        aside = keep_previous(out)
+    except OSError as exc:
+        raise click.ClickException(f"cannot move the existing {out} aside: {exc}") from None
+    if aside:
+        log.warning("%s exists: kept it as %s (run khepera recover on it if it is unfinished)", out, aside)
+    try:
+        return Recorder(out, json=as_json, metadata=meta, compression=compression)
+    except RecordError as exc:
+        raise click.ClickException(str(exc)) from None
 
 
 @click.command("replay")

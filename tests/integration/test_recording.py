@@ -79,3 +79,17 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     assert code == 0, out
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert {p.name for p in pngs} >= {"trajectory.png", "proximity.png"} and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def test_record_never_destroys_an_existing_file(tmp_path, router):
+    """A recorder that cannot connect leaves OUT untouched; one that connects first moves OUT aside."""
+    keep = tmp_path / "keep.mcap"
+    keep.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 40)  # stands for an earlier recording
+    original = keep.read_bytes()
+    code, out = Proc(["record", str(keep), "--duration", "5"], env={"KHEPERA_CONNECT": "tcp/127.0.0.1:1"}).wait(60)
+    assert code == 1 and "cannot open a zenoh session" in out, out
+    assert keep.read_bytes() == original and sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap"]
+    code, out = Proc(["record", "--connect", router, str(keep), "--duration", "1"]).wait(60)  # positive control
+    assert code == 0, out
+    assert (tmp_path / "keep.1.mcap").read_bytes() == original
+    assert _summary(keep) is not None  # a new, finished recording in its place
