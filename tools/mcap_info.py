@@ -15,7 +15,7 @@ from mcap.records import Channel, Header, Message, Metadata, Schema
 
 from khepera.protocol import BY_SCHEMA, ProtocolError, unpack
 
-from .mcap_read import JSON, MSGPACK, Scan, SeqGaps
+from .mcap_read import JSON, MSGPACK, Damage, Scan, SeqGaps
 
 
 class _ChannelStats:
@@ -64,10 +64,14 @@ def _peek(encoding: str, payload: bytes) -> dict[str, Any] | None:
     return data if isinstance(data, dict) and isinstance(data.get("seq"), int) else None
 
 
-def info(path: str) -> dict[str, Any]:
-    """Duration, times, counts, channels (count, rate [Hz], seq gaps), metadata of a recording."""
+def info(path: str, damage: Damage | None = None) -> dict[str, Any]:
+    """Duration, times, counts, channels (count, rate [Hz], seq gaps), metadata of a recording.
+
+    ``damage`` collects what a damaged file did not let read (also under ``"damage"``).
+    """
+    damage = damage if damage is not None else Damage()
     with open(path, "rb") as f:
-        scan = Scan(f)
+        scan = Scan(f, damage)
         header, schemas, channels, metadata, gaps = None, {}, {}, {}, SeqGaps()
         for r in scan:
             if isinstance(r, Header):
@@ -91,7 +95,7 @@ def info(path: str) -> dict[str, Any]:
         "messages": sum(c.count for c in stats), "start_ns": start, "end_ns": end,
         "duration": (end - start) * 1e-9, "chunks": dict(scan.chunks),
         "schemas": len(schemas), "channels": [c.row(gaps) for c in channels.values()],
-        "gaps": sum(gaps.missing.values()), "metadata": metadata,
+        "gaps": sum(gaps.missing.values()), "metadata": metadata, "damage": list(damage.problems),
     }
 
 
@@ -103,6 +107,8 @@ def format_info(d: dict[str, Any]) -> str:
     """``mcap info``-like text."""
     state = "finished" if d["finished"] else (
         f"UNFINISHED ({d['error'] or 'no footer'}): run `khepera recover {d['path']} OUT.mcap`")
+    if d.get("damage"):
+        state = f"DAMAGED ({len(d['damage'])} problem(s)); " + state
     chunks = ", ".join(f"{k or 'none'}: {n}" for k, n in d["chunks"].items()) or "none"
     lines = [f"file:        {d['path']} [{state}]", f"library:     {d['library']} (profile {d['profile'] or '-'})",
              f"messages:    {d['messages']}", f"duration:    {d['duration']:.3f} s",

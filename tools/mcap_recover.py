@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from .mcap_read import Scan
+from .mcap_read import Damage, Scan
 
 
 class RecoverError(Exception):
@@ -64,8 +64,11 @@ class _Copier:
             self.counts["attachments"] += 1
 
 
-def recover(in_path: str, out_path: str) -> RecoverReport:
-    """Copy what is readable of ``in_path`` into a finished file ``out_path``."""
+def recover(in_path: str, out_path: str, damage: Damage | None = None) -> RecoverReport:
+    """Copy what is readable of ``in_path`` into a finished file ``out_path``.
+
+    A chunk that does not decode is skipped and noted in ``damage``; the copy goes on after it.
+    """
     if os.path.abspath(in_path) == os.path.abspath(out_path):
         raise RecoverError("the output must be a different file from the input")
     try:
@@ -73,7 +76,7 @@ def recover(in_path: str, out_path: str) -> RecoverReport:
     except OSError as exc:
         raise RecoverError(f"cannot read {in_path}: {exc.strerror or exc}") from None
     with src:
-        scan = Scan(src)
+        scan = Scan(src, damage)
         records = iter(scan)
         header = next(records, None)
         if not isinstance(header, Header):

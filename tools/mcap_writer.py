@@ -101,7 +101,8 @@ class Recorder:
         self._error = ""
         self._summary: RecordSummary | None = None
         self._stream, self._owned = self._open(out)
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression],
+                              enable_data_crcs=True)  # so readers can tell a damaged data section
         try:
             with self._guard("starting"):
                 self._writer.start(profile=PROFILE, library=LIBRARY)

@@ -249,10 +249,10 @@ def _phases_at(times: np.ndarray, steps: list[dict[str, Any]]) -> np.ndarray | N
     return phases[np.clip(np.searchsorted(step_t, times, side="right") - 1, 0, len(steps) - 1)]
 
 
-def _resolve_arena(arena: Any, path: str) -> Any:
+def _resolve_arena(arena: Any, path: str, damage: Any = None) -> Any:
     if arena is not None and not isinstance(arena, str):
         return arena
-    name = arena or read_metadata(path).get("run", {}).get("arena", "")
+    name = arena or read_metadata(path, damage).get("run", {}).get("arena", "")
     if not name:
         return None
     try:
@@ -288,14 +288,17 @@ def _trajectory(by: dict[str, list[dict[str, Any]]], arena: Any, out: str) -> st
         start=origin)
 
 
-def plot_recording(path: str, out_dir: str, arena: Any = None) -> list[str]:
-    """Fig. 4, trajectory, proximity and wheel PNGs of a recording (those it has data for)."""
+def plot_recording(path: str, out_dir: str, arena: Any = None, damage: Any = None) -> list[str]:
+    """Fig. 4, trajectory, proximity and wheel PNGs of a recording (those it has data for).
+
+    ``damage`` (a ``mcap_read.Damage``) collects what a damaged file did not let read.
+    """
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as exc:
         raise PlotError(f"cannot create the output directory {out_dir}: {exc.strerror or exc}") from None
-    by = _by_suffix(load_messages(path))
-    arena = _resolve_arena(arena, path)
+    by = _by_suffix(load_messages(path, damage=damage))
+    arena = _resolve_arena(arena, path, damage)
     t0 = min((m[0]["_log_time"] for m in by.values() if m), default=0.0)
     times = {k: np.array([m["_log_time"] - t0 for m in v]) for k, v in by.items()}
     written = []

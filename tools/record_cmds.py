@@ -107,6 +107,7 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
     from khepera.services.runtime import Bus, install_stop_handlers
     from khepera.tools.mcap_writer import RecordError
 
+    _check_writable(out)  # before the session: a bad path is told at once, not after connecting
     stop = threading.Event()
     install_stop_handlers(stop)
     try:
@@ -124,6 +125,16 @@ def record(zopts, out, keys, as_json, compression, duration, arena, name) -> Non
         finally:
             summary = session.finish()
     click.echo(summary.format(), err=True)
+
+
+def _check_writable(out: str) -> None:
+    import os
+
+    folder = os.path.dirname(os.path.abspath(out))
+    why = ("No such file or directory" if not os.path.isdir(folder) else
+           "Is a directory" if os.path.isdir(out) else "Permission denied" if not os.access(folder, os.W_OK) else "")
+    if why:
+        raise click.ClickException(f"cannot write {out}: {why}")
 
 
 def _open_recorder(zopts, out: str, as_json: bool, compression: str, arena: str | None):
@@ -144,6 +155,33 @@ def _open_recorder(zopts, out: str, as_json: bool, compression: str, arena: str 
         raise click.ClickException(str(exc)) from None
 
 
+def replay_into(put, path: str, keys: tuple[str, ...] | None, rate: float, loop: bool, stop: threading.Event,
+                damage) -> int:
+    """Put every message of ``path`` with ``put(key, wire, schema=...)`` at its original timing; the count.
+
+    What a damaged file does not let read is skipped and noted in ``damage`` (once, not per loop).
+    """
+    from khepera.tools.mcap_read import Damage, replay_plan
+
+    sent = 0
+    while not stop.is_set():
+        t0 = time.monotonic()
+        for offset, key, schema, wire in replay_plan(path, keys, rate, damage if not sent else Damage()):
+            if stop.wait(max(0.0, t0 + offset - time.monotonic())):
+                break
+            put(key, wire, schema=schema)
+            sent += 1
+        if not loop or not sent:
+            break
+    return sent
+
+
+def fail_if_damaged(path: str, damage, read: str) -> None:
+    """The one-line report of a damaged file, exit code 1 (after the command did what it could)."""
+    if damage:
+        raise click.ClickException(damage.line(path, read))
+
+
 @click.command("replay")
 @zenoh_options
 @click.argument("path", type=click.Path(exists=True, dir_okay=False))
@@ -152,63 +190,71 @@ def _open_recorder(zopts, out: str, as_json: bool, compression: str, arena: str 
 @click.option("--keys", multiple=True, help="Only these key expressions (repeatable).")
 @click.option("--loop", is_flag=True, help="Start again at the end, until Ctrl-C.")
 def replay(zopts, path, rate, keys, loop) -> None:
-    """Republish a recording onto zenoh with its original timing (scaled by --rate)."""
+    """Republish a recording onto zenoh with its original timing (scaled by --rate).
+
+    A damaged recording is replayed as far as it reads; then one line says what was damaged (exit code 1).
+    """
     from khepera.services.runtime import Bus, install_stop_handlers
-    from khepera.tools.mcap_read import replay_plan
+    from khepera.tools.mcap_read import Damage
 
     require_mcap(path)
     stop = threading.Event()
     install_stop_handlers(stop)
+    damage = Damage()
     with Bus(zopts, service="replay") as bus:
         bus.alive("replay")
         stop.wait(0.5)  # let subscribers match
-        sent = 0
-        while not stop.is_set():
-            t0 = time.monotonic()
-            try:
-                for offset, key, schema, wire in replay_plan(path, keys or None, rate):
-                    if stop.wait(max(0.0, t0 + offset - time.monotonic())):
-                        break
-                    bus.put_raw(key, wire, schema=schema)
-                    sent += 1
-            except (ValueError, OSError) as exc:
-                raise click.ClickException(f"cannot replay {path}: {exc}") from None
-            if not loop:
-                break
+        try:
+            sent = replay_into(bus.put_raw, path, keys or None, rate, loop, stop, damage)
+        except (ValueError, OSError) as exc:
+            raise click.ClickException(f"cannot replay {path}: {exc}") from None
         time.sleep(0.1)
     click.echo(f"replayed {sent} message(s) from {path}", err=True)
+    fail_if_damaged(path, damage, f"replayed {sent} message(s)")
 
 
 @click.command("info")
 @click.argument("path", type=click.Path(exists=True, dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(path, as_json) -> None:
-    """Summarise a recording: duration, channels, counts, rates, sequence gaps, metadata."""
+    """Summarise a recording: duration, channels, counts, rates, sequence gaps, metadata.
+
+    A damaged recording is summarised as far as it reads; then one line says what was damaged (exit code 1).
+    """
     import json
 
     from khepera.tools.mcap_info import format_info
     from khepera.tools.mcap_info import info as read_info
+    from khepera.tools.mcap_read import Damage
 
+    damage = Damage()
     try:
-        data = read_info(path)
+        data = read_info(path, damage)
     except (ValueError, OSError) as exc:
         raise click.ClickException(f"{path}: {exc}") from None
     click.echo(json.dumps(data, indent=2, default=str) if as_json else format_info(data))
+    fail_if_damaged(path, damage, f"{data['messages']} message(s) read")
 
 
 @click.command("recover")
 @click.argument("src", type=click.Path(exists=True, dir_okay=False))
 @click.argument("dst", type=click.Path(dir_okay=False))
 def recover(src, dst) -> None:
-    """Rebuild a finished, indexed MCAP file from one a crash left unfinished."""
+    """Rebuild a finished, indexed MCAP file from one a crash left unfinished.
+
+    From a damaged file, what reads is copied; then one line says what was damaged (exit code 1).
+    """
+    from khepera.tools.mcap_read import Damage
     from khepera.tools.mcap_recover import RecoverError
     from khepera.tools.mcap_recover import recover as do_recover
 
+    damage = Damage()
     try:
-        report = do_recover(src, dst)
+        report = do_recover(src, dst, damage)
     except RecoverError as exc:
         raise click.ClickException(str(exc)) from None
     click.echo(report.format())
+    fail_if_damaged(src, damage, f"{report.messages} message(s) copied to {dst}")
 
 
 @click.command("plot")
@@ -216,7 +262,11 @@ def recover(src, dst) -> None:
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default="plots", show_default=True)
 @click.option("--arena", default=None, help="Arena to draw [from the recording's metadata].")
 def plot(path, out_dir, arena) -> None:
-    """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files."""
+    """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files.
+
+    A damaged recording is plotted as far as it reads; then one line says what was damaged (exit code 1).
+    """
+    from khepera.tools.mcap_read import Damage
     from khepera.tools.plots import PlotError, plot_recording
 
     require_mcap(path)
@@ -227,12 +277,14 @@ def plot(path, out_dir, arena) -> None:
             arena = load_arena(arena)  # named by the user: an unknown one is an error, not a silent omission
         except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
             raise click.BadParameter(f"cannot load the arena: {exc}", param_hint="--arena") from None
+    damage = Damage()
     try:
-        files = plot_recording(path, out_dir, arena)
+        files = plot_recording(path, out_dir, arena, damage)
     except (PlotError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from None
+    for f in files:
+        click.echo(f)
+    fail_if_damaged(path, damage, f"{len(files)} plot(s) written")
     if not files:
         raise click.ClickException(f"{path}: nothing to plot (no learner/step, sim/pose, odometry, "
                                    "sensors/proximity or cmd/wheels messages)")
-    for f in files:
-        click.echo(f)

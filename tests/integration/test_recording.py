@@ -93,3 +93,19 @@ def test_record_never_destroys_an_existing_file(tmp_path, router):
     assert code == 0, out
     assert (tmp_path / "keep.1.mcap").read_bytes() == original
     assert _summary(keep) is not None  # a new, finished recording in its place
+
+
+def test_replay_of_a_damaged_file_replays_what_reads_and_exits_1(tmp_path, router):
+    from tests.unit.mcap_synth import record, samples
+    from tests.unit.test_mcap_damage import flipped
+
+    path = tmp_path / "run.mcap"
+    record(str(path), samples(40, 20), chunk_size=4096)
+    data = path.read_bytes()
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(flipped(data, len(data) // 2))
+    code, out = Proc(["replay", "--connect", router, str(bad), "--rate", "1000"]).wait(60)
+    errors = [line for line in out.splitlines() if line.startswith("Error:")]
+    assert code == 1 and len(errors) == 1 and "is damaged" in errors[0] and "Traceback" not in out, out
+    replayed = int(out.split("replayed ")[1].split()[0])
+    assert 0 < replayed <= len(list(iter_messages(str(path))))
