@@ -108,3 +108,58 @@ def test_every_message_has_a_unique_schema_and_key():
 def test_docs_protocol_md_is_current():
     committed = (ROOT / "docs" / "protocol.md").read_text(encoding="utf-8")
     assert committed == docgen.render(), "docs/protocol.md is stale: python -m khepera.protocol.docgen docs/protocol.md"
+
+
+def _edges(s):
+    """Values at, just beyond and far beyond a field's bounds, and non-finite ones (ints and floats)."""
+    base = s.kind[:-2] if s.kind.endswith("[]") else s.kind
+    edges = [math.nan, math.inf, -math.inf, 1e308, -1e308, 0, 0.0]
+    for bound in (s.lo, s.hi):
+        if bound is not None:
+            edges += [bound, bound - 1, bound + 1, bound * 2 - 1, bound * 2 + 1, bound - 1e-6, bound + 1e-6]
+    if base == "int":
+        return st.sampled_from([int(v) for v in edges if math.isfinite(v) and v == int(v)] + [2**63, -(2**63) - 1])
+    return st.sampled_from(edges) | st.floats()
+
+
+def _within(s, v) -> bool:
+    if isinstance(v, float) and not math.isfinite(v):
+        return False
+    return (s.lo is None or v >= s.lo) and (s.hi is None or v <= s.hi)
+
+
+NUMERIC = [(cls, name, s) for cls in ALL for name, s in specs(cls) if s.kind in ("int", "float", "int[]", "float[]")]
+
+
+@pytest.mark.parametrize("cls, name, s", NUMERIC, ids=lambda v: v.__name__ if isinstance(v, type) else str(v)[:20])
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_every_accepted_message_lies_within_every_declared_range(cls, name, s, data):
+    """One field (or one element of an array field) set to an edge value: accepted only if within its range."""
+    wire = P.to_dict(data.draw(messages(cls)))
+    value = data.draw(_edges(s))
+    if s.kind.endswith("[]"):
+        if not wire[name]:
+            return
+        i = data.draw(st.integers(0, len(wire[name]) - 1))
+        wire[name] = [*wire[name][:i], value, *wire[name][i + 1:]]
+    else:
+        wire[name] = value
+    try:
+        msg = P.from_dict(cls, wire)
+    except P.ProtocolError:
+        return
+    for field, spec_ in specs(cls):
+        got = getattr(msg, field)
+        if spec_.kind in ("int", "float"):
+            assert _within(spec_, got), (field, got)
+        elif spec_.kind in ("int[]", "float[]"):
+            assert all(_within(spec_, v) for v in got), (field, got)
+
+
+@pytest.mark.parametrize("values", [(5000,) + (0,) * 7, (0,) * 7 + (-1,), (0, 1024, 0, 0, 0, 0, 0, 0)])
+def test_an_out_of_range_proximity_element_is_refused(values):
+    wire = P.to_dict(P.Proximity(values=(0,) * 8))
+    wire["values"] = list(values)
+    with pytest.raises(P.ProtocolError, match="values"):
+        P.decode(P.Proximity, msgpack.packb(wire))
