@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from khepera.protocol import Proximity, WheelCommand, encode, key
 from khepera.tools.mcap_info import format_info, info, per_key
-from khepera.tools.mcap_read import iter_messages, key_matches, load_messages, read_metadata
+from khepera.tools.mcap_read import SeqGaps, iter_messages, key_matches, load_messages, read_metadata
 from khepera.tools.mcap_writer import Recorder
 
 from .mcap_synth import T0, record, samples
@@ -117,3 +119,38 @@ def test_replay_plan_gives_wire_bytes_at_scaled_offsets(tmp_path, recording):
         assert [o for o, *_ in plan] == pytest.approx([(r[3] - want[0][3]) * 0.5e-9 for r in want])
     with pytest.raises(ValueError, match="rate"):
         next(replay_plan(path, rate=0))
+
+
+_ops = st.lists(st.one_of(st.tuples(st.just("next"), st.integers(0, 3)), st.tuples(st.just("repeat"), st.just(0)),
+                          st.tuples(st.just("restart"), st.integers(0, 5))), max_size=40)
+
+
+def _seqs(ops, start: int) -> list[int]:
+    seqs = [start]
+    for op, n in ops:
+        seqs.append(seqs[-1] + 1 + n if op == "next" else seqs[-1] if op == "repeat" else n)
+    return seqs
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=_ops, b=_ops, start=st.integers(0, 10**6), order=st.randoms(use_true_random=False))
+def test_seq_gaps_over_random_runs_with_repeats_and_restarts(a, b, start, order):
+    """Missing = the skipped seqs within each run; a repeat or a step back is a restart (a new run), never a
+    negative gap; each stream (key, source) is counted on its own, however they interleave."""
+    streams = {("k", "a"): _seqs(a, start), ("k", "b"): _seqs(b, 0)}
+    tagged = [(s, i) for s, seqs in streams.items() for i in range(len(seqs))]
+    order.shuffle(tagged)
+    tagged.sort(key=lambda t: t[1])  # each stream in its own order, interleaved across streams
+    gaps = SeqGaps()
+    for stream, i in tagged:
+        gaps.observe(stream, streams[stream][i])
+    for stream, seqs in streams.items():
+        pairs = list(zip(seqs, seqs[1:]))
+        assert gaps.missing.get(stream, 0) == sum(new - old - 1 for old, new in pairs if new > old)
+        assert gaps.restarts.get(stream, 0) == sum(new <= old for old, new in pairs)
+
+
+def test_seq_gap_after_a_restart_counts_from_the_new_run():
+    gaps = SeqGaps()
+    assert [gaps.observe("k", s) for s in (100, 101, 101, 0, 1, 3)] == [0, 0, 0, 0, 0, 1]
+    assert gaps.missing["k"] == 1 and gaps.restarts["k"] == 2
