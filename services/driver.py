@@ -23,7 +23,7 @@ from typing import Any
 
 import serial
 
-from .khepera_wire import SPEED, LineBuffer, WireError, encode_command, parse_reply
+from .khepera_wire import SPEED, CounterCheck, LineBuffer, WireError, encode_command, parse_reply
 
 log = logging.getLogger("khepera.driver")
 
@@ -89,6 +89,10 @@ class Preempted(Exception):
     """A transaction was abandoned at its ``until`` deadline (the watchdog must send D,0,0 now)."""
 
 
+class _Implausible(WireError):
+    """A reply that parses but cannot be true (counters faster than the top speed)."""
+
+
 class _NoReply(Exception):
     """No complete reply before the deadline (``cut`` when part of a line came)."""
 
@@ -132,7 +136,7 @@ def _reason(exc: BaseException) -> str:
     return os.strerror(code) if isinstance(code, int) else str(exc)
 
 
-COUNTERS = ("tx", "rx", "garbled", "timeouts", "resyncs", "stale", "failures", "reconnects")
+COUNTERS = ("tx", "rx", "garbled", "implausible", "timeouts", "resyncs", "stale", "failures", "reconnects")
 
 
 class KheperaLink:
@@ -148,6 +152,8 @@ class KheperaLink:
         self._opened_before = False
         self.firmware: tuple[str, str] | None = None  # (bios, protocol) from B
         self.tx = self.rx = self.garbled = self.timeouts = 0  # commands sent, valid replies, bad ones, silences
+        self.implausible = 0  # replies that parsed but cannot be true (CounterCheck)
+        self._counters = CounterCheck()
         self.resyncs = self.stale = self.failures = self.reconnects = 0  # flush+retry, unsolicited input, LinkErrors
 
     def counters(self) -> dict[str, int]:
@@ -166,6 +172,7 @@ class KheperaLink:
             raise (PortBusy if _is_busy(exc) else PortNotFound)(self.config.port, _reason(exc)) from None
         self.reconnects += self._opened_before
         self._opened_before = True
+        self._counters.reset()
         try:
             self._flush()  # a reset banner or replies to a previous session
         except PortLost as exc:
@@ -207,9 +214,14 @@ class KheperaLink:
         return self.transact("N", until=until)  # type: ignore[return-value]
 
     def read_encoders(self, until: float | None = None) -> tuple[int, int]:
-        """H: the two 32-bit position counters [pulses]."""
-        left, right = self.transact("H", until=until)
+        """H: the two 32-bit position counters [pulses]; an implausible reply is retried like a garbled one."""
+        left, right = self.transact("H", until=until, check=self._check_counters)
         return int(left), int(right)
+
+    def _check_counters(self, values: tuple[int | str, ...], asked: float) -> None:
+        left, right = values
+        if not self._counters.plausible(int(left), int(right), asked, self.clock()):
+            raise _Implausible(f"H reply {left},{right} moved faster than the top speed")
 
     def stop_wheels(self) -> bool:
         """D,0,0 with one retry; False (never an exception) if it could not be confirmed."""
@@ -229,11 +241,12 @@ class KheperaLink:
             except PortLost:
                 pass
 
-    def transact(self, letter: str, *args: int, retries: int | None = None,
-                 until: float | None = None) -> tuple[int | str, ...]:
+    def transact(self, letter: str, *args: int, retries: int | None = None, until: float | None = None,
+                 check: Callable[[tuple[int | str, ...], float], None] | None = None) -> tuple[int | str, ...]:
         """Send one command and return its reply's values, resynchronising on faults.
 
         ``until`` (on ``clock``): raise ``Preempted`` rather than start a try or keep waiting after it.
+        ``check(values, asked_at)`` may refuse a reply that parsed (raising ``_Implausible``).
         """
         cmd = encode_command(letter, *args)
         if self._ser is None:
@@ -249,7 +262,10 @@ class KheperaLink:
                 self.stale += 1  # unsolicited bytes or late replies: drop them before asking
                 self._flush()
             try:
-                return self._exchange(letter, cmd, until)
+                return self._exchange(letter, cmd, until, check)
+            except _Implausible as exc:
+                self.implausible += 1
+                problems.append(str(exc))
             except WireError as exc:
                 self.garbled += 1
                 problems.append(str(exc))
@@ -260,10 +276,14 @@ class KheperaLink:
         self.failures += 1
         raise LinkError(f"{letter}: no valid reply in {tries} tries ({'; '.join(problems)})")
 
-    def _exchange(self, letter: str, cmd: bytes, until: float | None) -> tuple[int | str, ...]:
+    def _exchange(self, letter: str, cmd: bytes, until: float | None,
+                  check: Callable[[tuple[int | str, ...], float], None] | None) -> tuple[int | str, ...]:
+        asked = self.clock()
         self._io(self._ser.write, cmd)
         self.tx += 1
         values = parse_reply(letter, self._read_line(until))
+        if check is not None:
+            check(values, asked)
         self.rx += 1
         return values
 

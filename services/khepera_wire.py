@@ -140,6 +140,48 @@ def _strings(letter: str, values: list[bytes], body: bytes) -> tuple[str, ...]:
     return out
 
 
+COUNTER_RATE = SPEED[1] * 100  # [pulses / s] the top speed (127 pulses per 10 ms): no wheel counts faster
+COUNTER_SLACK = SPEED[1]  # [pulses] one 10 ms control period of slack
+_WRAP, _HALF = 1 << 32, 1 << 31
+
+
+class CounterCheck:
+    """Plausibility of successive H (position counter) replies, the check the protocol allows.
+
+    A reply can parse and still be corrupt (a digit changed on the line). Between two
+    readings a wheel cannot count more than ``COUNTER_RATE`` x the time between them
+    (+ ``COUNTER_SLACK``): a reading beyond that is implausible. The reference is the
+    last plausible reading; a genuine jump (counters reset by a power cycle or a G
+    command) is accepted when a second reading agrees with the first. A corruption that
+    stays within the bound (1929 for 1922) cannot be told from motion.
+    """
+
+    def __init__(self) -> None:
+        self._ref: tuple[int, int, float] | None = None  # (left, right, time the reading was asked)
+        self._suspect: tuple[int, int, float] | None = None
+
+    def reset(self) -> None:
+        """Forget the reference (a new port, maybe a new robot)."""
+        self._ref = self._suspect = None
+
+    def plausible(self, left: int, right: int, asked: float, got: float) -> bool:
+        """True (and the reading becomes the reference) unless it moved faster than the top speed."""
+        reading = (left, right, asked)
+        ok = self._ref is None or _within(self._ref, left, right, got)
+        if not ok and self._suspect is not None and _within(self._suspect, left, right, got):
+            ok = True  # two readings agree: the counters really jumped
+        if ok:
+            self._ref, self._suspect = reading, None
+        else:
+            self._suspect = reading
+        return ok
+
+
+def _within(ref: tuple[int, int, float], left: int, right: int, got: float) -> bool:
+    bound = COUNTER_RATE * max(got - ref[2], 0.0) + COUNTER_SLACK
+    return all(abs((new - old + _HALF) % _WRAP - _HALF) <= bound for new, old in ((left, ref[0]), (right, ref[1])))
+
+
 class LineBuffer:
     """Accumulates received bytes and returns complete lines (LF-terminated, CR stripped).
 

@@ -35,6 +35,7 @@ class FakeRobot:
         self.present = True  # the port exists
         self.silent = False
         self.ignore: set[bytes] = set()  # command letters not answered
+        self.forged: list[bytes] = []  # replies that parse but lie, sent instead of the next ones to their letter
         self.garble = 0  # replies to garble
         self.cut = 0  # replies to cut (no CR LF, then silence)
         self.late = 0  # replies to deliver only after the next command
@@ -63,6 +64,8 @@ class FakeRobot:
         self.received.append(line)
         self.at.append(self.clock.t)
         out = self.answer(line)
+        if self.forged and self.forged[0][:1] == line[:1].lower():
+            return self.forged.pop(0)
         if self.silent or line[:1] in self.ignore:
             return b""
         for fault, make in (("garble", lambda b: b"n,\x00#?" + b[3:]), ("cut", lambda b: b[:3]),
@@ -551,3 +554,40 @@ def test_watchdog_sends_a_blind_stop_to_a_robot_that_stopped_answering(robot):
         t = robot.clock.t = round(t + core.tick_period, 6)
         bus.tick(t)
     assert 0.5 <= t <= 0.5 + core.tick_period and core.stats()["watchdog_stops"] == 1
+
+
+# --- plausibility of replies that parse ----------------------------------------
+
+def test_a_corrupt_counter_that_parses_is_refused_and_retried(robot):
+    """h,9922,-200 for h,1922,-200 one poll after: 8000 pulses in 50 ms is 12x the top speed."""
+    core = make_core(robot)
+    bus = FakeBus(core)
+    robot.counters = [1922, -200]
+    bus.tick(0.0)
+    robot.clock.t = 0.05
+    robot.counters = [1930, -192]
+    robot.forged = [b"h,9922,-200\r\n"]  # a digit changed on the line
+    out = bus.tick(0.05)
+    assert out[1] == Encoders(stamp=0.05, left=1930, right=-192)  # the retry's true reading
+    assert core.stats()["implausible"] == 1 and core.stats()["resyncs"] == 1
+
+
+def test_counters_that_really_jumped_are_accepted_on_a_second_reading(robot):
+    link = make_link(robot)
+    link.open()
+    assert link.read_encoders() == (100, -200)
+    robot.counters = [0, 0]  # reset (G,0,0 from elsewhere, a power cycle): the same reading twice
+    assert link.read_encoders() == (0, 0)
+    assert link.implausible == 1
+    robot.clock.t += 1.0
+    robot.counters = [12_000, -12_000]  # ~ the top speed for a second: plausible
+    assert link.read_encoders() == (12_000, -12_000) and link.implausible == 1
+
+
+def test_counter_plausibility_wraps_at_32_bits(robot):
+    link = make_link(robot)
+    link.open()
+    robot.counters = [2**31 - 10, -(2**31) + 10]
+    link.read_encoders()
+    robot.counters = [-(2**31) + 10, 2**31 - 10]  # 20 pulses forward and back across the wrap
+    assert link.read_encoders() == (-(2**31) + 10, 2**31 - 10) and link.implausible == 0
