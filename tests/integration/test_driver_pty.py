@@ -334,7 +334,7 @@ def first_after(seen: list[tuple[float, bytes]], line: bytes, t: float) -> float
 
 
 def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
-    """At --poll-hz 0.2 the stop comes as soon after the last command as at 20 Hz (the control, same run).
+    """At --poll-hz 0.2 (and 20 % garbled replies) the stop comes as soon after the last command as at 20 Hz.
 
     Claim: every watchdog stop comes within cmd_timeout (0.5 s) + the control margin after the last put,
     the margin being the worst of the 20 Hz driver's command latency and stop delay, plus one watchdog tick.
@@ -353,6 +353,7 @@ def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
     try:
         with session_to(*endpoints.values()) as session:
             for cycle in range(3):
+                servers["slow"].faults.garble = 0.2 if cycle else 0.0  # then 20 % garbled replies: retries
                 speed = 3 + cycle
                 moving = f"D,{speed},{speed}".encode()
                 first = time.monotonic()
