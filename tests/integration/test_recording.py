@@ -79,3 +79,33 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     assert code == 0, out
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert {p.name for p in pngs} >= {"trajectory.png", "proximity.png"} and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def test_record_never_destroys_an_existing_file(tmp_path, router):
+    """A recorder that cannot connect leaves OUT untouched; one that connects first moves OUT aside."""
+    keep = tmp_path / "keep.mcap"
+    keep.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 40)  # stands for an earlier recording
+    original = keep.read_bytes()
+    code, out = Proc(["record", str(keep), "--duration", "5"], env={"KHEPERA_CONNECT": "tcp/127.0.0.1:1"}).wait(60)
+    assert code == 1 and "cannot open a zenoh session" in out, out
+    assert keep.read_bytes() == original and sorted(p.name for p in tmp_path.iterdir()) == ["keep.mcap"]
+    code, out = Proc(["record", "--connect", router, str(keep), "--duration", "1"]).wait(60)  # positive control
+    assert code == 0, out
+    assert (tmp_path / "keep.1.mcap").read_bytes() == original
+    assert _summary(keep) is not None  # a new, finished recording in its place
+
+
+def test_replay_of_a_damaged_file_replays_what_reads_and_exits_1(tmp_path, router):
+    from tests.unit.mcap_synth import record, samples
+    from tests.unit.test_mcap_damage import flipped
+
+    path = tmp_path / "run.mcap"
+    record(str(path), samples(40, 20), chunk_size=4096)
+    data = path.read_bytes()
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(flipped(data, len(data) // 2))
+    code, out = Proc(["replay", "--connect", router, str(bad), "--rate", "1000"]).wait(60)
+    errors = [line for line in out.splitlines() if line.startswith("Error:")]
+    assert code == 1 and len(errors) == 1 and "is damaged" in errors[0] and "Traceback" not in out, out
+    replayed = int(out.split("replayed ")[1].split()[0])
+    assert 0 < replayed <= len(list(iter_messages(str(path))))
