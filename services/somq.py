@@ -56,7 +56,16 @@ def _neighbours(rows: int, cols: int, shape: str) -> list[np.ndarray]:
 
 
 class SomQ:
-    """The learner; ``act(...) -> StepResult`` once per control step."""
+    """The learner; ``act(...) -> StepResult`` once per control step.
+
+    ``SomQ(config)`` builds the TD learner of ``somq_td`` when ``config.rule == "td"``.
+    """
+
+    def __new__(cls, config: SomQConfig = PAPER, *args, **kwargs):
+        if cls is SomQ and config.rule == "td":
+            from .somq_td import SomQTD
+            return super().__new__(SomQTD)
+        return super().__new__(cls)
 
     def __init__(self, config: SomQConfig = PAPER, seed: int | None = None, bounds=DEFAULT_BOUNDS):
         self.config = config

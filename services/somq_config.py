@@ -25,6 +25,10 @@ CHOICES = {
     "planning": ("none", "replay"),
     "obstacle_signal": ("near", "avoiding", "repulsion"),
     "test_action": ("wa", "successor"),
+    "rule": ("paper", "td"),
+    "shaping": ("potential", "none"),
+    "reward_ablation": ("none", "shuffle", "zero"),
+    "learn_goals": ("task", "task_home"),
 }
 
 
@@ -86,6 +90,27 @@ class SomQConfig:
     steer_speed: float = 0.6  # normalised forward speed of steering
     steer_gain: float = 1.2  # [normalised wheel / rad]
     steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
+    # ---- the somq learner (rule = "td", services/somq_td.py and somq_rl.py); unused by paper and graph
+    rule: str = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
+    proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
+    heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
+    step_cost: float = 0.1  # reward per step (negative): shorter routes are worth more
+    avoid_cost: float = 0.5  # extra negative reward per step under obstacle avoidance (IR): routes off walls
+    goal_reward: float = 10.0  # terminal reward when a segment ends within goal_radius of the goal
+    shaping: str = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
+    top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
+    reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
+    shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    replay_every: int = 50  # [steps] learning steps between replays of the stored segments
+    replay_sweeps: int = 300  # most sweeps of one replay
+    replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
+    learn_goals: str = "task_home"  # task_home: after reaching the goal, pursue the start (hindsight relabelling)
+    epsilon: float = 0.1  # learning: a random prototype with this probability
+    action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
+    hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
+    fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
+    wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
+    buffer: int = 4000  # stored segments (a ring buffer beyond)
 
     def __post_init__(self):
         for field, allowed in CHOICES.items():
@@ -120,7 +145,19 @@ GRAPH = replace(
     test_action="successor", lookahead=0.06, chord_tolerance=0.005,
 )
 
-CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH)}
+SOMQ = replace(
+    PAPER, name="somq", rule="td",
+    # the map: neurons recruited in (p, d) where the robot goes, running-mean Kohonen moves
+    growth="rce", grow_radius=0.03, eta_schedule="visits", neighbourhood="none",
+    # the TD rule: a long horizon so a detour is worth more than staying in a dead end
+    gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
+    # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
+    caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+)
+SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
+SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
+
+CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
 
 
 def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:

@@ -1,0 +1,136 @@
+"""Pure reinforcement-learning rules of the ``somq`` configuration (numpy, no state of their own).
+
+The map (``somq_td.TDMap``) stores, per neuron, K action prototypes (Kohonen
+weights ``Wa``) each with its own utility ``Wq``. Experience is kept as
+*segments*: an action prototype chosen at a neuron and held until the winner
+neuron changes (steps under obstacle avoidance folded in), from pose
+``(x, y, theta)`` to pose ``(x', y', theta')`` in ``n`` steps. Everything here
+turns such segments into rewards and utilities:
+
+- ``segment_rewards``: the reward of a segment for any goal (hindsight
+  relabelling): potential-based shaping ``gamma Phi(s') - Phi(s)`` with
+  ``Phi = -distance / step_length``, a step cost, an extra cost per step under
+  obstacle avoidance, and a terminal reward when the segment ends within
+  ``goal_radius`` of the goal (Phi of the terminal state taken as 0).
+  Summed over the segment's steps the shaping telescopes, so only its two end
+  poses are needed.
+- ``td_target`` / ``td_update``: the Q rule ``Q += beta (r + gamma^n max Q' - Q)``.
+- ``replay``: the same rule applied to every stored segment at once with
+  running-mean rates (``beta = 1 / count`` per neuron-prototype pair, i.e. the
+  mean target), swept until the utilities stop changing (Dyna-style).
+- ``ablate``: the reward ablations (``shuffle``: each segment gets the reward
+  and terminal flag of a random other segment; ``zero``: reward 0 everywhere).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def potential(xy: np.ndarray, goal, step_length: float) -> np.ndarray:
+    """Phi = -distance to the goal in step lengths (what the robot senses: odometry and goal)."""
+    return -np.hypot(xy[..., 0] - goal[0], xy[..., 1] - goal[1]) / step_length
+
+
+def segment_rewards(start: np.ndarray, end: np.ndarray, steps: np.ndarray, avoided: np.ndarray, goal,
+                    gamma: float, step_length: float, step_cost: float, avoid_cost: float,
+                    goal_reward: float, goal_radius: float, shaping: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(discounted reward of each segment, terminal flag) for ``goal`` [m].
+
+    ``start``/``end`` (T, >=2) poses [m]; ``steps`` (T,) steps per segment;
+    ``avoided`` (T,) of them under obstacle avoidance (charged at the segment's end).
+    """
+    g = np.power(gamma, steps)
+    done = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1]) <= goal_radius
+    cost = -(step_cost * (1.0 - g) / (1.0 - gamma)) - avoid_cost * avoided * g
+    r = cost + np.where(done, g * goal_reward, 0.0)
+    if shaping:
+        phi0 = potential(start, goal, step_length)
+        phi1 = np.where(done, 0.0, potential(end, goal, step_length))
+        r = r + g * phi1 - phi0
+    return r, done
+
+
+def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, top_step: float, step_cost: float,
+                      goal_reward: float, goal_radius: float, shaping: bool) -> np.ndarray:
+    """Utility of an untried action at each neuron: as if the goal were straight ahead at full speed.
+
+    An admissible (optimistic) value: no route is shorter than the straight line.
+    """
+    d = np.hypot(pos[:, 0] - goal[0], pos[:, 1] - goal[1])
+    t = np.maximum(0.0, d - goal_radius) / top_step
+    g = np.power(gamma, t)
+    v = g * goal_reward - step_cost * (1.0 - g) / (1.0 - gamma)
+    if shaping:
+        v = v + d / step_length  # - Phi(s): shaping adds -Phi(s) to every utility
+    return v
+
+
+def ablate(rewards: np.ndarray, done: np.ndarray, mode: str, partner: np.ndarray | None = None):
+    """Reward ablations: ``none``; ``shuffle`` (reward and terminal flag of segment ``partner[t]``); ``zero``."""
+    if mode == "none":
+        return rewards, done
+    if mode == "zero":
+        return np.zeros_like(rewards), done
+    return rewards[partner], done[partner]
+
+
+def td_target(rewards: np.ndarray, done: np.ndarray, steps: np.ndarray, gamma: float,
+              next_value: np.ndarray) -> np.ndarray:
+    """r + gamma^n max_k Q(s', k), no bootstrap from a terminal segment."""
+    return rewards + np.where(done, 0.0, np.power(gamma, steps) * next_value)
+
+
+def td_update(q: float, target: float, beta: float) -> float:
+    """The Q rule of the paper: Wq += beta (target - Wq)."""
+    return q + beta * (target - q)
+
+
+def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | None) -> np.ndarray:
+    """max_k Q(i, k) per neuron over tried prototypes, or the optimistic value for untried ones.
+
+    With ``untried_value`` None, untried prototypes do not count (test phase);
+    a neuron with nothing tried is worth its optimistic value or 0.
+    """
+    if untried_value is None:
+        masked = np.where(tried, q, -np.inf)
+        best = masked.max(axis=1)
+        return np.where(np.isfinite(best), best, 0.0)
+    return np.where(tried, q, untried_value[:, None]).max(axis=1)
+
+
+def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray, done: np.ndarray,
+           steps: np.ndarray, gamma: float, untried_value: np.ndarray | None, sweeps: int,
+           tol: float) -> tuple[np.ndarray, int]:
+    """Sweep the TD rule over every stored segment until the utilities converge.
+
+    ``q`` (N, K) utilities; ``cell`` (T,) flat index neuron * K + prototype of
+    each segment's start; ``nxt`` (T,) neuron of its end. Each sweep sets every
+    tried pair to the mean TD target of its segments (the TD rule with the
+    running-mean rate 1 / count). Returns (utilities, sweeps done).
+    """
+    n, k = q.shape
+    count = np.bincount(cell, minlength=n * k).reshape(n, k)
+    tried = count > 0
+    q = q.copy()
+    if not len(cell):
+        return q, 0
+    inv = 1.0 / np.maximum(count, 1)
+    done_sweeps = 0
+    for done_sweeps in range(1, sweeps + 1):
+        v = best_values(q, tried, untried_value)
+        target = td_target(rewards, done, steps, gamma, v[nxt])
+        mean = np.bincount(cell, weights=target, minlength=n * k).reshape(n, k) * inv
+        new = np.where(tried, mean, q)
+        change = float(np.abs(new - q).max())
+        q = new
+        if change < tol:
+            break
+    return q, done_sweeps
+
+
+def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: float) -> np.ndarray:
+    """Kohonen pull of a prototype's action toward the performed one when the TD error was positive."""
+    if td_error <= 0.0:
+        return wa
+    return wa + rate * (performed - wa)

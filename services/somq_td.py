@@ -1,0 +1,298 @@
+"""The ``somq`` learner: a growing Kohonen map of (p, d, g, a, q) whose utilities come from a TD rule.
+
+Neurons are recruited where the robot goes (position and direction), moved by
+a running-mean Kohonen update; each neuron holds ``prototypes`` action
+prototypes (Kohonen-learned wheel-speed weights ``Wa``) with one utility
+``Wq`` each. The 9-weight row of a neuron (``weights``) carries its best
+prototype's action and utility and the goal they were computed for.
+
+Learning phase: at a neuron the robot picks a prototype (epsilon-greedy on
+the utilities; an untried prototype is worth an optimistic value), performs
+it with exploration noise and holds it until the winner neuron changes (steps
+under obstacle avoidance are folded into that segment). At the segment's end
+the TD rule updates its utility and, when the TD error is positive, pulls the
+prototype's action toward the performed one. Every ``replay_every`` steps the
+same TD rule is swept over all stored segments (Dyna-style replay), with the
+rewards recomputed for the goal being pursued (hindsight relabelling).
+
+Test phase: the stored segments are replayed once for the test goal
+(relabelled), untried prototypes no longer count; each step the action is
+``Wa`` of the best tried prototype of the neuron nearest the robot's (p, d),
+or the Braitenberg avoidance when an obstacle is near. No steering toward a
+point and no path search decides the action. Rules: ``somq_rl``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import somq_rl
+from .somq import DEFAULT_BOUNDS, A, G, P, Q, SomQ, StepResult
+
+
+class SomQTD(SomQ):
+    """SOM-Q with TD-learned utilities; built by ``SomQ(config)`` when ``config.rule == "td"``."""
+
+    def __init__(self, config, seed=None, bounds=DEFAULT_BOUNDS):
+        super().__init__(config, seed=seed, bounds=bounds)
+        c = self.config
+        n, k, cap = c.size, len(c.proto_actions), c.buffer
+        self.proto_a = np.tile(np.asarray(c.proto_actions, dtype=float), (n, 1, 1))
+        self.proto_q = np.zeros((n, k))
+        self.proto_n = np.zeros((n, k), dtype=np.int64)  # online TD updates per (neuron, prototype)
+        self.seg_start = np.zeros((cap, 3))
+        self.seg_end = np.zeros((cap, 3))
+        self.seg_cell = np.zeros((cap, 2), dtype=np.int64)  # neuron at the start (when recorded), prototype
+        self.seg_steps = np.zeros(cap, dtype=np.int64)
+        self.seg_avoided = np.zeros(cap, dtype=np.int64)
+        self.seg_count = np.zeros(1, dtype=np.int64)  # segments stored so far (ring buffer beyond ``buffer``)
+        self.weights[:, G] = 0.0
+        self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
+        self._values_for = None  # (goal, optimistic) the utilities were last replayed for
+
+    @property
+    def stored(self) -> int:
+        return int(min(self.seg_count[0], self.config.buffer))
+
+    def reset_episode(self) -> None:
+        super().reset_episode()
+        self._segment = None  # dict: start pose, neuron, prototype, action, steps, avoided
+        self._task_goal = None
+        self._pursued = None
+        self._home = (0.0, 0.0)
+        self._steps = 0
+        self._prev_xy = None
+        self._was_avoiding = False
+
+    # ------------------------------------------------------------------ the map
+    def _metric(self, x, y, theta) -> np.ndarray:
+        """Squared (p, d) distance of every neuron to a pose, in units of the recruitment radii."""
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        dp = ((pos[:, 0] - x) ** 2 + (pos[:, 1] - y) ** 2) / c.grow_radius ** 2
+        dd = ((self.weights[:, 2] - math.cos(theta)) ** 2 + (self.weights[:, 3] - math.sin(theta)) ** 2)
+        return dp + dd * (c.weight_d / c.heading_radius ** 2) + self._far
+
+    def nearest(self, x, y, theta, tried_only=False) -> int:
+        """Neuron nearest the pose in (p, d) (-1: none); ``tried_only``: among neurons with a tried prototype."""
+        d = self._metric(x, y, theta)
+        if tried_only:
+            d = np.where(self.proto_n.sum(axis=1) > 0, d, np.inf)
+        j = int(np.argmin(d))
+        return j if np.isfinite(d[j]) else -1
+
+    def _assign(self, poses: np.ndarray) -> np.ndarray:
+        """Nearest active neuron of each pose (T, 3), vectorised."""
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        dp = ((poses[:, None, 0] - pos[None, :, 0]) ** 2 + (poses[:, None, 1] - pos[None, :, 1]) ** 2)
+        cs, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        dd = (cs[:, None] - self.weights[None, :, 2]) ** 2 + (sn[:, None] - self.weights[None, :, 3]) ** 2
+        d = dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
+        return np.argmin(d, axis=1)
+
+    def _visit(self, s: np.ndarray, x, y, theta) -> int:
+        """Kohonen step of the map on the situation: recruit a neuron if none is within the radii, else move
+        the winner (running mean, no neighbourhood). Returns the neuron."""
+        d = self._metric(x, y, theta)
+        j = int(np.argmin(d))
+        if (not np.isfinite(d[j]) or d[j] > 1.0) and not self.active.all():
+            j = int(np.flatnonzero(~self.active)[0])
+            self.weights[j, :6] = s[:6]
+            self.active[j] = True
+            self._far[j] = 0.0
+        elif np.isfinite(d[j]):
+            self._kohonen(j, s)
+        else:
+            return -1
+        self.visits[j] += 1
+        return j
+
+    def _kohonen(self, j: int, x: np.ndarray) -> None:
+        """Running mean of p, d, g (Wa and Wq are the prototypes' business)."""
+        c = self.config
+        eta = max(c.eta_min, 1.0 / (1.0 + self.visits[j]))
+        self.weights[j, :6] += eta * (x[:6] - self.weights[j, :6])
+
+    # ------------------------------------------------------------------ values
+    def _reward_args(self):
+        c = self.config
+        return dict(gamma=c.gamma, step_length=c.step_length, step_cost=c.step_cost, avoid_cost=c.avoid_cost,
+                    goal_reward=c.goal_reward, goal_radius=c.goal_radius, shaping=c.shaping == "potential")
+
+    def _optimism(self, goal) -> np.ndarray:
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        if c.reward_ablation == "zero":
+            return np.zeros(len(pos))
+        return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step, c.step_cost,
+                                         c.goal_reward, c.goal_radius, c.shaping == "potential")
+
+    def relabelled(self, goal) -> tuple[np.ndarray, np.ndarray]:
+        """Rewards and terminal flags of every stored segment for ``goal`` [m], after the ablation."""
+        t = self.stored
+        r, done = somq_rl.segment_rewards(self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t],
+                                          self.seg_avoided[:t], goal, **self._reward_args())
+        mode = self.config.reward_ablation
+        partner = None
+        if mode == "shuffle":
+            partner = np.random.default_rng(self.config.shuffle_seed + t).permutation(t)
+        return somq_rl.ablate(r, done, mode, partner)
+
+    def replay_for(self, goal, optimistic: bool) -> int:
+        """Dyna-style replay of every stored segment through the TD rule for ``goal``; returns sweeps done."""
+        c = self.config
+        t = self.stored
+        if t == 0:
+            return 0
+        r, done = self.relabelled(goal)
+        start = self._assign(self.seg_start[:t])
+        cell = start * self.proto_q.shape[1] + self.seg_cell[:t, 1]
+        nxt = self._assign(self.seg_end[:t])
+        untried = self._optimism(goal) if optimistic else None
+        self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, self.seg_steps[:t], c.gamma,
+                                              untried, c.replay_sweeps, c.replay_tol)
+        counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
+        self.proto_n = np.maximum(self.proto_n, counts)
+        self._values_for = (tuple(goal), optimistic)
+        self._write_rows(goal)
+        return sweeps
+
+    def _write_rows(self, goal) -> None:
+        """Each neuron's 9-weight row: goal g, best tried prototype's action Wa and utility Wq."""
+        tried = self.proto_n > 0
+        masked = np.where(tried, self.proto_q, -np.inf)
+        best = masked.argmax(axis=1)
+        rows = np.arange(len(best))
+        self.weights[:, G] = (np.asarray(goal) - self._lo) / self._span
+        self.weights[:, A] = self.proto_a[rows, best]
+        self.weights[:, Q] = np.where(tried.any(axis=1), self.proto_q[rows, best], 0.0)
+
+    def _values(self, j: int, optimistic: bool) -> np.ndarray:
+        """Utilities of neuron j's prototypes (untried: optimistic value, or -inf at test)."""
+        tried = self.proto_n[j] > 0
+        if optimistic:
+            untried = self._optimism(self._pursued)[j]
+            return np.where(tried, self.proto_q[j], untried)
+        return np.where(tried, self.proto_q[j], -np.inf)
+
+    # ------------------------------------------------------------------ the step
+    def act(self, x, y, theta, gx, gy, near: bool, avoid_left: int, avoid_right: int, phase: str) -> StepResult:
+        if phase not in ("learn", "test"):
+            raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
+        c = self.config
+        goal = (float(gx), float(gy))
+        if self._task_goal != goal:
+            self._task_goal = self._pursued = goal
+        r = self._step_reward(x, y)
+        self.discounted_return = c.gamma * self.discounted_return + r
+        avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
+        if phase == "learn":
+            j, a = self._learn_step(x, y, theta, avoiding)
+        else:
+            j, a = self._test_step(x, y, theta)
+        if avoiding:
+            a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
+        self._was_avoiding = avoiding
+        self._prev_xy = (x, y)
+        q = float(self.weights[j, Q]) if j >= 0 else float("nan")
+        left, right = (self._wheel(v) for v in a)
+        return StepResult(left, right, r, q, j, (float(a[0]), float(a[1])), avoiding, self.discounted_return)
+
+    def _step_reward(self, x, y) -> float:
+        """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""
+        if self._prev_xy is None or self._pursued is None:
+            return 0.0
+        start = np.array([[*self._prev_xy, 0.0]])
+        end = np.array([[x, y, 0.0]])
+        r, done = somq_rl.segment_rewards(start, end, np.array([1]), np.array([int(self._was_avoiding)]),
+                                          self._pursued, **self._reward_args())
+        return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
+
+    def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        if self._values_for != (self._task_goal, False):
+            self.replay_for(self._task_goal, optimistic=False)
+        j = self.nearest(x, y, theta, tried_only=True)
+        if j < 0:
+            return -1, (0.0, 0.0)
+        k = int(np.argmax(self._values(j, optimistic=False)))
+        return j, (float(self.proto_a[j, k, 0]), float(self.proto_a[j, k, 1]))
+
+    def _learn_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+        c = self.config
+        s = self.situation(x, y, theta, *self._pursued)
+        j = self._visit(s, x, y, theta)
+        seg = self._segment
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            reached = math.dist((x, y), self._pursued) <= c.goal_radius
+            if reached or (not avoiding and (j != seg["neuron"] or seg["steps"] >= c.hold_steps)) \
+                    or seg["steps"] >= c.fold_steps:
+                self._close(seg, (x, y, theta))
+                seg = self._segment = None
+                if reached:
+                    self._switch_goal()
+        self._steps += 1
+        if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
+            self.replay_for(self._pursued, optimistic=True)
+        if seg is None and not avoiding and j >= 0:
+            seg = self._segment = self._open(j, x, y, theta)
+        if seg is None:
+            return j, (0.0, 0.0)
+        return j, seg["action"]
+
+    def _switch_goal(self) -> None:
+        """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
+        if self.config.learn_goals == "task_home":
+            self._pursued = self._home if self._pursued == self._task_goal else self._task_goal
+
+    def _open(self, j: int, x, y, theta) -> dict:
+        """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
+        c = self.config
+        values = self._values(j, optimistic=True)
+        if self.rng.random() < c.epsilon:
+            k = int(self.rng.integers(len(values)))
+        else:
+            k = int(self.rng.choice(np.flatnonzero(values >= values.max() - 1e-9)))
+        a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
+        return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
+                "value": float(values[k]), "steps": 0, "avoided": 0}
+
+    def _close(self, seg: dict, end) -> None:
+        """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
+        c = self.config
+        i = self.seg_count[0] % c.buffer
+        self.seg_start[i], self.seg_end[i] = seg["start"], end
+        self.seg_cell[i] = (seg["neuron"], seg["proto"])
+        self.seg_steps[i], self.seg_avoided[i] = seg["steps"], seg["avoided"]
+        self.seg_count[0] += 1
+        r, done = self._online_reward(i)
+        j2 = self.nearest(*end)
+        v2 = float(np.max(self._values(j2, optimistic=True))) if j2 >= 0 else 0.0
+        target = float(somq_rl.td_target(np.array([r]), np.array([done]), np.array([seg["steps"]]), c.gamma,
+                                         np.array([v2]))[0])
+        j, k = seg["neuron"], seg["proto"]
+        before = seg["value"]
+        self.proto_q[j, k] = target if self.proto_n[j, k] == 0 else somq_rl.td_update(
+            self.proto_q[j, k], target, c.beta)
+        self.proto_n[j, k] += 1
+        self.proto_a[j, k] = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before,
+                                                 c.wa_rate)
+
+    def _online_reward(self, i: int) -> tuple[float, bool]:
+        """Reward of stored segment i for the pursued goal (ablation: a random stored segment's, or 0)."""
+        c = self.config
+        if c.reward_ablation == "shuffle":
+            i = int(self._partner_rng.integers(self.stored))
+        r, done = somq_rl.segment_rewards(self.seg_start[i:i + 1], self.seg_end[i:i + 1], self.seg_steps[i:i + 1],
+                                          self.seg_avoided[i:i + 1], self._pursued, **self._reward_args())
+        if c.reward_ablation == "zero":
+            return 0.0, bool(done[0])
+        return float(r[0]), bool(done[0])
+
+    # ------------------------------------------------------------------ files
+    EXTRA_ARRAYS = ("proto_a", "proto_q", "proto_n", "seg_start", "seg_end", "seg_cell", "seg_steps",
+                    "seg_avoided", "seg_count")
