@@ -29,6 +29,7 @@ CHOICES = {
     "shaping": ("potential", "none"),
     "reward_ablation": ("none", "shuffle", "zero"),
     "learn_goals": ("task", "task_home"),
+    "selection": ("nearest", "soft"),
 }
 
 
@@ -111,11 +112,20 @@ class SomQConfig:
     fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
     wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
     buffer: int = 4000  # stored segments (a ring buffer beyond)
+    dyna_model: bool = False  # replay also imagines each untried prototype with a learned motion model
+    model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
+    imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
+    test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
+    selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
+    soft_k: int = 4  # selection = soft: neurons blended
+    soft_temp: float = 1.0  # selection = soft: weight exp(-d / soft_temp), d in recruitment radii squared
 
     def __post_init__(self):
         for field, allowed in CHOICES.items():
             if getattr(self, field) not in allowed:
                 raise ValueError(f"SomQConfig.{field} = {getattr(self, field)!r}: expected one of {allowed}")
+        # a map file's JSON header gives lists: keep the options hashable and equal to the original
+        object.__setattr__(self, "proto_actions", tuple(tuple(float(v) for v in a) for a in self.proto_actions))
         if self.rows < 1 or self.cols < 1:
             raise ValueError("SomQConfig: the map needs at least one neuron")
 
@@ -158,6 +168,19 @@ SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
+
+
+def decides(config: SomQConfig) -> str:
+    """One line: what decides the test-phase action of this configuration (the demo prints it)."""
+    if config.rule == "td":
+        ablation = {"none": "", "shuffle": " (rewards shuffled across segments: an ablation)",
+                    "zero": " (reward 0: an ablation)"}[config.reward_ablation]
+        return ("Wa of the best TD-learned prototype of the neuron nearest the robot's (p, d), utilities from "
+                f"TD replay of the robot's own segments{ablation}; Braitenberg avoidance when an obstacle is near")
+    if config.test_action == "successor":
+        return ("pursuit steering along a shortest path over the experienced transitions (no reward), "
+                "plus the reactive avoidance layer")
+    return "Wa of the winner of the probe (p, d, g, q = 1), utilities from the paper's online Q rule"
 
 
 def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:

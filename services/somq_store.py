@@ -2,7 +2,10 @@
 
 The file holds a JSON header (format version, configuration name, fingerprint
 and options, bounds, rng state) and the arrays (weights, visits, near hits,
-transition links, active mask). ``load_map`` validates everything into local
+transition links, active mask), plus, for the ``somq`` learner, its action
+prototypes, their utilities and counts and the stored segments
+(``EXTRA_ARRAYS`` of the learner class; format version 2, which also reads
+version-1 maps of the configurations without extra arrays). ``load_map`` validates everything into local
 variables first and only then builds the learner, so a bad file never leaves
 a half-loaded map behind.
 """
@@ -20,8 +23,13 @@ import numpy as np
 from .somq_config import SomQConfig
 
 FORMAT = "khepera-somq-map"
-VERSION = 1
+VERSION = 2
+READS = (1, 2)  # version 1: the same file without extra arrays
 ARRAYS = ("weights", "visits", "near_hits", "links", "active")
+
+
+def _extra(learner_or_cls) -> tuple[str, ...]:
+    return tuple(getattr(learner_or_cls, "EXTRA_ARRAYS", ()))
 
 
 class MapFileError(Exception):
@@ -37,7 +45,8 @@ def save_map(learner, path) -> None:
         "rng": learner.rng.bit_generator.state,
     }
     buf = io.BytesIO()
-    np.savez(buf, header=np.array(json.dumps(header)), **{k: getattr(learner, k) for k in ARRAYS})
+    keys = ARRAYS + _extra(learner)
+    np.savez(buf, header=np.array(json.dumps(header)), **{k: getattr(learner, k) for k in keys})
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".somq-", suffix=".tmp", dir=directory)
     try:
@@ -59,15 +68,15 @@ def _read(path) -> tuple[dict, dict]:
             if missing:
                 raise MapFileError(f"{path}: not a SOM-Q map (missing {sorted(missing)})")
             header = json.loads(str(z["header"]))
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in z.files if k != "header"}
     except MapFileError:
         raise
     except (OSError, ValueError, zipfile.BadZipFile, KeyError, EOFError, json.JSONDecodeError) as exc:
         raise MapFileError(f"{path}: unreadable map file ({type(exc).__name__}: {exc})") from exc
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise MapFileError(f"{path}: not a SOM-Q map file")
-    if header.get("version") != VERSION:
-        raise MapFileError(f"{path}: map format version {header.get('version')!r}, this build reads {VERSION}")
+    if header.get("version") not in READS:
+        raise MapFileError(f"{path}: map format version {header.get('version')!r}, this build reads {READS}")
     return header, arrays
 
 
@@ -102,6 +111,22 @@ def _check_arrays(path, arrays: dict, n: int) -> None:
         raise MapFileError(f"{path}: near_hits must be finite and non-negative")
 
 
+def _check_extra(path, arrays: dict, fresh) -> None:
+    """The learner's extra arrays: present, with the fresh learner's shapes and dtype kinds, finite."""
+    for key in _extra(fresh):
+        want = getattr(fresh, key)
+        got = arrays.get(key)
+        if got is None:
+            raise MapFileError(f"{path}: not a map of {fresh.config.name!r} (missing {key})")
+        if got.shape != want.shape or got.dtype.kind != want.dtype.kind:
+            raise MapFileError(f"{path}: {key} has shape {got.shape} ({got.dtype}), expected {want.shape} "
+                               f"({want.dtype})")
+        if got.dtype.kind == "f" and not np.isfinite(got).all():
+            raise MapFileError(f"{path}: {key} contains NaN or infinity")
+        if got.dtype.kind in "iu" and (got < 0).any():
+            raise MapFileError(f"{path}: {key} must be non-negative")
+
+
 def load_map(cls, path, config: SomQConfig | None = None):
     header, arrays = _read(path)
     config = _config_of(path, header, config)
@@ -112,7 +137,8 @@ def load_map(cls, path, config: SomQConfig | None = None):
         learner.rng.bit_generator.state = header["rng"]
     except (KeyError, TypeError, ValueError) as exc:
         raise MapFileError(f"{path}: bad header ({exc})") from exc
-    for key in ARRAYS:
+    _check_extra(path, arrays, learner)
+    for key in ARRAYS + _extra(learner):
         setattr(learner, key, arrays[key].astype(getattr(learner, key).dtype))
     learner.refresh_active()
     learner.reset_episode()

@@ -130,16 +130,62 @@ class SomQTD(SomQ):
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
 
-    def relabelled(self, goal) -> tuple[np.ndarray, np.ndarray]:
-        """Rewards and terminal flags of every stored segment for ``goal`` [m], after the ablation."""
+    def relabelled(self, goal, start=None, end=None, steps=None, avoided=None) -> tuple[np.ndarray, np.ndarray]:
+        """Rewards and terminal flags of segments (default: every stored one) for ``goal`` [m], after the ablation."""
         t = self.stored
-        r, done = somq_rl.segment_rewards(self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t],
-                                          self.seg_avoided[:t], goal, **self._reward_args())
+        if start is None:
+            start, end, steps, avoided = self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t]
+        r, done = somq_rl.segment_rewards(start, end, steps, avoided, goal, **self._reward_args())
         mode = self.config.reward_ablation
         partner = None
         if mode == "shuffle":
-            partner = np.random.default_rng(self.config.shuffle_seed + t).permutation(t)
+            partner = np.random.default_rng(self.config.shuffle_seed + len(r)).permutation(len(r))
         return somq_rl.ablate(r, done, mode, partner)
+
+    def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per prototype, the mean segment without avoidance in its start frame: (dx, dy, dtheta, steps), count."""
+        t = self.stored
+        k = self.seg_cell[:t, 1]
+        clean = self.seg_avoided[:t] == 0
+        s, e = self.seg_start[:t], self.seg_end[:t]
+        c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
+        dx, dy = e[:, 0] - s[:, 0], e[:, 1] - s[:, 1]
+        local = np.stack([c * dx + sn * dy, -sn * dx + c * dy, np.angle(np.exp(1j * (e[:, 2] - s[:, 2]))),
+                          self.seg_steps[:t]], axis=1)
+        n_proto = self.proto_a.shape[1]
+        count = np.bincount(k[clean], minlength=n_proto)
+        mean = np.stack([np.bincount(k[clean], weights=local[clean, i], minlength=n_proto) for i in range(4)],
+                        axis=1) / np.maximum(count, 1)[:, None]
+        return mean, count
+
+    def imagined(self, tried: np.ndarray):
+        """Dyna model transitions: every untried prototype of every neuron away from obstacles, moved by the
+        motion model, kept where it ends in visited space (within the recruitment radii of a neuron)."""
+        c = self.config
+        mean, count = self.motion_model()
+        free = self.active & (self.near_hits / np.maximum(self.visits, 1) <= c.imagine_near)
+        ii, kk = np.nonzero(free[:, None] & ~tried & (count >= c.model_min)[None, :])
+        if not ii.size:
+            return None
+        pos = self.weights[ii][:, P] * self._span + self._lo
+        th = np.arctan2(self.weights[ii, 3], self.weights[ii, 2])
+        m = mean[kk]
+        cs, sn = np.cos(th), np.sin(th)
+        start = np.stack([pos[:, 0], pos[:, 1], th], axis=1)
+        end = np.stack([pos[:, 0] + cs * m[:, 0] - sn * m[:, 1], pos[:, 1] + sn * m[:, 0] + cs * m[:, 1],
+                        th + m[:, 2]], axis=1)
+        nxt = self._assign(end)
+        dist = self._metric_many(end, nxt)
+        keep = dist <= 1.0
+        steps = np.maximum(1, np.round(m[:, 3])).astype(np.int64)
+        return start[keep], end[keep], steps[keep], ii[keep], kk[keep], nxt[keep]
+
+    def _metric_many(self, poses: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        c = self.config
+        pos = self.weights[idx][:, P] * self._span + self._lo
+        dp = ((poses[:, 0] - pos[:, 0]) ** 2 + (poses[:, 1] - pos[:, 1]) ** 2) / c.grow_radius ** 2
+        dd = (np.cos(poses[:, 2]) - self.weights[idx, 2]) ** 2 + (np.sin(poses[:, 2]) - self.weights[idx, 3]) ** 2
+        return dp + dd * (c.weight_d / c.heading_radius ** 2)
 
     def replay_for(self, goal, optimistic: bool) -> int:
         """Dyna-style replay of every stored segment through the TD rule for ``goal``; returns sweeps done."""
@@ -147,12 +193,22 @@ class SomQTD(SomQ):
         t = self.stored
         if t == 0:
             return 0
-        r, done = self.relabelled(goal)
-        start = self._assign(self.seg_start[:t])
-        cell = start * self.proto_q.shape[1] + self.seg_cell[:t, 1]
+        n_proto = self.proto_q.shape[1]
+        start_n = self._assign(self.seg_start[:t])
+        cell = start_n * n_proto + self.seg_cell[:t, 1]
         nxt = self._assign(self.seg_end[:t])
+        real = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
+        seg = (self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t])
+        im = self.imagined(real > 0) if c.dyna_model else None
+        if im is not None and len(im[0]):
+            i_start, i_end, i_steps, i_n, i_k, i_nxt = im
+            seg = tuple(np.concatenate([a, b]) for a, b in
+                        zip(seg, (i_start, i_end, i_steps, np.zeros(len(i_steps), dtype=np.int64))))
+            cell = np.concatenate([cell, i_n * n_proto + i_k])
+            nxt = np.concatenate([nxt, i_nxt])
+        r, done = self.relabelled(goal, *seg)
         untried = self._optimism(goal) if optimistic else None
-        self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, self.seg_steps[:t], c.gamma,
+        self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
                                               untried, c.replay_sweeps, c.replay_tol)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         self.proto_n = np.maximum(self.proto_n, counts)
@@ -214,16 +270,40 @@ class SomQTD(SomQ):
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         if self._values_for != (self._task_goal, False):
             self.replay_for(self._task_goal, optimistic=False)
+        if self.config.selection == "soft":
+            return self.soft_action(x, y, theta)
         j = self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
         k = int(np.argmax(self._values(j, optimistic=False)))
-        return j, (float(self.proto_a[j, k, 0]), float(self.proto_a[j, k, 1]))
+        a = self.proto_a[j, k]
+        if self.config.test_noise > 0:  # the paper's random component added to the proposed action
+            a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
+        return j, (float(a[0]), float(a[1]))
+
+    def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
+        with weights exp(-d / soft_temp) (d: the (p, d) metric), the best prototype, its Wa averaged alike."""
+        c = self.config
+        tried = self.proto_n > 0
+        d = np.where(tried.any(axis=1), self._metric(x, y, theta), np.inf)
+        near = np.argsort(d)[:c.soft_k]
+        near = near[np.isfinite(d[near])]
+        if not near.size:
+            return -1, (0.0, 0.0)
+        w = np.exp(-(d[near] - d[near[0]]) / c.soft_temp)[:, None] * tried[near]
+        total = w.sum(axis=0)
+        q = np.where(total > 0, (w * self.proto_q[near]).sum(axis=0) / np.maximum(total, 1e-300), -np.inf)
+        k = int(np.argmax(q))
+        a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
+        return int(near[0]), (float(a[0]), float(a[1]))
 
     def _learn_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
         c = self.config
         s = self.situation(x, y, theta, *self._pursued)
         j = self._visit(s, x, y, theta)
+        if j >= 0:
+            self.near_hits[j] += avoiding
         seg = self._segment
         if seg is not None:
             seg["steps"] += 1

@@ -22,6 +22,7 @@ import click
 
 from khepera import protocol as P
 from khepera.services.zconfig import ZenohOptions
+from khepera.services.somq_config import CONFIGS, decides
 from khepera.tools.launcher import ServiceSpec
 
 SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
@@ -147,6 +148,7 @@ def summarise(watch: Watch, arena, tolerance: float) -> dict:
 def print_summary(s: dict, arena_name: str, config: str) -> None:
     click.echo("")
     click.echo(f"== khepera demo: arena {arena_name}, learner {config}, {s['learn_steps']} learning steps ==")
+    click.echo(f"what decides the action: {decides(CONFIGS[config])}")
     truth = (f"reached after {s['steps_to_goal']} steps" if s["reached"] else
              f"NOT reached: closest {s['closest_to_goal_m'] * 100:.1f} cm (tolerance {s['tolerance_m'] * 100:.0f} cm)")
     click.echo(f"test, ground truth:     {truth}; {s['test_steps']} test steps")
@@ -159,7 +161,9 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
 
 @click.command("demo")
 @click.option("--arena", default="paper", show_default=True, help="Shipped arena or arena file.")
-@click.option("--config", "somq_config", default="graph", show_default=True, help="SOM-Q configuration.")
+@click.option("--config", "somq_config", default="graph", show_default=True,
+              type=click.Choice(list(CONFIGS)),
+              help="SOM-Q configuration (graph stays the default: somq does not meet its targets yet).")
 @click.option("--learn-steps", type=click.IntRange(min=1), default=1000, show_default=True)
 @click.option("--test-steps", type=click.IntRange(min=1), default=300, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)

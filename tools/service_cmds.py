@@ -156,7 +156,7 @@ def goals(zopts, params_file, sets, goal, goals_file, arena, random_goals, seed,
 @click.command("learner")
 @zenoh_options
 @params_options
-@click.option("--config", "somq_config", default=None, help="SOM-Q configuration: paper, graph [graph].")
+@click.option("--config", "somq_config", default=None, help="SOM-Q configuration: paper, graph, somq, somq-shuffled, somq-zero [graph].")
 @click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
               help="Map file: loaded at start if it exists, saved on request, periodically and on exit.")
 @click.option("--phase", type=click.Choice(["learn", "test"]), default=None, help="Starting phase [learn].")
