@@ -95,13 +95,17 @@ class SomQConfig:
     rule: str = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
     proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
     heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
-    step_cost: float = 0.1  # reward per step (negative): shorter routes are worth more
+    step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
     avoid_cost: float = 0.5  # extra negative reward per step under obstacle avoidance (IR): routes off walls
     goal_reward: float = 10.0  # terminal reward when a segment ends within goal_radius of the goal
     shaping: str = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
     top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
+    optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
+    kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
+    replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)
     replay_every: int = 50  # [steps] learning steps between replays of the stored segments
     replay_sweeps: int = 300  # most sweeps of one replay
     replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
@@ -111,10 +115,14 @@ class SomQConfig:
     hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
     fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
     wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
-    buffer: int = 4000  # stored segments (a ring buffer beyond)
+    buffer: int = 6000  # stored segments (a ring buffer beyond)
+    intra_segment: bool = True  # also store each later start of a held action (intra-option samples)
+    trust_length: float = 1.5  # [m] replay weight exp(-odometry path length before the segment / this): 0 = off
+    imagine_weight: float = 0.1  # dyna_model: replay weight of an imagined segment
     dyna_model: bool = False  # replay also imagines each untried prototype with a learned motion model
     model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
+    test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
     soft_k: int = 4  # selection = soft: neurons blended

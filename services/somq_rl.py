@@ -101,13 +101,14 @@ def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | No
 
 def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray, done: np.ndarray,
            steps: np.ndarray, gamma: float, untried_value: np.ndarray | None, sweeps: int,
-           tol: float) -> tuple[np.ndarray, int]:
+           tol: float, weight: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Sweep the TD rule over every stored segment until the utilities converge.
 
     ``q`` (N, K) utilities; ``cell`` (T,) flat index neuron * K + prototype of
     each segment's start; ``nxt`` (T,) neuron of its end. Each sweep sets every
     tried pair to the mean TD target of its segments (the TD rule with the
-    running-mean rate 1 / count). Returns (utilities, sweeps done).
+    running-mean rate 1 / count). ``weight`` (T,): a weighted mean instead
+    (segments trusted less count less). Returns (utilities, sweeps done).
     """
     n, k = q.shape
     count = np.bincount(cell, minlength=n * k).reshape(n, k)
@@ -115,12 +116,15 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
     q = q.copy()
     if not len(cell):
         return q, 0
-    inv = 1.0 / np.maximum(count, 1)
+    if weight is None:
+        weight = np.ones(len(cell))
+    total = np.bincount(cell, weights=weight, minlength=n * k).reshape(n, k)
+    inv = 1.0 / np.maximum(total, 1e-300)
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
         v = best_values(q, tried, untried_value)
         target = td_target(rewards, done, steps, gamma, v[nxt])
-        mean = np.bincount(cell, weights=target, minlength=n * k).reshape(n, k) * inv
+        mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * inv
         new = np.where(tried, mean, q)
         change = float(np.abs(new - q).max())
         q = new
@@ -134,3 +138,29 @@ def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: fl
     if td_error <= 0.0:
         return wa
     return wa + rate * (performed - wa)
+
+
+def kernel_replay(q: np.ndarray, kernel: np.ndarray, proto: np.ndarray, nxt: np.ndarray, rewards: np.ndarray,
+                  done: np.ndarray, steps: np.ndarray, gamma: float, untried_value: np.ndarray | None, sweeps: int,
+                  tol: float, support: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """``replay`` with the paper's neighbourhood: a segment's TD target updates its start neuron and the
+    neurons near it, weighted by ``kernel`` (T, N) (1 for the nearest); each pair's utility is the weighted
+    mean target. Pairs with total weight below ``support`` count as untried. Returns (q, tried, sweeps)."""
+    n, k = q.shape
+    onehot = np.zeros((len(proto), k))
+    onehot[np.arange(len(proto)), proto] = 1.0
+    a = (kernel[:, :, None] * onehot[:, None, :]).reshape(len(proto), n * k)
+    total = a.sum(axis=0)
+    tried = (total >= support).reshape(n, k)
+    m = a / np.maximum(total, 1e-300)
+    q = q.copy()
+    done_sweeps = 0
+    for done_sweeps in range(1, sweeps + 1):
+        v = best_values(q, tried, untried_value)
+        target = td_target(rewards, done, steps, gamma, v[nxt])
+        new = np.where(tried, (target @ m).reshape(n, k), q)
+        change = float(np.abs(new - q).max())
+        q = new
+        if change < tol:
+            break
+    return q, tried, done_sweeps

@@ -47,6 +47,7 @@ class SomQTD(SomQ):
         self.seg_cell = np.zeros((cap, 2), dtype=np.int64)  # neuron at the start (when recorded), prototype
         self.seg_steps = np.zeros(cap, dtype=np.int64)
         self.seg_avoided = np.zeros(cap, dtype=np.int64)
+        self.seg_travel = np.zeros(cap)  # [m] odometry path length since the frame's origin at the segment start
         self.seg_count = np.zeros(1, dtype=np.int64)  # segments stored so far (ring buffer beyond ``buffer``)
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
@@ -65,6 +66,7 @@ class SomQTD(SomQ):
         self._steps = 0
         self._prev_xy = None
         self._was_avoiding = False
+        self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
 
     # ------------------------------------------------------------------ the map
     def _metric(self, x, y, theta) -> np.ndarray:
@@ -85,13 +87,16 @@ class SomQTD(SomQ):
 
     def _assign(self, poses: np.ndarray) -> np.ndarray:
         """Nearest active neuron of each pose (T, 3), vectorised."""
+        return np.argmin(self._metric_all(poses), axis=1)
+
+    def _metric_all(self, poses: np.ndarray) -> np.ndarray:
+        """(T, N) squared (p, d) distances of poses to every neuron in recruitment radii (inactive: inf)."""
         c = self.config
         pos = self.weights[:, P] * self._span + self._lo
         dp = ((poses[:, None, 0] - pos[None, :, 0]) ** 2 + (poses[:, None, 1] - pos[None, :, 1]) ** 2)
         cs, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         dd = (cs[:, None] - self.weights[None, :, 2]) ** 2 + (sn[:, None] - self.weights[None, :, 3]) ** 2
-        d = dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
-        return np.argmin(d, axis=1)
+        return dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
 
     def _visit(self, s: np.ndarray, x, y, theta) -> int:
         """Kohonen step of the map on the situation: recruit a neuron if none is within the radii, else move
@@ -127,7 +132,7 @@ class SomQTD(SomQ):
         pos = self.weights[:, P] * self._span + self._lo
         if c.reward_ablation == "zero":
             return np.zeros(len(pos))
-        return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step, c.step_cost,
+        return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
 
     def relabelled(self, goal, start=None, end=None, steps=None, avoided=None) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +196,9 @@ class SomQTD(SomQ):
         """Dyna-style replay of every stored segment through the TD rule for ``goal``; returns sweeps done."""
         c = self.config
         t = self.stored
-        if t == 0:
+        if t == 0 or not c.replay:
+            self._values_for = (tuple(goal), optimistic)
+            self._write_rows(goal)
             return 0
         n_proto = self.proto_q.shape[1]
         start_n = self._assign(self.seg_start[:t])
@@ -199,17 +206,30 @@ class SomQTD(SomQ):
         nxt = self._assign(self.seg_end[:t])
         real = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         seg = (self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t])
+        weight = np.exp(-self.seg_travel[:t] / c.trust_length) if c.trust_length > 0 else np.ones(t)
         im = self.imagined(real > 0) if c.dyna_model else None
         if im is not None and len(im[0]):
             i_start, i_end, i_steps, i_n, i_k, i_nxt = im
             seg = tuple(np.concatenate([a, b]) for a, b in
                         zip(seg, (i_start, i_end, i_steps, np.zeros(len(i_steps), dtype=np.int64))))
             cell = np.concatenate([cell, i_n * n_proto + i_k])
+            weight = np.concatenate([weight, np.full(len(i_k), c.imagine_weight)])
             nxt = np.concatenate([nxt, i_nxt])
         r, done = self.relabelled(goal, *seg)
         untried = self._optimism(goal) if optimistic else None
+        if c.q_kernel > 0 and im is None:
+            d = self._metric_all(seg[0])
+            rel = d - d.min(axis=1, keepdims=True)
+            kernel = np.where(rel <= 3 * c.q_kernel, np.exp(-rel / c.q_kernel), 0.0) * weight[:, None]
+            self.proto_q, tried, sweeps = somq_rl.kernel_replay(
+                self.proto_q, kernel, self.seg_cell[:t, 1], nxt, r, done, seg[2], c.gamma, untried,
+                c.replay_sweeps, c.replay_tol, c.kernel_support)
+            self.proto_n = np.maximum(self.proto_n, tried.astype(np.int64))
+            self._values_for = (tuple(goal), optimistic)
+            self._write_rows(goal)
+            return sweeps
         self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
-                                              untried, c.replay_sweeps, c.replay_tol)
+                                              untried, c.replay_sweeps, c.replay_tol, weight)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         self.proto_n = np.maximum(self.proto_n, counts)
         self._values_for = (tuple(goal), optimistic)
@@ -244,14 +264,21 @@ class SomQTD(SomQ):
             self._task_goal = self._pursued = goal
         r = self._step_reward(x, y)
         self.discounted_return = c.gamma * self.discounted_return + r
-        avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
+        if phase == "test" and not c.test_caution:  # the paper's rule at test: avoidance only when near
+            avoiding = c.avoid_in_test and self._avoiding(near, c.avoid_cruise, c.avoid_cruise)
+        else:
+            avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
         if phase == "learn":
             j, a = self._learn_step(x, y, theta, avoiding)
         else:
             j, a = self._test_step(x, y, theta)
         if avoiding:
             a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
+        elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
+            a = self._repel(a, avoid_left, avoid_right)
         self._was_avoiding = avoiding
+        if self._prev_xy is not None:
+            self._travel += math.dist(self._prev_xy, (x, y))
         self._prev_xy = (x, y)
         q = float(self.weights[j, Q]) if j >= 0 else float("nan")
         left, right = (self._wheel(v) for v in a)
@@ -315,6 +342,8 @@ class SomQTD(SomQ):
                 seg = self._segment = None
                 if reached:
                     self._switch_goal()
+            elif not avoiding:
+                seg["trail"].append(((x, y, theta), seg["steps"], seg["avoided"], self._travel))
         self._steps += 1
         if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
             self.replay_for(self._pursued, optimistic=True)
@@ -339,16 +368,17 @@ class SomQTD(SomQ):
             k = int(self.rng.choice(np.flatnonzero(values >= values.max() - 1e-9)))
         a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
         return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
-                "value": float(values[k]), "steps": 0, "avoided": 0}
+                "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
+                "trail": []}
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
         c = self.config
-        i = self.seg_count[0] % c.buffer
-        self.seg_start[i], self.seg_end[i] = seg["start"], end
-        self.seg_cell[i] = (seg["neuron"], seg["proto"])
-        self.seg_steps[i], self.seg_avoided[i] = seg["steps"], seg["avoided"]
-        self.seg_count[0] += 1
+        if c.intra_segment:  # every later start of the held action within the segment is a sample of it too
+            for pose, steps, avoided, travel in seg["trail"]:
+                self._store(pose, end, self.nearest(*pose), seg["proto"], seg["steps"] - steps,
+                            seg["avoided"] - avoided, travel)
+        i = self._store(seg["start"], end, seg["neuron"], seg["proto"], seg["steps"], seg["avoided"], seg["travel"])
         r, done = self._online_reward(i)
         j2 = self.nearest(*end)
         v2 = float(np.max(self._values(j2, optimistic=True))) if j2 >= 0 else 0.0
@@ -361,6 +391,14 @@ class SomQTD(SomQ):
         self.proto_n[j, k] += 1
         self.proto_a[j, k] = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before,
                                                  c.wa_rate)
+
+    def _store(self, start, end, neuron: int, proto: int, steps: int, avoided: int, travel: float) -> int:
+        i = int(self.seg_count[0] % self.config.buffer)
+        self.seg_start[i], self.seg_end[i] = start, end
+        self.seg_cell[i] = (neuron, proto)
+        self.seg_steps[i], self.seg_avoided[i], self.seg_travel[i] = steps, avoided, travel
+        self.seg_count[0] += 1
+        return i
 
     def _online_reward(self, i: int) -> tuple[float, bool]:
         """Reward of stored segment i for the pursued goal (ablation: a random stored segment's, or 0)."""
@@ -375,4 +413,4 @@ class SomQTD(SomQ):
 
     # ------------------------------------------------------------------ files
     EXTRA_ARRAYS = ("proto_a", "proto_q", "proto_n", "seg_start", "seg_end", "seg_cell", "seg_steps",
-                    "seg_avoided", "seg_count")
+                    "seg_avoided", "seg_travel", "seg_count")

@@ -1,8 +1,10 @@
-"""The option table of ``docs/algorithm.md``: each option of ``graph`` reverted alone, and readings of ``paper``.
+"""The option tables of ``docs/algorithm.md``: each option of ``graph`` and of ``somq`` reverted alone,
+the reward ablations of ``somq``, and readings of ``paper``.
 
 ``python -m khepera.tools.bench_ablation --seeds 10`` runs the fixed-goal protocol
 on paper, open and wall for every variant and prints one line per variant:
-success and SPL per arena (and test-phase contacts).
+success and SPL per arena (and test-phase contacts). ``--table somq`` runs the
+somq rows only; ``--arenas`` takes names or arena files (e.g. a trap arena).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import json
 
 import click
 
-from khepera.services.somq_config import GRAPH, PAPER, variant
+from khepera.services.somq_config import GRAPH, PAPER, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO, variant
 
 from .bench import bench
 
@@ -31,6 +33,23 @@ WITHOUT = {  # graph with one option set back to the paper's reading (+: an alte
     "-selection (paper's d_j)": dict(weight_d=1.0, weight_g=1.0, weight_q=1.0),
 }
 
+SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried instead)
+    "-shaping (terminal reward and costs only)": dict(shaping="none"),
+    "-step cost 0.5 (0.1)": dict(step_cost=0.1),
+    "-avoidance cost": dict(avoid_cost=0.0),
+    "-start-goal alternation (task goal only)": dict(learn_goals="task"),
+    "-optimism (untried worth a run at 1 % speed)": dict(optimism_speed=0.01),
+    "-intra-segment samples": dict(intra_segment=False),
+    "-Wa pull and action noise": dict(wa_rate=0.0, action_noise=0.0),
+    "-replay (online TD rule only)": dict(replay=False),
+    "-long horizon (gamma 0.98)": dict(gamma=0.98),
+    "-early avoidance (near only)": dict(caution_turn=0.0, caution_sum=-99.0, avoid_hold=0),
+    "+soft selection over 4 neurons": dict(selection="soft"),
+    "+Dyna motion model": dict(dyna_model=True),
+    "+test noise 0.15": dict(test_noise=0.15),
+    "+repulsion 0.5": dict(repulsion=0.5),
+}
+
 PAPER_READINGS = {
     "paper: threshold in normalised units": dict(threshold_unit="normalised"),
     "paper: threshold in metres": dict(threshold_unit="m"),
@@ -40,15 +59,26 @@ PAPER_READINGS = {
 }
 
 
-def variants() -> dict:
-    out = {"paper": PAPER, "graph": GRAPH}
-    out.update({k: variant(GRAPH, f"graph{k}", **v) for k, v in WITHOUT.items()})
-    out.update({k: variant(PAPER, k, **v) for k, v in PAPER_READINGS.items()})
+def somq_variants() -> dict:
+    out = {"somq": SOMQ, "somq-shuffled": SOMQ_SHUFFLED, "somq-zero": SOMQ_ZERO}
+    out.update({f"somq{k}": variant(SOMQ, f"somq{k}", **v) for k, v in SOMQ_WITHOUT.items()})
     return out
 
 
-def ablation(seeds: int = 10, arenas=("paper", "open", "wall"), jobs: int = 1, only=None) -> list[dict]:
-    chosen = {k: v for k, v in variants().items() if not only or k in only}
+def variants(table: str = "all") -> dict:
+    out = {}
+    if table in ("all", "graph"):
+        out = {"paper": PAPER, "graph": GRAPH}
+        out.update({k: variant(GRAPH, f"graph{k}", **v) for k, v in WITHOUT.items()})
+        out.update({k: variant(PAPER, k, **v) for k, v in PAPER_READINGS.items()})
+    if table in ("all", "somq"):
+        out.update(somq_variants())
+    return out
+
+
+def ablation(seeds: int = 10, arenas=("paper", "open", "wall"), jobs: int = 1, only=None,
+             table: str = "all") -> list[dict]:
+    chosen = {k: v for k, v in variants(table).items() if not only or k in only}
     result = bench(list(arenas), [], seeds=seeds, baselines=False, changing_goals=False, jobs=jobs,
                    variants=chosen)
     lines = []
@@ -78,11 +108,14 @@ def format_lines(lines, arenas=("paper", "open", "wall")) -> str:
 @click.command("bench-ablation")
 @click.option("--seeds", default=10, show_default=True)
 @click.option("--jobs", default=1, show_default=True)
+@click.option("--table", type=click.Choice(["all", "graph", "somq"]), default="all", show_default=True)
+@click.option("--arenas", default="paper,open,wall", show_default=True, help="comma-separated names or files")
 @click.option("--json", "json_out", default=None)
-def main(seeds, jobs, json_out):
-    """Leave-one-out table of the graph configuration's options (fixed goal)."""
-    lines = ablation(seeds, jobs=jobs)
-    click.echo(format_lines(lines))
+def main(seeds, jobs, table, arenas, json_out):
+    """Leave-one-out tables of the graph and somq configurations' options (fixed goal)."""
+    names = tuple(a.strip() for a in arenas.split(",") if a.strip())
+    lines = ablation(seeds, arenas=names, jobs=jobs, table=table)
+    click.echo(format_lines(lines, names))
     if json_out:
         with open(json_out, "w") as f:
             json.dump(lines, f, indent=1)

@@ -1,0 +1,207 @@
+"""The somq learner's rules (services/somq_rl.py, somq_td.py): reward, TD update, replay, relabelling,
+selection, Wa pull, ablations, goal dependence, and a seeded learning run against a random policy."""
+
+import math
+
+import numpy as np
+import pytest
+
+from khepera.services import somq_rl
+from khepera.services.somq import CONFIGS, SomQ, variant
+from khepera.services.somq_td import SomQTD
+
+BOUNDS = (-0.3, -0.3, 0.3, 0.3)  # [m]
+SOMQ = CONFIGS["somq"]
+KW = dict(gamma=0.9, step_length=0.01, step_cost=0.1, avoid_cost=0.5, goal_reward=10.0, goal_radius=0.02)
+
+
+def rewards(start, end, steps, avoided, goal, shaping=True, **over):
+    args = {**KW, **over}
+    return somq_rl.segment_rewards(np.array(start, float), np.array(end, float), np.array(steps),
+                                   np.array(avoided), goal, shaping=shaping, **args)
+
+
+@pytest.mark.parametrize("goal", [(0.2, 0.2), (-0.2, 0.2), (-0.2, -0.2), (0.2, -0.2)])
+def test_shaped_reward_rewards_progress_toward_the_goal_in_every_quadrant(goal):
+    gx, gy = goal
+    toward = (0.5 * gx, 0.5 * gy, 0.0)  # halfway from the origin to the goal
+    away = (-0.5 * gx, -0.5 * gy, 0.0)
+    r, done = rewards([(0, 0, 0), (0, 0, 0)], [toward, away], [3, 3], [0, 0], goal)
+    d0, d1 = math.hypot(gx, gy), 0.5 * math.hypot(gx, gy)
+    g3 = 0.9 ** 3
+    cost = -0.1 * (1 - g3) / (1 - 0.9)
+    assert r[0] == pytest.approx(cost + g3 * (-d1 / 0.01) + d0 / 0.01)
+    assert r[1] == pytest.approx(cost + g3 * (-math.hypot(1.5 * gx, 1.5 * gy) / 0.01) + d0 / 0.01)
+    assert r[0] > 0 > r[1] and not done.any()
+
+
+def test_terminal_reward_step_cost_and_avoidance_cost():
+    goal = (0.1, 0.0)
+    r, done = rewards([(0.0, 0, 0), (0.0, 0, 0)], [(0.09, 0, 0), (0.0, 0.05, 0)], [2, 2], [0, 2], goal,
+                      shaping=False)
+    g2 = 0.81
+    assert done.tolist() == [True, False]
+    assert r[0] == pytest.approx(-0.1 * (1 - g2) / 0.1 + g2 * 10.0)
+    assert r[1] == pytest.approx(-0.1 * (1 - g2) / 0.1 - 0.5 * 2 * g2)
+    shaped, _ = rewards([(0.0, 0, 0)], [(0.09, 0, 0)], [2], [0], goal)
+    assert shaped[0] == pytest.approx(r[0] + 0.1 / 0.01)  # Phi(terminal) = 0: only -Phi(start) is added
+
+
+def test_td_target_and_update_values():
+    t = somq_rl.td_target(np.array([1.0, 1.0]), np.array([False, True]), np.array([2, 2]), 0.5,
+                          np.array([8.0, 8.0]))
+    assert t.tolist() == [1.0 + 0.25 * 8.0, 1.0]  # no bootstrap from a terminal segment
+    assert somq_rl.td_update(2.0, 3.0, 0.5) == 2.5
+
+
+def test_replay_converges_to_the_values_of_a_chain():
+    # neurons 0 -> 1 -> 2 (terminal), one prototype each; reward -1 per segment, +10 at the goal
+    q = np.zeros((3, 1))
+    cell = np.array([0, 1])
+    nxt = np.array([1, 2])
+    r = np.array([-1.0, 10.0])
+    done = np.array([False, True])
+    out, sweeps = somq_rl.replay(q, cell, nxt, r, done, np.array([1, 1]), 0.9, None, 100, 1e-9)
+    assert out[1, 0] == pytest.approx(10.0)
+    assert out[0, 0] == pytest.approx(-1.0 + 0.9 * 10.0)
+    assert out[2, 0] == 0.0  # never tried: unchanged
+    assert 2 <= sweeps < 100
+
+
+def test_replay_is_the_mean_target_of_a_pair_and_optimism_counts_untried_prototypes():
+    # neuron 0, prototype 0: two segments with rewards 0 and 4 ending at neuron 1 (nothing tried there)
+    q = np.zeros((2, 2))
+    cell = np.array([0, 0])
+    nxt = np.array([1, 1])
+    r = np.array([0.0, 4.0])
+    out, _ = somq_rl.replay(q, cell, nxt, r, np.array([False, False]), np.array([1, 1]), 0.5, None, 50, 1e-12)
+    assert out[0, 0] == pytest.approx(2.0)  # mean target, nothing to bootstrap from
+    opt = np.array([0.0, 6.0])
+    out, _ = somq_rl.replay(q, cell, nxt, r, np.array([False, False]), np.array([1, 1]), 0.5, opt, 50, 1e-12)
+    assert out[0, 0] == pytest.approx(2.0 + 0.5 * 6.0)  # untried prototypes of neuron 1 are worth 6
+    assert somq_rl.best_values(out, np.array([[True, False], [False, False]]), None).tolist() == [out[0, 0], 0.0]
+
+
+def test_optimistic_value_is_the_straight_line_value():
+    pos = np.array([[0.0, 0.0], [0.1, 0.0]])
+    v = somq_rl.optimistic_values(pos, (0.1, 0.0), 0.9, 0.01, 0.01, 0.1, 10.0, 0.02, shaping=False)
+    t = (0.1 - 0.02) / 0.01
+    assert v[0] == pytest.approx(0.9 ** t * 10 - 0.1 * (1 - 0.9 ** t) / 0.1)
+    assert v[1] == pytest.approx(10.0)
+
+
+def test_wa_is_pulled_only_on_a_positive_td_error():
+    wa = np.array([0.5, 0.5])
+    done = np.array([0.3, 0.7])
+    assert np.allclose(somq_rl.pull_action(wa, done, 1.0, 0.25), [0.45, 0.55])
+    assert np.allclose(somq_rl.pull_action(wa, done, -1.0, 0.25), wa)
+
+
+def test_ablations():
+    r, done = np.array([1.0, 2.0, 3.0]), np.array([False, False, True])
+    assert somq_rl.ablate(r, done, "none")[0] is r
+    z, zd = somq_rl.ablate(r, done, "zero")
+    assert z.tolist() == [0.0, 0.0, 0.0] and zd is done
+    s, sd = somq_rl.ablate(r, done, "shuffle", np.array([2, 0, 1]))
+    assert s.tolist() == [3.0, 1.0, 2.0] and sd.tolist() == [True, False, False]
+    assert CONFIGS["somq-shuffled"].reward_ablation == "shuffle" and CONFIGS["somq-zero"].reward_ablation == "zero"
+    with pytest.raises(ValueError):
+        variant(SOMQ, "bad", reward_ablation="half")
+
+
+def _drive(m, goal, steps, seed=0, phase="learn"):
+    """A crude kinematic world without walls (robot at the origin, heading +x)."""
+    x = y = th = 0.0
+    for _ in range(steps):
+        res = m.act(x, y, th, *goal, False, 5, 5, phase)
+        vl, vr = res.left * 0.0008, res.right * 0.0008
+        th += (vr - vl) / 0.053
+        x = min(0.28, max(-0.28, x + 0.5 * (vl + vr) * math.cos(th)))
+        y = min(0.28, max(-0.28, y + 0.5 * (vl + vr) * math.sin(th)))
+    return x, y
+
+
+def test_somq_builds_the_td_learner_and_its_action_is_wa_of_the_best_tried_prototype():
+    m = SomQ(SOMQ, seed=3, bounds=BOUNDS)
+    assert isinstance(m, SomQTD)
+    _drive(m, (0.2, 0.0), 300)
+    res = m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
+    j = res.winner
+    d = m._metric(0.0, 0.0, 0.0)
+    tried = m.proto_n.sum(axis=1) > 0
+    assert j == int(np.argmin(np.where(tried, d, np.inf)))  # the selection rule: nearest (p, d) with experience
+    k = int(np.argmax(np.where(m.proto_n[j] > 0, m.proto_q[j], -np.inf)))
+    assert res.action == pytest.approx(tuple(m.proto_a[j, k]))
+    assert res.q == pytest.approx(m.proto_q[j, k]) and not res.avoiding
+    near = m.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -3, 4, "test")
+    assert near.avoiding and (near.left, near.right) == (-3, 4)  # Braitenberg avoidance when near
+
+
+def test_hindsight_relabelling_recomputes_rewards_for_another_goal():
+    m = SomQ(SOMQ, seed=4, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 400)
+    t = m.stored
+    assert t > 10
+    for goal in ((0.2, 0.0), (-0.1, 0.2)):
+        r, done = m.relabelled(goal)
+        want, wdone = somq_rl.segment_rewards(m.seg_start[:t], m.seg_end[:t], m.seg_steps[:t], m.seg_avoided[:t],
+                                              goal, **m._reward_args())
+        assert np.allclose(r, want) and (done == wdone).all()
+    m.replay_for((-0.1, 0.2), optimistic=False)
+    assert np.allclose(m.weights[:, 4:6], m.situation(0, 0, 0, -0.1, 0.2)[4:6])  # Wg = the relabelled goal
+
+
+def test_shuffled_relabelling_is_a_permutation_of_the_true_rewards():
+    m = SomQ(CONFIGS["somq-shuffled"], seed=4, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 400)
+    r, _ = m.relabelled((0.2, 0.0))
+    true, _ = somq_rl.segment_rewards(m.seg_start[:m.stored], m.seg_end[:m.stored], m.seg_steps[:m.stored],
+                                      m.seg_avoided[:m.stored], (0.2, 0.0), **m._reward_args())
+    assert sorted(r) == pytest.approx(sorted(true)) and not np.allclose(r, true)
+    z = SomQ(CONFIGS["somq-zero"], seed=4, bounds=BOUNDS)
+    _drive(z, (0.2, 0.0), 400)
+    assert not z.relabelled((0.2, 0.0))[0].any() and not z.proto_q.any()
+
+
+def test_learning_depends_on_the_goal():
+    a = SomQ(SOMQ, seed=5, bounds=BOUNDS)
+    b = SomQ(SOMQ, seed=5, bounds=BOUNDS)
+    _drive(a, (0.2, 0.0), 400)
+    _drive(b, (-0.2, 0.1), 400)
+    assert not np.allclose(a.proto_q, b.proto_q)
+    assert not np.allclose(a.weights, b.weights) and not np.allclose(a.proto_a, b.proto_a)
+    same = SomQ(SOMQ, seed=5, bounds=BOUNDS)
+    _drive(same, (0.2, 0.0), 400)
+    assert np.array_equal(same.proto_q, a.proto_q) and np.array_equal(same.weights, a.weights)  # control: the same goal gives the same map
+
+
+def test_save_load_carries_the_td_state(tmp_path):
+    m = SomQ(SOMQ, seed=6, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 200)
+    m.save(tmp_path / "m.npz")
+    back = SomQ.load(tmp_path / "m.npz")
+    assert isinstance(back, SomQTD) and back.config == SOMQ
+    for key in SomQTD.EXTRA_ARRAYS:
+        assert np.array_equal(getattr(back, key), getattr(m, key)), key
+    r1 = m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
+    r2 = back.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
+    assert r1.action == r2.action
+
+
+def test_seeded_learning_ends_closer_to_the_goal_than_a_random_policy():
+    from khepera.tools.baselines import RandomPolicy
+    from khepera.tools.bench_episode import Stack, run_learning, run_test
+    from khepera.tools.bench_runs import arena_of, odom_bounds
+    arena = arena_of("paper")
+    goal = tuple(arena.goal)
+    learned, rand = [], []
+    for seed in range(3):
+        for policy, out in ((None, learned), (RandomPolicy(seed), rand)):
+            stack = Stack(arena, seed=seed)
+            if policy is None:
+                policy = SomQ(SOMQ, seed=seed, bounds=odom_bounds(arena, stack.start))
+                run_learning(stack, policy, lambda _g: goal, 1000)
+            run_test(stack, policy, goal, 300)
+            x, y, _ = stack.world.pose
+            out.append(math.dist((x, y), goal))
+    assert np.mean(learned) < 0.6 * np.mean(rand), (learned, rand)
