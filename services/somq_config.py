@@ -30,6 +30,7 @@ CHOICES = {
     "reward_ablation": ("none", "shuffle", "zero"),
     "learn_goals": ("task", "task_home"),
     "selection": ("nearest", "soft"),
+    "potential_at": ("neuron", "pose"),
 }
 
 
@@ -98,6 +99,7 @@ class SomQConfig:
     step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
     avoid_cost: float = 0.5  # extra negative reward per step under obstacle avoidance (IR): routes off walls
     goal_reward: float = 10.0  # terminal reward when a segment ends within goal_radius of the goal
+    potential_at: str = "neuron"  # where replay takes Phi: the segment's start and end neurons, or its "pose"s
     shaping: str = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
     top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step

@@ -34,19 +34,27 @@ def potential(xy: np.ndarray, goal, step_length: float) -> np.ndarray:
 
 def segment_rewards(start: np.ndarray, end: np.ndarray, steps: np.ndarray, avoided: np.ndarray, goal,
                     gamma: float, step_length: float, step_cost: float, avoid_cost: float,
-                    goal_reward: float, goal_radius: float, shaping: bool) -> tuple[np.ndarray, np.ndarray]:
+                    goal_reward: float, goal_radius: float, shaping: bool, at_start: np.ndarray | None = None,
+                    at_end: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(discounted reward of each segment, terminal flag) for ``goal`` [m].
 
     ``start``/``end`` (T, >=2) poses [m]; ``steps`` (T,) steps per segment;
     ``avoided`` (T,) of them under obstacle avoidance (charged at the segment's end).
+    ``at_start``/``at_end`` (T, 2): where the potential is taken (default the poses).
+    The replay passes the positions of the neurons the segment starts and ends at:
+    the shaping then telescopes over the map's own states, so a cycle of neurons
+    earns no shaping reward (taken at the poses, two segments that meet in a neuron
+    at different poses would gain up to a neuron's width of potential for free).
     """
+    at_start = start if at_start is None else at_start
+    at_end = end if at_end is None else at_end
     g = np.power(gamma, steps)
     done = np.hypot(end[:, 0] - goal[0], end[:, 1] - goal[1]) <= goal_radius
     cost = -(step_cost * (1.0 - g) / (1.0 - gamma)) - avoid_cost * avoided * g
     r = cost + np.where(done, g * goal_reward, 0.0)
     if shaping:
-        phi0 = potential(start, goal, step_length)
-        phi1 = np.where(done, 0.0, potential(end, goal, step_length))
+        phi0 = potential(at_start, goal, step_length)
+        phi1 = np.where(done, 0.0, potential(at_end, goal, step_length))
         r = r + g * phi1 - phi0
     return r, done
 

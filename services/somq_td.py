@@ -135,12 +135,18 @@ class SomQTD(SomQ):
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
 
-    def relabelled(self, goal, start=None, end=None, steps=None, avoided=None) -> tuple[np.ndarray, np.ndarray]:
-        """Rewards and terminal flags of segments (default: every stored one) for ``goal`` [m], after the ablation."""
+    def relabelled(self, goal, start=None, end=None, steps=None, avoided=None, at=None) -> tuple[np.ndarray, np.ndarray]:
+        """Rewards and terminal flags of segments (default: every stored one) for ``goal`` [m], after the ablation.
+
+        ``at``: (start neuron, end neuron) of each segment, where the shaping potential is taken."""
         t = self.stored
         if start is None:
             start, end, steps, avoided = self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t]
-        r, done = somq_rl.segment_rewards(start, end, steps, avoided, goal, **self._reward_args())
+        where = {}
+        if at is not None and self.config.potential_at == "neuron":
+            pos = self.weights[:, P] * self._span + self._lo
+            where = dict(at_start=pos[at[0]], at_end=pos[at[1]])
+        r, done = somq_rl.segment_rewards(start, end, steps, avoided, goal, **self._reward_args(), **where)
         mode = self.config.reward_ablation
         partner = None
         if mode == "shuffle":
@@ -213,9 +219,10 @@ class SomQTD(SomQ):
             seg = tuple(np.concatenate([a, b]) for a, b in
                         zip(seg, (i_start, i_end, i_steps, np.zeros(len(i_steps), dtype=np.int64))))
             cell = np.concatenate([cell, i_n * n_proto + i_k])
+            start_n = np.concatenate([start_n, i_n])
             weight = np.concatenate([weight, np.full(len(i_k), c.imagine_weight)])
             nxt = np.concatenate([nxt, i_nxt])
-        r, done = self.relabelled(goal, *seg)
+        r, done = self.relabelled(goal, *seg, at=(start_n, nxt))
         untried = self._optimism(goal) if optimistic else None
         if c.q_kernel > 0 and im is None:
             d = self._metric_all(seg[0])
@@ -224,14 +231,14 @@ class SomQTD(SomQ):
             self.proto_q, tried, sweeps = somq_rl.kernel_replay(
                 self.proto_q, kernel, self.seg_cell[:t, 1], nxt, r, done, seg[2], c.gamma, untried,
                 c.replay_sweeps, c.replay_tol, c.kernel_support)
-            self.proto_n = np.maximum(self.proto_n, tried.astype(np.int64))
+            self.proto_n = tried.astype(np.int64)  # pairs without samples now are untried (stale values unused)
             self._values_for = (tuple(goal), optimistic)
             self._write_rows(goal)
             return sweeps
         self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
                                               untried, c.replay_sweeps, c.replay_tol, weight)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
-        self.proto_n = np.maximum(self.proto_n, counts)
+        self.proto_n = counts  # pairs without samples now are untried: their stale utilities are not used
         self._values_for = (tuple(goal), optimistic)
         self._write_rows(goal)
         return sweeps

@@ -205,3 +205,20 @@ def test_seeded_learning_ends_closer_to_the_goal_than_a_random_policy():
             x, y, _ = stack.world.pose
             out.append(math.dist((x, y), goal))
     assert np.mean(learned) < 0.6 * np.mean(rand), (learned, rand)
+
+
+def test_shaping_at_the_neurons_gives_a_cycle_no_free_reward():
+    # two segments X -> Y -> X whose poses meet in Y at different places (4 cm apart)
+    goal, gamma = (0.3, 0.0), 0.9
+    start = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0]])
+    end = np.array([[0.10, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    neurons = np.array([[0.0, 0.0], [0.08, 0.0]])  # X, Y
+    args = {**KW, "gamma": gamma, "step_cost": 0.0, "avoid_cost": 0.0}
+    steps, none = np.array([1, 1]), np.array([0, 0])
+    at_pose, _ = somq_rl.segment_rewards(start, end, steps, none, goal, shaping=True, **args)
+    at_neuron, _ = somq_rl.segment_rewards(start, end, steps, none, goal, shaping=True, at_start=neurons[[0, 1]],
+                                           at_end=neurons[[1, 0]], **args)
+    phi_x = -0.3 / 0.01
+    cycle = at_neuron[0] + gamma * at_neuron[1]
+    assert cycle == pytest.approx(phi_x * (gamma ** 2 - 1))  # only the discount's leak, no gain from the gap
+    assert at_pose[0] + gamma * at_pose[1] > cycle + 3.0  # at the poses the 4 cm gap is paid for free
