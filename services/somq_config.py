@@ -31,6 +31,7 @@ CHOICES = {
     "learn_goals": ("task", "task_home"),
     "selection": ("nearest", "soft"),
     "potential_at": ("neuron", "pose"),
+    "optimism": ("straight", "heading"),
 }
 
 
@@ -102,6 +103,9 @@ class SomQConfig:
     potential_at: str = "neuron"  # where replay takes Phi: the segment's start and end neurons, or its "pose"s
     shaping: str = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
     top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
+    optimism: str = "heading"  # untried: drive its own Wa for hold_steps (kinematics), then straight; or "straight"
+    metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
+    wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation

@@ -74,6 +74,27 @@ def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, t
     return v
 
 
+def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, goal, steps: int,
+                     metres_per_unit: float, wheel_base: float, gamma: float, step_length: float, top_step: float,
+                     step_cost: float, goal_reward: float, goal_radius: float, shaping: bool) -> np.ndarray:
+    """(N, K) optimistic utility of each neuron's untried prototypes: drive the prototype's own wheel speeds
+    for ``steps`` steps (the robot's kinematics, as its odometry computes them), then a straight run."""
+    v = 0.5 * (actions[..., 0] + actions[..., 1]) * metres_per_unit  # [m / step]  (N, K)
+    w = (actions[..., 1] - actions[..., 0]) * metres_per_unit / wheel_base  # [rad / step]
+    mid = heading[:, None] + 0.5 * w * steps
+    ex = pos[:, 0, None] + v * steps * np.cos(mid)
+    ey = pos[:, 1, None] + v * steps * np.sin(mid)
+    d = np.hypot(ex - goal[0], ey - goal[1])
+    t = np.maximum(0.0, d - goal_radius) / top_step
+    g, gn = np.power(gamma, t), gamma ** steps
+    run = g * goal_reward - step_cost * (1.0 - g) / (1.0 - gamma)
+    v_unshaped = -step_cost * (1.0 - gn) / (1.0 - gamma) + gn * run
+    if shaping:
+        d0 = np.hypot(pos[:, 0] - goal[0], pos[:, 1] - goal[1])
+        v_unshaped = v_unshaped + d0[:, None] / step_length
+    return v_unshaped
+
+
 def ablate(rewards: np.ndarray, done: np.ndarray, mode: str, partner: np.ndarray | None = None):
     """Reward ablations: ``none``; ``shuffle`` (reward and terminal flag of segment ``partner[t]``); ``zero``."""
     if mode == "none":
@@ -104,7 +125,8 @@ def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | No
         masked = np.where(tried, q, -np.inf)
         best = masked.max(axis=1)
         return np.where(np.isfinite(best), best, 0.0)
-    return np.where(tried, q, untried_value[:, None]).max(axis=1)
+    untried = untried_value if untried_value.ndim == 2 else untried_value[:, None]
+    return np.where(tried, q, untried).max(axis=1)
 
 
 def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray, done: np.ndarray,

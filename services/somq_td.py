@@ -132,6 +132,11 @@ class SomQTD(SomQ):
         pos = self.weights[:, P] * self._span + self._lo
         if c.reward_ablation == "zero":
             return np.zeros(len(pos))
+        if c.optimism == "heading":
+            heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
+            return somq_rl.heading_optimism(pos, heading, self.proto_a, goal, c.hold_steps, c.metres_per_unit,
+                                            c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
+                                            c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential")
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
 

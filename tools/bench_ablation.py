@@ -35,10 +35,12 @@ WITHOUT = {  # graph with one option set back to the paper's reading (+: an alte
 
 SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried instead)
     "-shaping (terminal reward and costs only)": dict(shaping="none"),
+    "-potential at the neurons (at the poses)": dict(potential_at="pose"),
     "-step cost 0.5 (0.1)": dict(step_cost=0.1),
     "-avoidance cost": dict(avoid_cost=0.0),
     "-start-goal alternation (task goal only)": dict(learn_goals="task"),
     "-optimism (untried worth a run at 1 % speed)": dict(optimism_speed=0.01),
+    "-heading optimism (straight line from the neuron)": dict(optimism="straight"),
     "-intra-segment samples": dict(intra_segment=False),
     "-Wa pull and action noise": dict(wa_rate=0.0, action_noise=0.0),
     "-replay (online TD rule only)": dict(replay=False),

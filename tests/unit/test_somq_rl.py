@@ -222,3 +222,18 @@ def test_shaping_at_the_neurons_gives_a_cycle_no_free_reward():
     cycle = at_neuron[0] + gamma * at_neuron[1]
     assert cycle == pytest.approx(phi_x * (gamma ** 2 - 1))  # only the discount's leak, no gain from the gap
     assert at_pose[0] + gamma * at_pose[1] > cycle + 3.0  # at the poses the 4 cm gap is paid for free
+
+
+def test_heading_optimism_prefers_the_prototype_that_drives_toward_the_goal():
+    pos, heading = np.array([[0.0, 0.0]]), np.array([0.0])
+    actions = np.array([[[0.6, 0.6], [-0.4, 0.4], [0.3, 0.6]]])  # forward, spin, arc left
+    args = dict(gamma=0.9, step_length=0.01, top_step=0.005, step_cost=0.1, goal_reward=10.0, goal_radius=0.02,
+                shaping=False)
+    v = somq_rl.heading_optimism(pos, heading, actions, (0.2, 0.0), 4, 0.008, 0.053, **args)
+    # forward: 4 steps of 4.8 mm, then a straight run of (0.2 - 0.0192 - 0.02) / 0.005 steps
+    t = (0.2 - 4 * 0.0048 - 0.02) / 0.005
+    run = 0.9 ** t * 10 - 0.1 * (1 - 0.9 ** t) / 0.1
+    assert v[0, 0] == pytest.approx(-0.1 * (1 - 0.9 ** 4) / 0.1 + 0.9 ** 4 * run)
+    assert v[0, 0] > v[0, 2] > v[0, 1]  # toward the goal beats an arc, an arc beats turning in place
+    behind = somq_rl.heading_optimism(pos, heading, actions, (-0.2, 0.0), 4, 0.008, 0.053, **args)
+    assert behind[0, 0] < behind[0, 1]  # with the goal behind, driving on is the worst guess
