@@ -25,6 +25,13 @@ CHOICES = {
     "planning": ("none", "replay"),
     "obstacle_signal": ("near", "avoiding", "repulsion"),
     "test_action": ("wa", "successor"),
+    "rule": ("paper", "td"),
+    "shaping": ("potential", "none"),
+    "reward_ablation": ("none", "shuffle", "zero"),
+    "learn_goals": ("task", "task_home"),
+    "selection": ("nearest", "soft"),
+    "potential_at": ("neuron", "pose"),
+    "optimism": ("straight", "heading"),
 }
 
 
@@ -86,11 +93,53 @@ class SomQConfig:
     steer_speed: float = 0.6  # normalised forward speed of steering
     steer_gain: float = 1.2  # [normalised wheel / rad]
     steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
+    # ---- the somq learner (rule = "td", services/somq_td.py and somq_rl.py); unused by paper and graph
+    rule: str = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
+    proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
+    heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
+    step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
+    avoid_cost: float = 0.5  # extra negative reward per step under obstacle avoidance (IR): routes off walls
+    goal_reward: float = 10.0  # terminal reward when a segment ends within goal_radius of the goal
+    potential_at: str = "neuron"  # where replay takes Phi: the segment's start and end neurons, or its "pose"s
+    shaping: str = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
+    top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
+    optimism: str = "heading"  # untried: drive its own Wa for hold_steps (kinematics), then straight; or "straight"
+    metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
+    wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
+    optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
+    reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
+    shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
+    kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
+    replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)
+    replay_every: int = 50  # [steps] learning steps between replays of the stored segments
+    replay_sweeps: int = 300  # most sweeps of one replay
+    replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
+    learn_goals: str = "task_home"  # task_home: after reaching the goal, pursue the start (hindsight relabelling)
+    epsilon: float = 0.1  # learning: a random prototype with this probability
+    action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
+    hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
+    fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
+    wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
+    buffer: int = 6000  # stored segments (a ring buffer beyond)
+    intra_segment: bool = True  # also store each later start of a held action (intra-option samples)
+    trust_length: float = 1.5  # [m] replay weight exp(-odometry path length before the segment / this): 0 = off
+    imagine_weight: float = 0.1  # dyna_model: replay weight of an imagined segment
+    dyna_model: bool = False  # replay also imagines each untried prototype with a learned motion model
+    model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
+    imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
+    test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
+    test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
+    selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
+    soft_k: int = 4  # selection = soft: neurons blended
+    soft_temp: float = 1.0  # selection = soft: weight exp(-d / soft_temp), d in recruitment radii squared
 
     def __post_init__(self):
         for field, allowed in CHOICES.items():
             if getattr(self, field) not in allowed:
                 raise ValueError(f"SomQConfig.{field} = {getattr(self, field)!r}: expected one of {allowed}")
+        # a map file's JSON header gives lists: keep the options hashable and equal to the original
+        object.__setattr__(self, "proto_actions", tuple(tuple(float(v) for v in a) for a in self.proto_actions))
         if self.rows < 1 or self.cols < 1:
             raise ValueError("SomQConfig: the map needs at least one neuron")
 
@@ -120,7 +169,32 @@ GRAPH = replace(
     test_action="successor", lookahead=0.06, chord_tolerance=0.005,
 )
 
-CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH)}
+SOMQ = replace(
+    PAPER, name="somq", rule="td",
+    # the map: neurons recruited in (p, d) where the robot goes, running-mean Kohonen moves
+    growth="rce", grow_radius=0.03, eta_schedule="visits", neighbourhood="none",
+    # the TD rule: a long horizon so a detour is worth more than staying in a dead end
+    gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
+    # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
+    caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+)
+SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
+SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
+
+CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
+
+
+def decides(config: SomQConfig) -> str:
+    """One line: what decides the test-phase action of this configuration (the demo prints it)."""
+    if config.rule == "td":
+        ablation = {"none": "", "shuffle": " (rewards shuffled across segments: an ablation)",
+                    "zero": " (reward 0: an ablation)"}[config.reward_ablation]
+        return ("Wa of the best TD-learned prototype of the neuron nearest the robot's (p, d), utilities from "
+                f"TD replay of the robot's own segments{ablation}; Braitenberg avoidance when an obstacle is near")
+    if config.test_action == "successor":
+        return ("pursuit steering along a shortest path over the experienced transitions (no reward), "
+                "plus the reactive avoidance layer")
+    return "Wa of the winner of the probe (p, d, g, q = 1), utilities from the paper's online Q rule"
 
 
 def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:
