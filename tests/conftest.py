@@ -4,4 +4,4 @@ from tests import reliability
 
 
 def pytest_sessionfinish(session, exitstatus):
-    reliability.flush()
+    reliability.flush(session, exitstatus)  # under .test-artifacts/ (ignored), never into docs/

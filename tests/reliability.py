@@ -1,55 +1,61 @@
-"""The fault / bad-input / attack table of ``docs/reliability.md``, written by the test run.
+"""The rows of the fault / bad-input / attack table, written by the test run under an ignored folder.
 
-A test calls ``record(table, case, outcome, detail)`` once it knows the result
-(``outcome`` is what happened, e.g. "wheels stopped after 0.42 s"; ``passed``
-whether it met the requirement). At the end of the session the rows of this
-run replace the same (table, case) rows of ``docs/reliability.json`` and
-``docs/reliability.md`` is rendered from it, so the document always shows the
-outcome of the last run of each case.
+A test calls ``record(table, case, outcome, passed, detail, claim=...)`` once it knows the result:
+``outcome`` is what happened ("wheels stopped after 0.42 s"), ``claim`` the pass condition in words
+("a watchdog stop, the wheels still <= 1.00 s after the last command"), which is exactly what the
+test asserts, and ``passed`` whether the outcome met it. At the end of the session the rows go to
+``.test-artifacts/reliability/<run>.json``, each stamped with the run's id; the tracked
+``docs/reliability.md`` is regenerated from a full run by ``khepera reliability`` (tools/reliability.py),
+never by the tests.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import time
 from pathlib import Path
 
+from khepera.tools.reliability import ARTIFACTS, TABLES
+
 ROOT = Path(__file__).resolve().parents[1]
-JSON = ROOT / "docs" / "reliability.json"
-MD = ROOT / "docs" / "reliability.md"
-TABLES = ("faults", "bad input", "attacks")
+OUT = ROOT / ARTIFACTS
+RUN = os.environ.get("KHEPERA_TEST_RUN") or time.strftime("%Y%m%dT%H%M%SZ-", time.gmtime()) + secrets.token_hex(3)
+STARTED = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
 _rows: dict[tuple[str, str], dict] = {}
 
 
-def record(table: str, case: str, outcome: str, passed: bool = True, detail: str = "") -> None:
+def record(table: str, case: str, outcome: str, passed: bool = True, detail: str = "", *, claim: str = "") -> None:
     assert table in TABLES, f"table must be one of {TABLES}"
     _rows[(table, case)] = {"table": table, "case": case, "outcome": outcome, "passed": bool(passed),
-                            "detail": detail, "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+                            "claim": claim, "detail": detail, "run": RUN,
+                            "when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
 
 
-def _render(rows: list[dict]) -> str:
-    out = ["# Reliability: faults, bad input and attacks", "",
-           "Written by the test suite (`tests/reliability.py`): each row is the outcome of the last run of",
-           "that case. Run `pytest tests/integration` to refresh it.", ""]
-    for table in TABLES:
-        sel = [r for r in rows if r["table"] == table]
-        if not sel:
-            continue
-        out += [f"## {table.capitalize()}", "", "| case | outcome | met | last run |", "|---|---|---|---|"]
-        for r in sorted(sel, key=lambda r: r["case"]):
-            detail = f" ({r['detail']})" if r["detail"] else ""
-            out.append(f"| {r['case']} | {r['outcome']}{detail} | {'yes' if r['passed'] else '**no**'} | {r['when']} |")
-        out.append("")
-    return "\n".join(out)
+def partial_reason(session) -> str:
+    """Why this session is not a full run of the integration tests ("" if it is)."""
+    opt = session.config.option
+    if getattr(opt, "keyword", "") or getattr(opt, "markexpr", "") or getattr(opt, "deselect", None):
+        return "tests deselected (-k, -m or --deselect)"
+    if getattr(opt, "lf", False):
+        return "--lf"
+    if session.shouldstop or session.shouldfail:
+        return "stopped early"
+    modules = {Path(str(item.fspath)).name for item in session.items}
+    wanted = {p.name for p in (ROOT / "tests" / "integration").glob("test_*.py")}
+    missing = sorted(wanted - modules)
+    return f"{len(missing)} integration test modules not collected (e.g. {missing[0]})" if missing else ""
 
 
-def flush() -> None:
-    """Merge this run's rows into the committed table (called at session end)."""
+def flush(session, exitstatus: int) -> Path | None:
+    """Write this session's rows to the artefact folder (called at session end)."""
     if not _rows:
-        return
-    old = json.loads(JSON.read_text()) if JSON.exists() else []
-    merged = {(r["table"], r["case"]): r for r in old}
-    merged.update(_rows)
-    rows = sorted(merged.values(), key=lambda r: (TABLES.index(r["table"]), r["case"]))
-    JSON.write_text(json.dumps(rows, indent=1) + "\n")
-    MD.write_text(_render(rows))
+        return None
+    reason = partial_reason(session)
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"{RUN}.json"
+    path.write_text(json.dumps({"run": RUN, "started": STARTED, "finished": time.strftime(
+        "%Y-%m-%d %H:%M UTC", time.gmtime()), "tests": len(session.items), "exitstatus": int(exitstatus),
+        "full": not reason, "partial": reason, "rows": list(_rows.values())}, indent=1) + "\n")
+    return path

@@ -31,6 +31,7 @@ COMMANDS = {
     "bench": ("khepera.tools.bench", "command", "Learning quality over arenas x seeds, with baselines."),
     "bench-ablation": ("khepera.tools.bench_ablation", "main", "The option table of docs/algorithm.md (leave-one-out)."),
     "perf": ("khepera.tools.perf", "command", "Speed figures, each as a ratio to a baseline."),
+    "reliability": ("khepera.tools.reliability", "command", "docs/reliability.md from a full test run's rows."),
 }
 
 
