@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import socket
+import tempfile
 import threading
 import time
 import tomllib
+from pathlib import Path
 
 import click
 
 from khepera.services.runtime import install_stop_handlers
-from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, free_port, port_is_free
+from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, port_is_free
 from khepera.tools.launcher import Launcher, ServiceSpec
 from khepera.tools.zopts import zenoh_options
 
@@ -45,28 +47,46 @@ def wait_for_port(host: str, port: int, timeout: float = 10.0) -> bool:
     return False
 
 
-def embedded_router(zopts: ZenohOptions, port: int | None) -> tuple[ServiceSpec, ZenohOptions, int]:
-    """A router spec on a free loopback port, and the options that connect to it."""
-    if port is None:
-        port = DEFAULT_PORT if port_is_free(DEFAULT_PORT) else free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    spec = ServiceSpec("router", "router", ["--listen", endpoint], zenoh=False)
-    return spec, dataclasses.replace(zopts, connect=(endpoint,), mode="client"), port
+def wait_for_file(path: Path, proc, timeout: float) -> str | None:
+    """The text of ``path`` once it exists, None if ``proc`` exits first or the time runs out."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists():
+            return path.read_text()
+        time.sleep(0.05)
+    return path.read_text() if path.exists() else None
+
+
+def start_router(launcher: Launcher, router: ServiceSpec, port: int) -> str:
+    """Start the embedded router on ``port`` (0: one it picks) and pin its spec to the port it bound, so a
+    restart comes back on the same one; its endpoint. The router itself reports the port once it listens, so
+    a port another process holds is an error here, never a silent connection to someone else's router."""
+    with tempfile.TemporaryDirectory(prefix="khepera-up-") as tmp:
+        port_file = Path(tmp) / "router.port"
+        router.args[:] = ["--listen", f"tcp/127.0.0.1:{port}", "--port-file", str(port_file)]
+        launcher.start([router])
+        text = wait_for_file(port_file, launcher.children["router"].proc, 20.0)
+    if not text:
+        launcher.stop()
+        raise click.ClickException(f"the embedded router could not listen on port {port or 'any'} (see its log)")
+    endpoint = text.split()[0]
+    router.args[:] = ["--listen", endpoint]
+    return endpoint
 
 
 def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool, log_level: str,
                 router_port: int | None) -> tuple[Launcher, str]:
     """A started launcher (router first when no --connect) and the endpoint services use."""
-    router = None
-    if not zopts.connect and not zopts.config_file:
-        router, zopts, router_port = embedded_router(zopts, router_port)
-    launcher = Launcher(([router] if router else []) + specs, zopts, restart=restart, log_level=log_level)
-    if router:
-        launcher.start([router])
-        if not wait_for_port("127.0.0.1", router_port):
-            launcher.stop()
-            raise click.ClickException(f"the embedded router did not open port {router_port}")
-    return launcher, ", ".join(zopts.connect) or "(from --zenoh-config)"
+    if zopts.connect or zopts.config_file:
+        launcher = Launcher(specs, zopts, restart=restart, log_level=log_level)
+        return launcher, ", ".join(zopts.connect) or "(from --zenoh-config)"
+    if router_port is None:
+        router_port = DEFAULT_PORT if port_is_free(DEFAULT_PORT) else 0
+    router = ServiceSpec("router", "router", [], zenoh=False)
+    launcher = Launcher([router, *specs], zopts, restart=restart, log_level=log_level)
+    endpoint = start_router(launcher, router, router_port)
+    launcher.zopts = dataclasses.replace(zopts, connect=(endpoint,), mode="client")  # the services connect there
+    return launcher, endpoint
 
 
 @click.command("up")
@@ -75,8 +95,9 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
 @click.option("-f", "--file", "launch_file", type=click.Path(exists=True, dir_okay=False),
               help="A TOML launch file of [[service]] tables (command, args, name).")
 @click.option("--restart", is_flag=True, help="Restart a service that dies instead of stopping everything.")
-@click.option("--router-port", type=click.IntRange(1, 65535), default=None,
-              help="Port of the embedded router [default: 7447 if free, else a free port].")
+@click.option("--router-port", type=click.IntRange(0, 65535), default=None,
+              help="Port of the embedded router; 0: one the router picks, shown in the first line "
+                   "[default: 7447 if free, else 0].")
 @click.pass_context
 def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, restart: bool,
             router_port: int | None) -> None:

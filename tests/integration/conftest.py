@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
-from khepera.services.zconfig import ZenohOptions, free_port
-from khepera.tools.up import wait_for_port
+from khepera.services.zconfig import ZenohOptions
+from tests.integration.netns import LoggedProc, khepera
 
 pytestmark = pytest.mark.integration
+UP_LINE = re.compile(r"khepera up: .* on (tcp/127\.0\.0\.1:(\d+))")
+_routers = itertools.count()
 
 
 class Proc:
@@ -47,13 +53,32 @@ class Proc:
         return self.proc.returncode, out
 
 
+def start_router(*args: str, scheme: str = "tcp", timeout: float = 30.0) -> tuple[Proc, str]:
+    """``khepera router`` on a loopback port it binds itself (port 0, read back from --port-file): no window
+    in which another process can take a port picked for it. (process, endpoint)."""
+    port_file = Path(tempfile.gettempdir()) / f"khepera-test-router-{os.getpid()}-{next(_routers)}.port"
+    port_file.unlink(missing_ok=True)
+    proc = Proc(["router", "--listen", f"{scheme}/127.0.0.1:0", "--port-file", str(port_file), *args])
+    ok = wait_until(lambda: port_file.exists() or proc.proc.poll() is not None, timeout, 0.05)
+    if not (ok and port_file.exists()):
+        raise AssertionError(f"the router did not report its port:\n{proc.stop()}")
+    endpoint = port_file.read_text().split()[0]
+    port_file.unlink()
+    return proc, endpoint
+
+
+def start_up(*args: str, env: dict | None = None, timeout: float = 60.0) -> tuple[LoggedProc, str]:
+    """``khepera up --router-port 0 ARGS``: the embedded router binds a port itself; (process, endpoint)."""
+    up = LoggedProc(khepera("up", "--router-port", "0", *args), env)
+    if up.wait_for(UP_LINE.pattern, timeout) is None:
+        raise AssertionError(f"khepera up did not start its router:\n{up.stop()[-3000:]}")
+    return up, next(m.group(1) for _, line in up.lines if (m := UP_LINE.search(line)))
+
+
 @pytest.fixture
 def router():
-    """A router process on a free loopback port; yields its endpoint."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = Proc(["router", "--listen", endpoint])
-    assert wait_for_port("127.0.0.1", port, 15.0), proc.stop()
+    """A router process on a loopback port of its own; yields its endpoint."""
+    proc, endpoint = start_router()
     yield endpoint
     proc.stop()
 
@@ -79,6 +104,15 @@ def spawn(router):
     yield start
     for p in procs:
         p.stop(timeout=5.0)
+
+
+def wait_for_subscriber(bus, key: str, timeout: float = 15.0) -> bool:
+    """Until ``bus``'s session knows a subscriber of ``key`` (zenoh's matching status): a process's readiness."""
+    publisher = bus.session.declare_publisher(key)
+    try:
+        return bool(wait_until(lambda: publisher.matching_status.matching, timeout, 0.02))
+    finally:
+        publisher.undeclare()
 
 
 def wait_until(predicate, timeout: float = 10.0, interval: float = 0.05):

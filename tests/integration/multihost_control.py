@@ -42,11 +42,13 @@ def call(bus: Bus, request: P.Request, servers: int = 1) -> list[dict]:
     return replies
 
 
-def start(bus: Bus, goal: tuple[float, float]) -> None:
+def start(bus: Bus, goal: tuple[float, float], goals: list[tuple[int, str]]) -> None:
     """Robot at the start, odometry origin there, the goal active again (a test run may have ended it)."""
     call(bus, P.ResetRequest(), servers=2)  # the sim's pose and the odometry origin
-    call(bus, P.GoalRequest(x=goal[0], y=goal[1]))
-    time.sleep(0.3)  # the new goal reaches the learner before its first step
+    new = call(bus, P.GoalRequest(x=goal[0], y=goal[1]))[0]["id"]
+    deadline = time.monotonic() + 10.0  # the new goal is published (the learner gets it with us) before a step
+    while (new, "active") not in goals and time.monotonic() < deadline:
+        time.sleep(0.02)
 
 
 def run_phase(steps: dict[str, list[float]], episodes: list[dict], phase: str, budget: int) -> None:
@@ -78,16 +80,18 @@ def main(argv: list[str] | None = None) -> int:
     with Bus(ZenohOptions(connect=(a.connect,))) as bus:
         bus.subscribe(P.LearnerStep, lambda m, k: steps[m.phase].append(time.time()))
         bus.subscribe(P.Episode, lambda m, k: episodes.append(P.to_dict(m)))
+        goals: list[tuple[int, str]] = []
+        bus.subscribe(P.Goal, lambda m, k: goals.append((m.id, m.status)))
         missing = wait_alive(bus, set(a.services.split(",")), 60.0)
         if missing:
             say("error", error=f"not alive: {sorted(missing)}")
             return 1
         say("alive")
         try:
-            start(bus, goal)
+            start(bus, goal, goals)
             call(bus, P.PhaseRequest(phase="learn"))
             run_phase(steps, episodes, "learn", a.learn)
-            start(bus, goal)
+            start(bus, goal, goals)
             call(bus, P.PhaseRequest(phase="test"))
             run_phase(steps, episodes, "test", a.test)
         except RuntimeError as exc:

@@ -79,6 +79,15 @@ class LoggedProc:
         self._reader.join(timeout=2.0)
         return self.text()
 
+    def wait(self, timeout: float = 30.0) -> tuple[int, str]:
+        """(exit code, whole log) once the process ends by itself; AssertionError after ``timeout``."""
+        try:
+            code = self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"{self.argv} did not finish in {timeout} s:\n{self.stop()[-3000:]}") from None
+        self._reader.join(timeout=2.0)
+        return code, self.text()
+
 
 def khepera(*args: str) -> list[str]:
     """argv of a khepera command run by this interpreter."""

@@ -10,14 +10,15 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from tests.integration.conftest import wait_until
+from tests.integration.conftest import wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration
 
 
-def test_pub_to_echo_across_processes(spawn):
+def test_pub_to_echo_across_processes(spawn, zopts):
     echo = spawn("echo", "odometry", "--count", "3", "--json")
-    time.sleep(1.0)
+    with Bus(zopts) as bus:
+        assert wait_for_subscriber(bus, P.key(P.Odometry)), echo.stop()  # the echo has subscribed
     pub = spawn("pub", "odometry", '{"x": 0.1, "y": 0.2, "theta": 0.5, "v": 0, "omega": 0}', "--rate", "20",
                 "--count", "200")
     code, out = echo.wait(timeout=20)

@@ -17,7 +17,6 @@ import traceback
 import numpy as np
 import pytest
 
-from khepera.services.zconfig import free_port
 from khepera.tools.cli import COMMANDS, main
 from tests import reliability
 from tests.unit.mcap_synth import record, samples
@@ -71,7 +70,8 @@ def check_cases(cases, capsys, group: str) -> None:
             misses.append(f"khepera {' '.join(argv)}: exit {got} (want {code}, {needle!r}):\n{out[-800:]}")
     reliability.record("bad input", f"CLI: {group}", f"{len(cases) - len(misses)}/{len(cases)} cases gave a clear "
                        f"message and exit {sorted({c for _, c, _ in cases})}, no traceback",
-                       passed=not misses, detail="; ".join(m.splitlines()[0] for m in misses)[:300])
+                       passed=not misses, detail="; ".join(m.splitlines()[0] for m in misses)[:300],
+                       claim="every case: its expected exit code and message, no traceback")
     assert not misses, "\n\n".join(misses)
 
 
@@ -173,7 +173,7 @@ def _subprocess(argv: list[str]) -> tuple[list[str], int, str]:
 
 
 def test_real_processes_without_a_router_and_with_user_errors(files):
-    closed = f"tcp/127.0.0.1:{free_port()}"
+    closed = "tcp/127.0.0.1:1"  # a privileged port nothing listens on (a picked free port could be taken meanwhile)
     fast = ("--cfg", "connect/timeout_ms:1000")  # give up connecting after 1 s instead of the default
     cases = {("ps", "--connect", closed): (1, "is a router running"),
              ("echo", "odometry", "--connect", closed, "--timeout", "1"): (1, "is a router running"),
@@ -190,5 +190,6 @@ def test_real_processes_without_a_router_and_with_user_errors(files):
               if code != cases[tuple(argv)][0] or cases[tuple(argv)][1] not in out or "Traceback" in out]
     reliability.record("bad input", "CLI: no router reachable (real processes)",
                        f"{len(cases) - len(misses)}/{len(cases)} processes exited non-zero with one clear line, "
-                       "no traceback", passed=not misses)
+                       "no traceback", passed=not misses,
+                       claim="every process: its expected exit code (1 or 2) and message, no traceback")
     assert not misses, "\n\n".join(misses)

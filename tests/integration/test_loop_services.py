@@ -10,22 +10,20 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import start_up, wait_until
 
 pytestmark = pytest.mark.integration
 STEPS = 110  # at 5 units (4 cm/s) and 0.1 s a step: 44 cm, from the start corner into the opposite one
 
 
 def test_odometry_obstacles_and_goals_on_the_sim():
-    port = free_port()
-    up = Proc(["up", "sim --arena open --seed 3", "odometry", "obstacles", "goals --arena open --at-goal stop",
-               "--router-port", str(port)])
+    up, endpoint = start_up("sim --arena open --seed 3", "odometry", "obstacles", "goals --arena open --at-goal stop")
     seen: dict[str, list] = {"odo": [], "pose": [], "obst": [], "ep": [], "goal": []}
     stepped = threading.Event()
     try:
-        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",))) as bus:
+        with Bus(ZenohOptions(connect=(endpoint,))) as bus:
             assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 4, 20.0)
             bus.subscribe(P.Odometry, lambda m, k: (seen["odo"].append(m), stepped.set()))
             bus.subscribe(P.SimPose, lambda m, k: seen["pose"].append(m))
@@ -37,7 +35,8 @@ def test_odometry_obstacles_and_goals_on_the_sim():
                 stepped.clear()
                 bus.publish(P.WheelCommand(stamp=time.time(), left=5, right=5, source="test"))
                 assert stepped.wait(5.0), "no odometry after a wheel command"
-            time.sleep(1.2)
+            wait_until(lambda: any(e.success for e in seen["ep"]) and seen["goal"] and seen["goal"][-1].status == "reached",
+                       5.0, 0.05)  # the goal manager's verdict on the last step
     finally:
         up.stop()
     arena = load_arena("open")

@@ -11,10 +11,10 @@ from mcap.reader import make_reader
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from khepera.tools.mcap_info import info
 from khepera.tools.mcap_read import iter_messages
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -56,13 +56,11 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - 1_300_000_000)
     assert saved >= expected > 100, f"recovered {saved}, {expected} were older than a second before the kill"
 
-    port = free_port()
-    other = f"tcp/127.0.0.1:{port}"
-    replay_router = Proc(["router", "--listen", other])
+    replay_router, other = start_router()
     try:
-        time.sleep(1.0)
         echo = Proc(["echo", "--connect", other, "sensors/encoders", "--json", "--count", "5"])
-        time.sleep(1.0)
+        with Bus(ZenohOptions(connect=(other,))) as bus:
+            assert wait_for_subscriber(bus, P.key(P.Encoders)), echo.stop()  # the echo listens
         replayer = Proc(["replay", "--connect", other, str(a), "--keys", "khepera/*/sensors/encoders", "--rate", "5"])
         code, out = echo.wait(timeout=30)
         replayer.stop()

@@ -8,8 +8,8 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
-from tests.integration.conftest import Proc, wait_until
+from khepera.services.zconfig import ZenohOptions
+from tests.integration.conftest import Proc, start_up, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -27,13 +27,21 @@ def _drive_and_watch(endpoint: str, robot_services: tuple[str, ...]) -> dict:
         for _ in range(20):
             bus.publish(P.WheelCommand(stamp=time.time(), left=5, right=5, source="test"))
             time.sleep(0.05)
-        time.sleep(1.2)  # past the watchdog: the robot stops
-        end = seen["enc"][-1]
+        stopped = wait_until(lambda: _still_for(seen["enc"], 0.3), 5.0, 0.05)  # the watchdog: the robot stops
+        end = stopped or seen["enc"][-1]
         n = len(seen["enc"])
-        time.sleep(0.5)
+        time.sleep(0.5)  # a window in which it must stay still
         still = seen["enc"][-1] if len(seen["enc"]) > n else end
     seen.update(start=start, end=end, still=still)
     return seen
+
+
+def _still_for(enc: list, quiet: float):
+    """The encoder reading that the last ``quiet`` seconds (by the stamps) all repeat, or None."""
+    last = enc[-1] if enc else None
+    run = [m for m in enc if last is not None and m.stamp >= last.stamp - quiet]
+    same = all((m.left, m.right) == (last.left, last.right) for m in run)
+    return last if run and same and last.stamp - run[0].stamp >= quiet - 0.06 else None
 
 
 def _check(seen: dict) -> None:
@@ -48,8 +56,6 @@ def _check(seen: dict) -> None:
 
 @pytest.mark.parametrize("stack", ["pty+driver", "sim"])
 def test_driver_on_pty_and_sim_alone_behave_the_same(stack, tmp_path):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
     link = tmp_path / "k1.tty"
     if stack == "sim":
         services = ["sim --realtime --rate 20 --arena open"]
@@ -57,7 +63,7 @@ def test_driver_on_pty_and_sim_alone_behave_the_same(stack, tmp_path):
     else:
         services = [f"sim --pty {link} --arena open", f"driver --port {link}"]
         names = ("sim", "driver")
-    up = Proc(["up", *services, "--router-port", str(port)])
+    up, endpoint = start_up(*services)
     try:
         seen = _drive_and_watch(endpoint, names)
     finally:

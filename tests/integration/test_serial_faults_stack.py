@@ -17,12 +17,12 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
 from khepera.sim.pty_server import Faults, PtyServer
 from khepera.sim.world import World
 from tests import reliability
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import start_up, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
@@ -99,10 +99,17 @@ class Watch:
         self.sensors: dict[type, list[float]] = {cls: [] for cls in SENSORS}
         self.raw: list[bytes] = []
         self.driver: dict = {}
+        self.driver_at: list[float] = []  # arrival times of the driver's stats
         for cls in SENSORS:
             bus.subscribe(cls, lambda m, k, c=cls: self.sensors[c].append(time.monotonic()))
             bus.subscribe_raw(P.key(cls), lambda k, payload, enc, t: self.raw.append((k, payload)))
-        bus.subscribe(P.Stats, lambda m, k: self.driver.update(m.counters), key=P.stats_key("driver"))
+        bus.subscribe(P.Stats, lambda m, k: (self.driver.update(m.counters), self.driver_at.append(time.monotonic())),
+                      key=P.stats_key("driver"))
+
+    def fresh_stats(self, timeout: float = 5.0) -> bool:
+        """Wait for a stats message of the driver sent after now (the one after the next: one may be in flight)."""
+        n = len(self.driver_at)
+        return bool(wait_until(lambda: len(self.driver_at) >= n + 2, timeout, 0.05))
 
     def count(self, cls: type, t0: float, t1: float) -> int:
         return sum(t0 <= t <= t1 for t in self.sensors[cls])
@@ -123,10 +130,9 @@ def _invalid(cls: type, payload: bytes) -> bool:
 def stack(tmp_path):
     """(robot, bus, watch, up) with the driver up on the robot's pty."""
     robot = Robot(tmp_path / "k1.tty").start()
-    port = free_port()
-    up = Proc(["up", f"driver --port {robot.server.link} --poll-hz {POLL_HZ:g} --set reply_timeout=0.05 "
-                     "--set reconnect_backoff=0.1,0.4", "odometry", "obstacles", "--router-port", str(port)])
-    bus = Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",)))
+    up, endpoint = start_up(f"driver --port {robot.server.link} --poll-hz {POLL_HZ:g} --set reply_timeout=0.05 "
+                            "--set reconnect_backoff=0.1,0.4", "odometry", "obstacles")
+    bus = Bus(ZenohOptions(connect=(endpoint,)))
     try:
         watch = Watch(bus)
         alive = wait_until(lambda: {s for _, s in bus.alive_services(timeout=0.5)} >= {"driver", "odometry",
@@ -167,7 +173,9 @@ def test_port_vanishes_and_comes_back_under_the_stack(stack):
         f"driver stayed alive (link lost -> up, {reconnects} reconnect), sensors resumed {resume_s:.2f} s after the "
         f"port came back; first commands after it {[c.decode() for c in after[:2]]}; the robot kept its last "
         f"speeds {sorted(during)} while unreachable and turned {math.degrees(drove):.0f} deg uncontrolled",
-        passed=ok, detail="the emulated robot has no watchdog: nothing can stop it while the port is gone")
+        passed=ok, detail="the emulated robot has no watchdog: nothing can stop it while the port is gone",
+        claim="the link seen lost and up again, the driver alive, no sensor message while the port was gone, "
+        "sensors again <= 10 s after, the first commands after the handshake B then the current D,3,-3")
     out = up.stop()
     assert "port lost" in out and "port back after" in out, out[-3000:]
     assert "Traceback" not in out
@@ -193,20 +201,21 @@ def test_port_vanishes_while_the_commands_stop_reconnect_sends_stop(stack):
     reliability.record("faults", "pty vanishes and the commands stop meanwhile",
                        f"on reconnect the driver sent {[c.decode() for c in after[:2]]}: wheels stopped "
                        f"{stop_s:.2f} s after the port came back (they ran at (2, -2) until then)",
-                       passed=bool(stopped and after[:2] == [b"B", b"D,0,0"]))
+                       passed=bool(stopped and after[:2] == [b"B", b"D,0,0"]),
+                       claim="the first commands after the handshake are B then D,0,0; wheels (0, 0) <= 10 s after")
     assert stopped and after[:2] == [b"B", b"D,0,0"], after[:6]
 
 
 def test_garbled_replies_are_counted_and_never_reach_zenoh(stack):
     robot, bus, watch, up = stack
     learner = Learner(bus, 2, -2)
-    time.sleep(1.2)  # a fresh stats message
+    assert watch.fresh_stats(), "no stats from the driver"
     before, t0 = dict(watch.driver), time.monotonic()
     robot.server.faults.garble = 0.2
     time.sleep(4.0)
     robot.server.faults.garble = 0.0
     t1 = time.monotonic()
-    time.sleep(1.2)
+    assert watch.fresh_stats(), "no stats from the driver"
     learner.stop()
     stats = watch.driver
     garbled, resyncs = stats["garbled"] - before["garbled"], stats["resyncs"] - before["resyncs"]
@@ -218,7 +227,9 @@ def test_garbled_replies_are_counted_and_never_reach_zenoh(stack):
                        f"failed transactions in {t1 - t0:.1f} s; sensors kept coming at "
                        + ", ".join(f"{k} {v:.1f} Hz" for k, v in rates.items())
                        + f" (target {POLL_HZ:g} Hz); {invalid} of {total} sensor payloads on zenoh invalid",
-                       passed=ok, detail=f"link {stats['link']} after; poll_hz in stats {stats['poll_hz']}")
+                       passed=ok, detail=f"link {stats['link']} after; poll_hz in stats {stats['poll_hz']}",
+                       claim=f"> 0 garbled and > 0 resyncs counted; 0 invalid payloads on zenoh; every sensor stream "
+                       f"> {0.25 * POLL_HZ:g} Hz throughout")
     assert garbled > 0 and resyncs > 0, (before, stats)
     assert invalid == 0, invalid
     assert min(rates.values()) > 0.25 * POLL_HZ, rates  # the stream went on (the figure is in the table)

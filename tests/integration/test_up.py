@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
 import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
-from tests.integration.conftest import Proc, wait_until
+from khepera.services.zconfig import ZenohOptions
+from tests.integration.conftest import Proc, start_up, wait_until
 
 pytestmark = pytest.mark.integration
 
@@ -23,15 +22,10 @@ def _pid_of(bus: Bus, service: str, timeout: float = 15.0) -> int:
     return int(seen[-1].counters["pid"])
 
 
-@pytest.fixture
-def up_port():
-    return free_port()
-
-
-def test_up_stops_everything_when_one_dies(up_port):
-    up = Proc(["up", "odometry", "obstacles", "--router-port", str(up_port)])
+def test_up_stops_everything_when_one_dies():
+    up, endpoint = start_up("odometry", "obstacles")
     try:
-        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+        with Bus(ZenohOptions(connect=(endpoint,))) as bus:
             assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 2, 20.0)
             os.kill(_pid_of(bus, "obstacles"), signal.SIGKILL)
             code, out = up.wait(timeout=20)
@@ -42,14 +36,16 @@ def test_up_stops_everything_when_one_dies(up_port):
     assert "[odometry ] " in out and "odometry stopped" in out  # the others were stopped cleanly
 
 
-def test_up_restart_brings_a_killed_service_back(up_port):
-    up = Proc(["up", "odometry", "obstacles", "--restart", "--router-port", str(up_port)])
+def test_up_restart_brings_a_killed_service_back():
+    up, endpoint = start_up("odometry", "obstacles", "--restart")
     try:
-        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+        with Bus(ZenohOptions(connect=(endpoint,))) as bus:
             assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 2, 20.0)
             old = _pid_of(bus, "odometry")
             os.kill(old, signal.SIGKILL)
-            time.sleep(0.5)
+            pids: list[int] = []
+            bus.subscribe(P.Stats, lambda m, k: pids.append(int(m.counters["pid"])), key=P.stats_key("odometry"))
+            assert wait_until(lambda: pids and pids[-1] != old, 20.0, 0.1)  # the restarted process's stats
             assert wait_until(lambda: ("k1", "odometry") in bus.alive_services(timeout=0.5), 20.0)
             assert up.proc.poll() is None
         out = up.stop(signal.SIGINT)
@@ -73,10 +69,10 @@ def _gone(pid: int) -> bool:
         return f.read().split(")")[-1].split()[0] == "Z"
 
 
-def test_services_die_with_a_killed_launcher(up_port):
-    up = Proc(["up", "odometry", "--router-port", str(up_port)])
+def test_services_die_with_a_killed_launcher():
+    up, endpoint = start_up("odometry")
     try:
-        with Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{up_port}",))) as bus:
+        with Bus(ZenohOptions(connect=(endpoint,))) as bus:
             assert wait_until(lambda: bus.alive_services(timeout=0.5), 20.0)
             pid = _pid_of(bus, "odometry")
         up.proc.send_signal(signal.SIGKILL)
