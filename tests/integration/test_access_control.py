@@ -22,12 +22,10 @@ import pytest
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import (DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, build_config, free_port,
-                                      port_is_free)
+from khepera.services.zconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, build_config, port_is_free
 from khepera.tools.certs import IDENTITIES, make_test_certs, passwords
-from khepera.tools.up import wait_for_port
 from tests import reliability
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration
 HERE = Path(__file__).resolve().parent
@@ -41,10 +39,8 @@ def certs(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def tls_router(certs):
     """The shipped router config, listening on loopback only; yields the endpoint clients use."""
-    port = free_port()
-    proc = Proc(["router", "--zenoh-config", str(certs / "router.json5"), "--listen", f"tls/127.0.0.1:{port}"])
-    assert wait_for_port("127.0.0.1", port, 15.0), proc.stop()
-    yield f"tls/127.0.0.1:{port}"
+    proc, endpoint = start_router("--zenoh-config", str(certs / "router.json5"), scheme="tls")
+    yield endpoint
     proc.stop()
 
 
@@ -86,7 +82,8 @@ def test_a_client_without_our_certificate_cannot_connect(case, certs, tls_router
     else:
         opts = as_identity(certs, tls_router, "learner", connect__endpoints=[tls_router.replace("tls/", "tcp/")])
     ok, outcome = refused(opts)
-    reliability.record("attacks", f"connect: {case}", "refused" if ok else outcome, ok)
+    reliability.record("attacks", f"connect: {case}", "refused" if ok else outcome, ok,
+                       claim="the session does not open (the authorised identity connects: test above)")
     assert ok, outcome
 
 
@@ -98,7 +95,8 @@ def test_a_client_with_a_wrong_password_cannot_connect(case, certs, tls_router):
                       "unknown user": ("mallory", "x")}[case]
     ok, outcome = refused(as_identity(certs, tls_router, "learner", transport__auth__usrpwd__user=user,
                                       transport__auth__usrpwd__password=password))
-    reliability.record("attacks", f"connect: {case} (valid certificate)", "refused" if ok else outcome, ok)
+    reliability.record("attacks", f"connect: {case} (valid certificate)", "refused" if ok else outcome, ok,
+                       claim="the session does not open (the authorised identity connects: test above)")
     assert ok, outcome
 
 
@@ -122,9 +120,16 @@ def _wheels_received(stats: list[P.Stats]) -> int:
     return int(keys.get(P.key(P.WheelCommand), {}).get("received", 0))
 
 
+def _still(poses: list[P.SimPose], quiet: float = 0.3) -> bool:
+    """The sim's pose unchanged over the last ``quiet`` seconds of its own clock."""
+    last = poses[-1]
+    recent = [p for p in poses if p.stamp >= last.stamp - quiet]
+    return recent[0].stamp <= last.stamp - quiet + 0.06 and all((p.x, p.y) == (last.x, last.y) for p in recent)
+
+
 def _drive(opts: ZenohOptions, who: str, seconds: float = 1.0) -> None:
     with Bus(opts) as bus:
-        time.sleep(0.3)  # let the router match the sim's subscriber
+        wait_for_subscriber(bus, P.key(P.WheelCommand), 5.0)  # the router told us of the sim's subscriber (if allowed)
         for _ in range(int(seconds * 20)):
             bus.publish(P.WheelCommand(stamp=time.time(), left=8, right=8, source=who))
             time.sleep(0.05)
@@ -151,7 +156,7 @@ def test_only_the_learner_and_operator_may_drive(case, certs, tls_router, tls_si
     if "user" in over:
         cfg = {"transport__auth__usrpwd__user": over["user"],
                "transport__auth__usrpwd__password": passwords(certs)[over["user"]]}
-    time.sleep(1.0)  # past the sim's watchdog: any earlier command has stopped
+    assert wait_until(lambda: _still(poses), 10.0, 0.05), "the robot did not stop (the sim's watchdog)"
     start, received = poses[-1], _wheels_received(stats)
     _drive(as_identity(certs, tls_router, who, **cfg), who)
     if allowed:
@@ -161,7 +166,9 @@ def test_only_the_learner_and_operator_may_drive(case, certs, tls_router, tls_si
     moved, got = _moved(poses, start), _wheels_received(stats) - received
     outcome = f"robot moved {moved * 1000:.1f} mm, sim received {got} of 20 commands"
     ok = (moved > 0.01 and got > 0) if allowed else (moved < 1e-6 and got == 0)
-    reliability.record("attacks", f"put cmd/wheels: {case}", outcome, ok)
+    reliability.record("attacks", f"put cmd/wheels: {case}", outcome, ok,
+                       claim="moved > 10 mm and > 0 commands received" if allowed else
+                       "moved < 0.001 mm and 0 commands received (the two control rows drive with the same code)")
     assert ok, outcome
 
 
@@ -170,14 +177,20 @@ def test_other_identities_may_not_spoof_sensors(certs, tls_router, tls_sim):
     seen: list[P.Proximity] = []
     bus.subscribe(P.Proximity, lambda m, k: seen.append(m) if m.values == (1023,) * 8 else None)
     with Bus(as_identity(certs, tls_router, "learner")) as fake:
-        time.sleep(0.3)
+        wait_for_subscriber(fake, P.key(P.WheelCommand), 5.0)
+        received = _wheels_received(stats)
         for _ in range(10):
             fake.publish(P.Proximity(stamp=time.time(), values=(1023,) * 8))
+            fake.publish(P.WheelCommand(stamp=time.time(), left=0, right=0, source="learner"))  # allowed: control
             time.sleep(0.05)
-    time.sleep(0.5)
-    outcome = f"{len(seen)} of 10 spoofed proximity messages delivered"
-    reliability.record("attacks", "put sensors/proximity: learner identity", outcome, not seen)
-    assert not seen, outcome
+        wait_until(lambda: _wheels_received(stats) - received >= 10, 10.0, 0.1)  # behind them in the same session
+    control = _wheels_received(stats) - received
+    outcome = (f"{len(seen)} of 10 spoofed proximity messages delivered; {control} of 10 allowed cmd/wheels (speed 0) "
+               "put by the same session in between reached the sim")
+    ok = not seen and control == 10
+    reliability.record("attacks", "put sensors/proximity: learner identity", outcome, ok,
+                       claim="0 of 10 spoofed messages delivered while all 10 allowed puts of the same session arrive")
+    assert ok, outcome
 
 
 # -- the default configuration -------------------------------------------------------------------------------------
@@ -232,7 +245,7 @@ def test_the_default_router_client_and_peer_listen_on_loopback_only(tmp_path):
     outcome = "; ".join(f"{who}: {', '.join(v) or 'none'}" for who, v in listening.items())
     reliability.record("attacks", "default configuration: listening sockets", outcome, ok,
                        "router, client and peer with no flags, then with a config file that sets neither "
-                       "listen nor scouting")
+                       "listen nor scouting", claim="no listening socket off loopback; both routers on 127.0.0.1:7447")
     assert ok, (exposed, listening)
 
 
@@ -260,5 +273,6 @@ def test_the_whole_stack_runs_under_the_policy(certs, tls_router, tmp_path):
     missing = [k for k in keys if f"khepera/k2/{k}" not in info]
     ok = len(replies[0]) == 2 and all(r.get("ok") for rs in replies for r in rs) and len(steps) >= 20 and not missing
     outcome = f"{len(steps)} learner steps, {len(replies[0])} reset replies, keys missing in the recording: {missing}"
-    reliability.record("attacks", "the whole stack under the access-control policy", outcome, ok)
+    reliability.record("attacks", "the whole stack under the access-control policy", outcome, ok,
+                       claim="2 reset replies and every reply ok; >= 20 learner steps; every key in the recording")
     assert ok, (outcome, replies, info, logs)

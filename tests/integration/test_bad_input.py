@@ -12,6 +12,7 @@ service must count every one in ``stats/<service>`` and act on none.
 from __future__ import annotations
 
 import math
+import statistics
 import time
 
 import pytest
@@ -19,9 +20,10 @@ import zenoh
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from tests import reliability
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import start_up, wait_until
+from tests.integration.netns import LoggedProc
 from tests.integration.junk import huge_junk, hypothesis_junk, is_invalid, seeded_junk
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -39,7 +41,7 @@ BLOCK = zenoh.CongestionControl.BLOCK
 class Stack:
     """A running ``khepera up`` and a test bus on it: latest stats per service, every sim pose."""
 
-    def __init__(self, up: Proc, endpoint: str, services: tuple[str, ...]):
+    def __init__(self, up: LoggedProc, endpoint: str, services: tuple[str, ...]):
         self.up, self.services, self.out = up, services, ""
         self.stats: dict[str, dict] = {}
         self.poses: list[tuple[float, P.SimPose]] = []
@@ -73,15 +75,20 @@ class Stack:
                 self.bus.publish(P.codec.replace(valid, stamp=time.time()))
         return len(payloads)
 
-    def drive(self, left, right, seconds: float = 0.8, junk: list[bytes] = (), raw: tuple = ()) -> float:
-        """Reset, send (left, right) at 20 Hz for ``seconds`` (junk between), wait out the watchdog: distance [m].
+    def drive(self, left, right, seconds: float = 0.8, junk: list[bytes] = (), raw: tuple = ()) -> tuple[float, float]:
+        """Reset, send (left, right) at 20 Hz for ``seconds`` (junk between), wait for the watchdog's stop:
+        (distance [m], median speed while moving [m/s] by the sim's clock).
 
+        The speed is what a loaded machine cannot bend: the distance grows with the time the commands took
+        to send, the speed between two poses is the wheels' speed whatever the pace.
         With ``raw`` values, each command is a msgpack map with ``left = right = raw[i % len(raw)]``, unvalidated.
         """
         replies = self.bus.call(P.ResetRequest(), all_servers=True)
         assert replies and all(r["ok"] for r in replies), replies
-        time.sleep(0.3)
-        start, n, batch = self.pose(), int(seconds * 20), max(1, len(junk) // max(1, int(seconds * 20)))
+        reset = time.monotonic()
+        assert wait_until(lambda: len([t for t, _ in self.poses if t > reset]) >= 2, 10.0, 0.02), "no pose after reset"
+        t0, start, n = time.monotonic(), self.pose(), int(seconds * 20)
+        batch = max(1, len(junk) // max(1, n))
         for i in range(n):
             if raw:
                 v = raw[i % len(raw)]
@@ -90,12 +97,28 @@ class Stack:
             else:
                 self.bus.publish(P.WheelCommand(stamp=time.time(), left=left, right=right, source="test"))
             self.flood(P.WheelCommand, list(junk[i * batch:(i + 1) * batch]))
-            time.sleep(0.05)
-        time.sleep(1.0)  # past the 0.5 s watchdog
-        end = self.pose()
-        time.sleep(0.3)
-        assert math.dist(end, self.pose()) < 1e-9, "the robot kept moving after the commands stopped"
-        return math.dist(start, end)
+            time.sleep(0.05)  # the 20 Hz pace of the commands
+        last = time.monotonic()
+        still = wait_until(lambda: self.still_since(last, 0.3), 0.5 + 5.0, 0.05)  # the 0.5 s watchdog, then 0.3 s
+        assert still, "the robot kept moving after the commands stopped"
+        return math.dist(start, (still.x, still.y)), self.speed(t0)
+
+    def still_since(self, t: float, quiet: float) -> P.SimPose | None:
+        """The pose after ``t`` at which the robot then stood still for ``quiet`` seconds (sim clock), or None."""
+        ps = [p for at, p in list(self.poses) if at >= t]
+        run = 0
+        for i in range(1, len(ps)):
+            run = run if (ps[i].x, ps[i].y, ps[i].theta) == (ps[run].x, ps[run].y, ps[run].theta) else i
+            if ps[i].stamp - ps[run].stamp >= quiet:
+                return ps[run]
+        return None
+
+    def speed(self, since: float) -> float:
+        """Median speed [m/s] over consecutive poses after ``since`` that moved, by the poses' own stamps."""
+        ps = [p for t, p in list(self.poses) if t >= since]
+        v = [math.dist((a.x, a.y), (b.x, b.y)) / (b.stamp - a.stamp) for a, b in zip(ps, ps[1:])
+             if b.stamp > a.stamp and math.dist((a.x, a.y), (b.x, b.y)) > 1e-9]
+        return statistics.median(v) if v else 0.0
 
     def stop(self) -> str:
         if not self.out:
@@ -106,8 +129,7 @@ class Stack:
 
 
 def start_stack(services: list[str], names: tuple[str, ...]) -> Stack:
-    port = free_port()
-    return Stack(Proc(["up", *services, "--router-port", str(port)]), f"tcp/127.0.0.1:{port}", names)
+    return Stack(*start_up(*services), names)
 
 
 @pytest.fixture(scope="module")
@@ -143,12 +165,15 @@ def test_junk_on_every_subscribed_key_is_counted_and_acted_on_by_none(sim_stack,
     for (svc, key), n in got.items():
         reliability.record("bad input", f"junk flood on {key.split('/', 2)[2]} ({svc})",
                            f"{n} of {sent[key]} invalid samples counted by {svc}, none acted on",
-                           passed=n == sent[key], detail=f"{sum(sent.values()) / seconds:.0f} msg/s over all keys")
+                           passed=n == sent[key], detail=f"{sum(sent.values()) / seconds:.0f} msg/s over all keys",
+                           claim="every junk payload counted invalid by the subscriber (exact count)")
     alive = s.alive()
     reliability.record("bad input", "junk flood: services alive", f"{len(alive & set(SERVICES))}/{len(SERVICES)} "
                        f"alive after {sum(sent.values())} junk messages in {seconds:.1f} s; robot moved "
                        f"{moved * 1000:.3f} mm under a zero command stream; {len(during)} poses published meanwhile",
-                       passed=alive >= set(SERVICES) and moved < 1e-6 and s.up.proc.poll() is None)
+                       passed=alive >= set(SERVICES) and moved < 1e-6 and s.up.proc.poll() is None,
+                       claim="all services alive; moved < 0.001 mm while >= 10 poses a second came; the waiting "
+                       "learner took no step")
     assert s.up.proc.poll() is None and alive >= set(SERVICES), s.stop()
     assert got == {k: sent[k[1]] for k in before}, {k: (got[k], sent[k[1]]) for k in got}
     assert moved < 1e-6 and len(during) >= 10 * seconds, (moved, len(during), seconds)
@@ -168,7 +193,8 @@ def test_huge_payloads_on_every_subscribed_key_are_counted(sim_stack):
     reliability.record("bad input", "huge payloads on every key (0.9 MB array, over 1 MiB)",
                        f"{sum(got.values())}/{2 * len(got)} counted invalid by their subscribers",
                        passed=all(n == 2 for n in got.values()), detail=str({k[1].split('/', 2)[2]: n for k, n in got.items()
-                                                                             if n != 2}))
+                                                                             if n != 2}),
+                       claim="both huge payloads counted invalid by every subscriber; all services alive")
     assert all(n == 2 for n in got.values()), got
     assert s.alive() >= set(SERVICES)
 
@@ -195,7 +221,8 @@ def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, t
         counted = {svc: s.count(svc, key, "errors") - errors0[svc] for svc in servers}
         reliability.record("bad input", f"junk requests on {cls.SUFFIX}",
                            f"{len(payloads) - len(bad)}/{len(payloads)} answered ok=false with an error by "
-                           f"{', '.join(servers)}; counted {counted}", passed=not bad)
+                           f"{', '.join(servers)}; counted {counted}", passed=not bad,
+                           claim="every junk request answered ok=false with an error by each server, each counted")
         assert not bad, bad[:5]
         assert all(n == len(payloads) for n in counted.values()), counted
     path = str(tmp_path / "map.npz")
@@ -205,48 +232,55 @@ def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, t
     ok = all(len(answers[type(req).__name__]) == n and all(r["ok"] for r in answers[type(req).__name__])
              for req, n in valid)
     reliability.record("bad input", "valid requests after the junk ones", "all answered ok" if ok else str(answers),
-                       passed=ok)
+                       passed=ok, claim="each valid request answered ok by every server")
     assert ok, answers
     assert answers["PhaseRequest"][0]["phase"] == "learn"
 
 
 def test_valid_commands_among_junk_move_the_robot_as_without_junk(sim_stack, junk):
     s = sim_stack
-    clean = s.drive(5, 5)
+    clean, v_clean = s.drive(5, 5)
     commands0 = s.stats["sim"].get("commands", 0)
-    noisy = s.drive(5, 5, junk=junk[P.WheelCommand])
-    time.sleep(1.1)  # the next stats
+    noisy, v_noisy = s.drive(5, 5, junk=junk[P.WheelCommand])
+    wait_until(lambda: s.stats["sim"].get("commands", 0) - commands0 >= 16, 5.0, 0.1)  # the next stats
     commands = s.stats["sim"].get("commands", 0) - commands0
-    ratio = noisy / clean
+    ratio = v_noisy / v_clean if v_clean else math.inf
+    ok = clean > 0.03 and abs(ratio - 1) < 0.1 and commands == 16
     reliability.record("bad input", "valid cmd/wheels among junk ones (sim)",
-                       f"moved {noisy * 1000:.1f} mm with {len(junk[P.WheelCommand])} junk commands interleaved, "
-                       f"{clean * 1000:.1f} mm without (ratio {ratio:.3f}); sim counted {commands} commands for 16 "
-                       "valid", passed=abs(ratio - 1) < 0.1 and commands == 16)
-    assert clean > 0.03 and abs(ratio - 1) < 0.1, (clean, noisy)
+                       f"{v_noisy * 1000:.1f} mm/s with {len(junk[P.WheelCommand])} junk commands interleaved, "
+                       f"{v_clean * 1000:.1f} mm/s without (ratio {ratio:.3f}; moved {noisy * 1000:.1f} vs "
+                       f"{clean * 1000:.1f} mm); sim counted {commands} commands for 16 valid", passed=ok,
+                       claim="speed among junk within 10 % of the speed without (same run, sim clock); all 16 valid "
+                       "commands counted; the control moved > 30 mm")
+    assert clean > 0.03 and abs(ratio - 1) < 0.1, (clean, noisy, v_clean, v_noisy)
     assert commands == 16
 
 
 def check_wheel_limits(s: Stack, service: str, table: str) -> None:
     """50 is clamped to the limit of 10; 1000, 3.5, NaN, "x" and true are rejected, counted, and move nothing."""
     key = P.key(P.WheelCommand)
-    at_limit = s.drive(10, 10)
-    over = s.drive(50, 50)
-    ratio = over / at_limit
+    at_limit, v_limit = s.drive(10, 10)
+    over, v_over = s.drive(50, 50)
+    ratio = v_over / v_limit if v_limit else math.inf
     clamped = s.stats[service].get("cmd_clamped")
     reliability.record(table, f"cmd/wheels 50 on the {service}",
-                       f"moved {over * 1000:.1f} mm vs {at_limit * 1000:.1f} mm at 10 (ratio {ratio:.3f}): clamped to 10"
+                       f"{v_over * 1000:.1f} mm/s vs {v_limit * 1000:.1f} mm/s at 10 (ratio {ratio:.3f}; moved "
+                       f"{over * 1000:.1f} vs {at_limit * 1000:.1f} mm): clamped to 10"
                        + (f"; driver counted {clamped} clamped" if clamped is not None else ""),
-                       passed=abs(ratio - 1) < 0.1)
-    assert abs(ratio - 1) < 0.1 and at_limit > 0.06, (at_limit, over)
+                       passed=abs(ratio - 1) < 0.1 and at_limit > 0.06,
+                       claim="speed at 50 within 10 % of the speed at the limit 10 (same run, by the poses' stamps: "
+                       "unclamped would be 5x); the control at 10 moved > 60 mm")
+    assert abs(ratio - 1) < 0.1 and at_limit > 0.06, (at_limit, over, v_limit, v_over)
     rejected = (1000, -1000, 3.5, math.nan, math.inf, "x", True, None)
     assert all(is_invalid(P.WheelCommand, P.codec.pack({"stamp": 0.0, "seq": 0, "left": v, "right": v}))
                for v in rejected)
     before = s.count(service, key)
-    moved = s.drive(None, None, raw=rejected)
+    moved, _ = s.drive(None, None, raw=rejected)
     wait_until(lambda: s.count(service, key) - before >= 16, 3.0)
     n = s.count(service, key) - before
     reliability.record(table, f"cmd/wheels 1000, -1000, 3.5, NaN, inf, 'x', true, nil on the {service}",
-                       f"{n}/16 rejected and counted; robot moved {moved * 1000:.3f} mm", passed=n == 16 and moved < 1e-6)
+                       f"{n}/16 rejected and counted; robot moved {moved * 1000:.3f} mm", passed=n == 16 and moved < 1e-6,
+                       claim="16/16 counted invalid; moved < 0.001 mm")
     assert n == 16 and moved < 1e-6, (n, moved)
 
 
@@ -263,7 +297,8 @@ def test_the_stack_survived_and_the_recorder_kept_the_junk(sim_stack, junk):
     invalid = int(summary.split(" invalid, ")[0].rsplit(" ", 1)[1]) if summary else -1
     total = sum(len(v) for v in junk.values())
     reliability.record("bad input", "recorder under the junk flood", f"kept {invalid} invalid payloads raw "
-                       f"(>= {total} sent on message keys); no traceback in any service log", passed=invalid >= total)
+                       f"(>= {total} sent on message keys); no traceback in any service log", passed=invalid >= total,
+                       claim="the recorder kept >= every junk payload sent; no traceback or crash in any log")
     assert invalid >= total, summary
 
 
@@ -287,7 +322,8 @@ def test_wheel_limits_and_junk_on_the_driver_on_a_pty(pty_stack):
     wheels = s.stats["driver"].get("wheels")
     reliability.record("bad input", "junk flood on cmd/wheels (driver on a pty)",
                        f"{n} of {len(payloads)} counted invalid; wheels {wheels}; robot moved {moved * 1000:.3f} mm",
-                       passed=n == len(payloads) and moved < 1e-6)
+                       passed=n == len(payloads) and moved < 1e-6 and wheels == [0, 0],
+                       claim="every junk payload counted invalid; wheels [0, 0]; moved < 0.001 mm")
     assert n == len(payloads) and moved < 1e-6 and wheels == [0, 0], (n, moved, wheels)
     assert s.alive() >= {"sim", "driver"}
     out = s.stop()

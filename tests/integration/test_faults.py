@@ -20,12 +20,12 @@ import pytest
 from khepera import protocol as P
 from khepera.services.runtime import Bus
 from khepera.services.somq import CONFIGS, SomQ
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
 from khepera.tools.bench_episode import odom_bounds
 from khepera.tools.mcap_info import info
 from tests import reliability
-from tests.integration.conftest import wait_until
+from tests.integration.conftest import start_up, wait_until
 from tests.integration.netns import LoggedProc, khepera
 
 pytestmark = pytest.mark.integration
@@ -116,11 +116,10 @@ class Stack:
         bounds = ",".join(f"{v:.4f}" for v in odom_bounds(arena, arena.start))
         self.map, self.mcap = tmp / "map.npz", tmp / "run.mcap"
         self.names = (*names, "odometry", "obstacles", "goals", "learner", "recorder")
-        self.port = free_port()
-        self.up = LoggedProc(khepera("up", "--restart", "--router-port", str(self.port), *robot, "odometry",
-                                     "obstacles", "goals --arena paper --at-goal continue",
-                                     f"learner --map {self.map} --autosave {AUTOSAVE} --bounds={bounds}",
-                                     f"record {self.mcap}"))
+        self.up, self.endpoint = start_up("--restart", *robot, "odometry", "obstacles",
+                                          "goals --arena paper --at-goal continue",
+                                          f"learner --map {self.map} --autosave {AUTOSAVE} --bounds={bounds}",
+                                          f"record {self.mcap}")
         self.watch = Watch()
         self.bus = None
 
@@ -128,7 +127,7 @@ class Stack:
         deadline = time.monotonic() + 30.0
         while self.bus is None:
             try:
-                self.bus = Bus(ZenohOptions(connect=(f"tcp/127.0.0.1:{self.port}",)))
+                self.bus = Bus(ZenohOptions(connect=(self.endpoint,)))
             except ConnectionError:
                 if time.monotonic() > deadline or self.up.proc.poll() is not None:
                     raise
@@ -341,7 +340,7 @@ class TestSimStack:
         t_all = time.monotonic() - t0
         resumed = wait_until(lambda: s.watch.steps_since(t0 + 1.0), t0 + ROUTER_RECOVER - time.monotonic(), 0.05)
         resumed = resumed[0][0] - t0 if resumed else None
-        ps = LoggedProc(khepera("ps", "--connect", f"tcp/127.0.0.1:{s.port}"))
+        ps = LoggedProc(khepera("ps", "--connect", s.endpoint))
         ps.proc.wait(timeout=20)
         listed = {line.split("\t")[1] for _, line in ps.lines if "\t" in line}
         ok = (bool(all_back) and resumed is not None and resumed <= ROUTER_RECOVER and set(s.names) <= listed

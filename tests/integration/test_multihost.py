@@ -147,7 +147,11 @@ def _record_outage(outage: float, m: dict, ok: bool) -> None:
         f"delays up to {m['delay']:.1f} s, {m['lost']} seq gaps on them", ok,
         "the sessions of host A expired and reconnected; the lost messages are counted as seq gaps" if beyond else
         "no message lost: TCP held them and delivered them late; the gap shows as arrival time (log_time) against "
-        "stamp (publish_time), while `khepera info` counts only seq gaps")
+        "stamp (publish_time), while `khepera info` counts only seq gaps",
+        claim=f"driver watchdog D,0,0 <= {CMD_TIMEOUT + 0.5:g} s after the cut; no pose moving during the cut (from "
+        "the watchdog + 0.3 s) and across it no more than the speed limit allows outside it; > 20 learner steps "
+        "after it and the run completed; the recording shows the outage (arrival gap > outage - 1 s"
+        + (", seq gaps > 0)" if beyond else ")"))
 
 
 def _outage_measures(stack: Stack, out: Path, done: dict, down: float, cut: float, back: float) -> dict:
@@ -175,7 +179,7 @@ def test_a_link_down_stops_the_wheels_and_the_run_goes_on(stack, outage):
     m = _outage_measures(stack, out, done, down, cut, back)
     honest = m["gap"] > outage - 1.0 and (m["lost"] > 0 or outage < LEASE)  # the recording shows the outage
     still = m["moving"] == 0 and m["across"] <= m["allowed"]
-    ok = m["stop_after"] <= CMD_TIMEOUT + 0.5 and still and m["resumed"] > 20 and honest
+    ok = m["stop_after"] <= CMD_TIMEOUT + 0.5 and still and m["resumed"] > 20 and done["learn"] == LEARN and honest
     _record_outage(outage, m, ok)
     assert m["stop_after"] <= CMD_TIMEOUT + 0.5, stack.procs["driver"].text()
     assert still, ("the robot moved while cut off", m)
