@@ -44,17 +44,27 @@ class Stack:
     def __init__(self, up: LoggedProc, endpoint: str, services: tuple[str, ...]):
         self.up, self.services, self.out = up, services, ""
         self.stats: dict[str, dict] = {}
+        self.stats_n: dict[str, int] = {}  # stats messages received per service
         self.poses: list[tuple[float, P.SimPose]] = []
         try:
             self.bus = Bus(ZenohOptions(connect=(endpoint,)))
-            self.bus.subscribe(P.Stats, lambda m, k: self.stats.__setitem__(m.service, m.counters),
-                               key=f"{P.ns()}/stats/*")
+            self.bus.subscribe(P.Stats, lambda m, k: self._on_stats(m), key=f"{P.ns()}/stats/*")
             self.bus.subscribe(P.SimPose, lambda m, k: self.poses.append((time.monotonic(), m)))
             up_now = wait_until(lambda: set(services) <= self.alive(), 40.0, 0.2)
             assert up_now and wait_until(lambda: set(services) - {"recorder"} <= set(self.stats), 10.0)
             assert wait_until(lambda: self.poses, 10.0)
         except BaseException:
             raise AssertionError(f"the stack did not come up:\n{self.stop()[-3000:]}") from None
+
+    def _on_stats(self, m: P.Stats) -> None:
+        self.stats[m.service] = m.counters
+        self.stats_n[m.service] = self.stats_n.get(m.service, 0) + 1
+
+    def fresh_stats(self, service: str, timeout: float = 10.0) -> dict:
+        """``service``'s counters from a stats message sent after now (the second to come: one may be in flight)."""
+        n = self.stats_n.get(service, 0)
+        assert wait_until(lambda: self.stats_n.get(service, 0) >= n + 2, timeout, 0.05), f"no stats from {service}"
+        return self.stats[service]
 
     def alive(self) -> set[str]:
         return {s for _, s in self.bus.alive_services(timeout=0.5)}
@@ -177,7 +187,7 @@ def test_junk_on_every_subscribed_key_is_counted_and_acted_on_by_none(sim_stack,
     assert s.up.proc.poll() is None and alive >= set(SERVICES), s.stop()
     assert got == {k: sent[k[1]] for k in before}, {k: (got[k], sent[k[1]]) for k in got}
     assert moved < 1e-6 and len(during) >= 10 * seconds, (moved, len(during), seconds)
-    assert s.stats["learner"].get("steps", 0) == steps0  # the waiting learner took no step on junk
+    assert s.fresh_stats("learner").get("steps", 0) == steps0  # the waiting learner took no step on junk
 
 
 def test_huge_payloads_on_every_subscribed_key_are_counted(sim_stack):
@@ -240,10 +250,9 @@ def test_junk_service_requests_get_errors_and_valid_ones_still_work(sim_stack, t
 def test_valid_commands_among_junk_move_the_robot_as_without_junk(sim_stack, junk):
     s = sim_stack
     clean, v_clean = s.drive(5, 5)
-    commands0 = s.stats["sim"].get("commands", 0)
+    commands0 = s.fresh_stats("sim").get("commands", 0)  # the clean drive's commands all counted
     noisy, v_noisy = s.drive(5, 5, junk=junk[P.WheelCommand])
-    wait_until(lambda: s.stats["sim"].get("commands", 0) - commands0 >= 16, 5.0, 0.1)  # the next stats
-    commands = s.stats["sim"].get("commands", 0) - commands0
+    commands = s.fresh_stats("sim").get("commands", 0) - commands0  # the robot stopped: all were received
     ratio = v_noisy / v_clean if v_clean else math.inf
     ok = clean > 0.03 and abs(ratio - 1) < 0.1 and commands == 16
     reliability.record("bad input", "valid cmd/wheels among junk ones (sim)",
@@ -274,6 +283,7 @@ def check_wheel_limits(s: Stack, service: str, table: str) -> None:
     rejected = (1000, -1000, 3.5, math.nan, math.inf, "x", True, None)
     assert all(is_invalid(P.WheelCommand, P.codec.pack({"stamp": 0.0, "seq": 0, "left": v, "right": v}))
                for v in rejected)
+    s.fresh_stats(service)
     before = s.count(service, key)
     moved, _ = s.drive(None, None, raw=rejected)
     wait_until(lambda: s.count(service, key) - before >= 16, 3.0)

@@ -45,8 +45,10 @@ def test_commands_over_the_pty(server):
 def test_garbage_and_long_lines_then_a_valid_command(server):
     with open_port(server.path) as port:
         port.write(bytes(range(256)) * 4 + b"\n")
-        time.sleep(0.2)
-        port.reset_input_buffer()
+        port.write(b"B\n")  # a marker: every reply to the garbage comes before its reply
+        deadline = time.monotonic() + 10.0
+        while port.read_until(b"\r\n") != b"b,5.02,5.01\r\n" and time.monotonic() < deadline:
+            pass
         assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"
 
 

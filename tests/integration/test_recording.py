@@ -17,6 +17,7 @@ from khepera.tools.mcap_read import iter_messages
 from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration
+LOSS_BOUND_NS = 2_000_000_000  # [ns] a SIGKILLed recorder loses at most its 1 s flush period + 1 s of backlog
 
 
 def _summary(path):
@@ -53,8 +54,10 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     code, out = Proc(["recover", str(c), str(recovered)]).wait()
     assert code == 0, out
     saved = sum(1 for _ in iter_messages(str(recovered)))
-    expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - 1_300_000_000)
-    assert saved >= expected > 100, f"recovered {saved}, {expected} were older than a second before the kill"
+    # the writer flushes every 1 s; a loaded machine adds the recorder's own backlog (up to 1.45 s seen under a
+    # CPU hog on 2 cores), so the claim is: what rec-a holds from 2 s before the kill on, rec-c kept
+    expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - LOSS_BOUND_NS)
+    assert saved >= expected > 100, f"recovered {saved}, {expected} were older than {LOSS_BOUND_NS / 1e9} s before the kill"
 
     replay_router, other = start_router()
     try:
