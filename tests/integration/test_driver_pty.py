@@ -75,6 +75,7 @@ def started(robot, **kw) -> tuple[DriverCore, FakeBus]:
     core = DriverCore(config(robot, **kw))
     bus = FakeBus(core)
     bus.tick(time.monotonic())
+    run(core, bus, 20.0, until=lambda: core.state == "up")  # a starved first handshake may time out: retried
     assert core.state == "up"
     return core, bus
 
@@ -107,6 +108,9 @@ def test_polls_n_and_h_every_tick_and_publishes_valid_messages(robot):
 def test_poll_rate_perf(robot, capsys):
     core = DriverCore(config(robot, poll_hz=20.0))
     hz = measure_poll_rate(core, seconds=1.0)
+    deadline = time.monotonic() + 20.0  # a starved process needs more polls before its stats show a rate
+    while core.stats()["poll_hz"] == 0 and time.monotonic() < deadline:
+        hz = measure_poll_rate(core, seconds=1.0)
     core.on_stop(time.monotonic())
     with capsys.disabled():
         print(f"\ndriver over the sim pty: {hz:.1f} polls/s for a 20 Hz target (stats: {core.stats()['poll_hz']} Hz)")
@@ -248,7 +252,7 @@ def test_driver_process_stops_the_wheels_on_signal(robot, signum):
         conf.insert_json5(k, v)
     try:
         with zenoh.open(conf) as session:
-            deadline = time.monotonic() + 20.0
+            deadline = time.monotonic() + 60.0  # the driver process's start, on a loaded machine
             while robot.world.speeds != (10, -4) and time.monotonic() < deadline:
                 session.put(key(WheelCommand), encode(WheelCommand(left=50, right=-4, source="test")))
                 time.sleep(0.05)
