@@ -11,12 +11,13 @@ from mcap.reader import make_reader
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port
+from khepera.services.zconfig import ZenohOptions
 from khepera.tools.mcap_info import info
 from khepera.tools.mcap_read import iter_messages
-from tests.integration.conftest import Proc, wait_until
+from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration
+LOSS_BOUND_NS = 2_000_000_000  # [ns] a SIGKILLed recorder loses at most its 1 s flush period + 1 s of backlog
 
 
 def _summary(path):
@@ -53,16 +54,16 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
     code, out = Proc(["recover", str(c), str(recovered)]).wait()
     assert code == 0, out
     saved = sum(1 for _ in iter_messages(str(recovered)))
-    expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - 1_300_000_000)
-    assert saved >= expected > 100, f"recovered {saved}, {expected} were older than a second before the kill"
+    # the writer flushes every 1 s; a loaded machine adds the recorder's own backlog (up to 1.45 s seen under a
+    # CPU hog on 2 cores), so the claim is: what rec-a holds from 2 s before the kill on, rec-c kept
+    expected = sum(1 for t, *_ in iter_messages(str(a)) if t < kill_ns - LOSS_BOUND_NS)
+    assert saved >= expected > 100, f"recovered {saved}, {expected} were older than {LOSS_BOUND_NS / 1e9} s before the kill"
 
-    port = free_port()
-    other = f"tcp/127.0.0.1:{port}"
-    replay_router = Proc(["router", "--listen", other])
+    replay_router, other = start_router()
     try:
-        time.sleep(1.0)
         echo = Proc(["echo", "--connect", other, "sensors/encoders", "--json", "--count", "5"])
-        time.sleep(1.0)
+        with Bus(ZenohOptions(connect=(other,))) as bus:
+            assert wait_for_subscriber(bus, P.key(P.Encoders)), echo.stop()  # the echo listens
         replayer = Proc(["replay", "--connect", other, str(a), "--keys", "khepera/*/sensors/encoders", "--rate", "5"])
         code, out = echo.wait(timeout=30)
         replayer.stop()
