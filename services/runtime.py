@@ -43,21 +43,31 @@ def encoding_of(cls) -> zenoh.Encoding:
 class Bus:
     """One zenoh session with typed publish / subscribe / request."""
 
-    def __init__(self, opts: ZenohOptions, *, service: str = "", express: bool = True):
+    def __init__(self, opts: ZenohOptions, *, service: str = "", express: bool = True, session: Any = None):
         self.opts, self.robot, self.service = opts, opts.robot, service
         self.express = express  # send each put at once (control latency) rather than batch (throughput)
-        try:
-            self.session = zenoh.open(build_config(opts))
-        except zenoh.ZError as exc:
-            where = ", ".join(opts.settings().get("connect/endpoints", [])) or "the configured endpoints"
-            raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
-                                  "start one with `khepera router` or use `khepera up`") from None
+        self._owns_session = session is None  # a bus made by ``share`` leaves the session to its owner
+        self.session = session if session is not None else self._open(opts)
         self.counters: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         self._pubs: dict[str, Any] = {}
         self._seq: dict[str, int] = defaultdict(int)
         self._keep: list[Any] = []
         self._limit = LogLimiter()
         self._lock = threading.Lock()
+
+    @staticmethod
+    def _open(opts: ZenohOptions) -> zenoh.Session:
+        try:
+            return zenoh.open(build_config(opts))
+        except zenoh.ZError as exc:
+            where = ", ".join(opts.settings().get("connect/endpoints", [])) or "the configured endpoints"
+            raise ConnectionError(f"cannot open a zenoh session ({exc}); is a router running at {where}? "
+                                  "start one with `khepera router` or use `khepera up`") from None
+
+    def share(self, robot: str, service: str = "") -> Bus:
+        """A bus of another robot (keys under ``khepera/<robot>/``) on this bus's session: its own
+        publishers, seq counters and counters; closing it undeclares only what it declared."""
+        return Bus(replace(self.opts, robot=robot), service=service, express=self.express, session=self.session)
 
     # -- publishing ---------------------------------------------------------
     def key_of(self, msg: P.Message, key: str | None = None) -> str:
@@ -222,7 +232,8 @@ class Bus:
             except Exception:
                 pass
         self._pubs.clear()
-        self.session.close()
+        if self._owns_session:
+            self.session.close()
 
     def __enter__(self) -> Bus:
         return self

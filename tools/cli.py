@@ -22,6 +22,7 @@ COMMANDS = {
     "obstacles": ("khepera.tools.service_cmds", "obstacles", "The obstacle detector (IR sums + Braitenberg)."),
     "goals": ("khepera.tools.service_cmds", "goals", "The goal manager service."),
     "learner": ("khepera.tools.service_cmds", "learner", "The SOM-Q learner service."),
+    "fleet-host": ("khepera.tools.fleet_host", "command", "Several robots' services in one process (a fleet)."),
     "record": ("khepera.tools.record_cmds", "record", "Record keys to an MCAP file."),
     "replay": ("khepera.tools.record_cmds", "replay", "Republish an MCAP recording onto zenoh."),
     "info": ("khepera.tools.record_cmds", "info", "Summarise an MCAP recording."),

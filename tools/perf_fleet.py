@@ -22,19 +22,23 @@ with a p95 latency under one control period.
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
 from collections import defaultdict
+from contextlib import contextmanager
 
 import numpy as np
 
 from khepera import protocol as P
 from khepera.services.runtime import Bus
 from khepera.services.zconfig import ZenohOptions, free_port
-from khepera.tools.fleet import fleet_specs, robot_names
-from khepera.tools.launcher import ServiceSpec
+from khepera.tools.fleet import SHAPES, fleet_specs, robot_names
+from khepera.tools.launcher import Launcher, ServiceSpec
 
 RATE = 10.0  # [Hz] asked of every robot
 GAP_KEYS = ("sensors/proximity", "sensors/encoders", "odometry", "obstacle", "cmd/wheels")
@@ -121,51 +125,136 @@ def _wait_running(monitor: FleetMonitor, robots: list[str], timeout: float) -> b
     return False
 
 
-def run_fleet(n: int, window: float = 10.0, arena: str = "paper", start_timeout: float | None = None,
-              record_to: str | None = None) -> dict:
-    """Start N robots (and, with ``record_to``, one recorder of them all), measure one window, stop them;
-    returns the figures of that N (``recorded_gaps``: the recording's seq gaps, read back with ``info``)."""
-    from khepera.tools.mcap_info import info
-    from khepera.tools.up import start_stack
-
-    robots = robot_names(n)
-    specs = fleet_specs(n, arena=arena, rate=RATE)
-    if record_to:
-        specs.append(ServiceSpec("record", "record", [record_to]))
-    launcher, endpoint = start_stack(specs, ZenohOptions(), restart=False, log_level="warning",
-                                     router_port=free_port())
+def observe(endpoint: str, robots: list[str], pids: dict[str, int], window: float, start_timeout: float) -> dict:
+    """Hear every robot through ``endpoint``: wait until all run, then one window of figures (CPU, RSS of
+    ``pids`` by name; a name ``router*`` or ``record`` is not a robot's)."""
     monitor = FleetMonitor()
-    try:
-        launcher.start()
-        with Bus(ZenohOptions(connect=(endpoint,))) as bus:
-            bus.subscribe_raw("khepera/**", monitor.on_sample)
-            running = _wait_running(monitor, robots, start_timeout or 30.0 + 6.0 * n)
-            pids = {name: c.proc.pid for name, c in launcher.children.items()}
-            cpu0 = {name: _cpu_seconds(pid) for name, pid in pids.items()}
-            monitor.reset_window()
-            t0 = time.monotonic()
-            time.sleep(window)
-            elapsed = time.monotonic() - t0
-            cpu = {name: (_cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
-            rss = {name: _rss_mb(pid) for name, pid in pids.items()}
-            with monitor.lock:
-                rates = [len(monitor.commands.get(r, ())) / elapsed for r in robots]
-                lat = np.concatenate([monitor.latency.get(r, []) for r in robots] or [[]])
-                gaps = sum(monitor.gaps.values())
-    finally:
-        launcher.stop()
-    services = [name for name in cpu if name not in ("router", "record")]
+    with Bus(ZenohOptions(connect=(endpoint,))) as bus:
+        bus.subscribe_raw("khepera/**", monitor.on_sample)
+        running = _wait_running(monitor, robots, start_timeout)
+        cpu0 = {name: _cpu_seconds(pid) for name, pid in pids.items()}
+        monitor.reset_window()
+        t0 = time.monotonic()
+        time.sleep(window)
+        elapsed = time.monotonic() - t0
+        cpu = {name: (_cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
+        rss = {name: _rss_mb(pid) for name, pid in pids.items()}
+        with monitor.lock:
+            rates = [len(monitor.commands.get(r, ())) / elapsed for r in robots]
+            lat = [v for r in robots for v in monitor.latency.get(r, [])]
+            gaps = sum(monitor.gaps.values())
+    return {"running": running, "window_s": elapsed, "rates": rates, "latency": lat, "seq_gaps": gaps,
+            "cpu": cpu, "rss": rss}
+
+
+def summarise(n: int, obs: dict, *, shape: str, hosts: int = 1, cores: int | None = None,
+              recorded_gaps: int | None = None) -> dict:
+    """The figures of one run from what ``observe`` heard."""
+    lat, rates, cpu, rss = np.asarray(obs["latency"]), obs["rates"], obs["cpu"], obs["rss"]
+    services = [name for name in cpu if not name.startswith("router") and name != "record"]
     return {
-        "robots": n, "running": running, "window_s": elapsed,
+        "robots": n, "shape": shape, "hosts": hosts, "cores": cores or len(os.sched_getaffinity(0)),
+        "running": obs["running"], "window_s": obs["window_s"],
         "rate_min": min(rates), "rate_median": float(np.median(rates)),
         "latency_p95_ms": float(np.percentile(lat, 95) * 1e3) if lat.size else float("nan"),
         "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else float("nan"),
-        "seq_gaps": gaps,
-        "cpu_per_robot": sum(cpu[s] for s in services) / n, "router_cpu": cpu.get("router", 0.0),
+        "seq_gaps": obs["seq_gaps"], "processes": len(services),
+        "cpu_per_robot": sum(cpu[s] for s in services) / n,
+        "router_cpu": sum(v for k, v in cpu.items() if k.startswith("router")),
         "rss_mb_per_robot": sum(rss[s] for s in services) / n,
-        "recorded_gaps": info(record_to)["gaps"] if record_to else None,
-        "recorder_cpu": cpu.get("record"),
+        "recorded_gaps": recorded_gaps, "recorder_cpu": cpu.get("record"),
     }
+
+
+@contextmanager
+def _pinned(cores: int | None):
+    """Children started inside inherit an affinity to the first ``cores`` CPUs of this process's set."""
+    before = os.sched_getaffinity(0)
+    if cores:
+        os.sched_setaffinity(0, sorted(before)[:cores])
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def run_fleet(n: int, window: float = 10.0, arena: str = "paper", start_timeout: float | None = None,
+              record_to: str | None = None, shape: str = SHAPES[0], cores: int | None = None) -> dict:
+    """Start N robots in ``shape`` (and, with ``record_to``, one recorder of them all) on one router, measure
+    one window, stop them; the figures of that N (``recorded_gaps``: the recording's, read back with
+    ``info``). ``cores`` pins the router, the robots and the recorder to that many CPUs."""
+    from khepera.tools.mcap_info import info
+    from khepera.tools.up import start_stack
+
+    specs = fleet_specs(n, arena=arena, rate=RATE, shape=shape)
+    if record_to:
+        specs.append(ServiceSpec("record", "record", [record_to]))
+    with _pinned(cores):
+        launcher, endpoint = start_stack(specs, ZenohOptions(), restart=False, log_level="warning",
+                                         router_port=free_port())
+        try:
+            launcher.start()
+            pids = {name: c.proc.pid for name, c in launcher.children.items()}
+            obs = observe(endpoint, robot_names(n), pids, window, start_timeout or 30.0 + 6.0 * n)
+        finally:
+            launcher.stop()
+    return summarise(n, obs, shape=shape, cores=cores,
+                     recorded_gaps=info(record_to)["gaps"] if record_to else None)
+
+
+class _HostLauncher(Launcher):
+    """A launcher whose children run on one host of a ``HostPair``."""
+
+    def __init__(self, prefix: list[str], *args, **kw):
+        super().__init__(*args, **kw)
+        self.prefix = prefix
+
+    def argv(self, spec: ServiceSpec) -> list[str]:
+        return self.prefix + super().argv(spec)
+
+
+def run_two_hosts(n: int, window: float = 10.0, arena: str = "paper", record_to: str | None = None,
+                  shape: str = SHAPES[0]) -> dict:
+    """N robots split over two namespaces, each with its router, the routers linked; the monitor and the
+    recorder on host a (which runs the first ``n // 2`` robots: one robot runs on b, across the link)."""
+    from khepera.tools.mcap_info import info
+    from khepera.tools.netns_pair import HostPair
+
+    port, on_a = 7447, n // 2
+    with HostPair() as pair:
+        ep = {h: f"tcp/{pair.address(h)}:{port}" for h in ("a", "b")}
+        routers = {"a": ["--listen", ep["a"]], "b": ["--listen", ep["b"], "--connect", ep["a"]]}
+        fleets = {"a": fleet_specs(on_a, arena=arena, rate=RATE, shape=shape) if on_a else [],
+                  "b": fleet_specs(n - on_a, first=on_a, arena=arena, rate=RATE, shape=shape)}
+        if record_to:
+            fleets["a"].append(ServiceSpec("record", "record", [record_to]))
+        launchers = {h: _HostLauncher(pair.prefix(h), [ServiceSpec(f"router-{h}", "router", routers[h], zenoh=False)]
+                                      + fleets[h], ZenohOptions(connect=(ep[h],)), log_level="warning")
+                     for h in ("a", "b")}
+        try:
+            for h, launcher in launchers.items():
+                launcher.start(launcher.specs[:1])
+                if not pair.wait_port(h, port):
+                    raise RuntimeError(f"the router of host {h} did not open {ep[h]}")
+            for launcher in launchers.values():
+                launcher.start()
+            pids = {name: c.proc.pid for lr in launchers.values() for name, c in lr.children.items()}
+            obs = _observe_on(pair.prefix("a"), ep["a"], robot_names(n), pids, window, 30.0 + 6.0 * n)
+        finally:
+            for launcher in launchers.values():
+                launcher.stop()
+    return summarise(n, obs, shape=shape, hosts=2, recorded_gaps=info(record_to)["gaps"] if record_to else None)
+
+
+def _observe_on(prefix: list[str], endpoint: str, robots: list[str], pids: dict[str, int], window: float,
+                start_timeout: float) -> dict:
+    """``observe`` in a process started with ``prefix`` (on another host); its figures come back as JSON."""
+    argv = [*prefix, sys.executable, "-m", "khepera.tools.perf_fleet", json.dumps(
+        {"endpoint": endpoint, "robots": robots, "pids": pids, "window": window, "start_timeout": start_timeout})]
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=window + start_timeout + 60)
+    if out.returncode:
+        raise RuntimeError(f"the monitor failed: {out.stderr.strip()[-500:]}")
+    return json.loads(out.stdout)
 
 
 def knee(rows: list[dict]) -> int:
@@ -175,26 +264,75 @@ def knee(rows: list[dict]) -> int:
     return max(ok, default=0)
 
 
+def figure_rows(r: dict) -> list[dict]:
+    """The perf rows of one run."""
+    n = r["robots"]
+    where = f"{r['shape']}, {r['hosts']} host{'s' if r['hosts'] > 1 else ''}, {r['cores']} cores"
+    return [
+        {"figure": f"fleet {n}: rate per robot (min)", "value": r["rate_min"], "baseline": RATE, "unit": "Hz",
+         "note": f"{where}; median {r['rate_median']:.2f} Hz over {r['window_s']:.0f} s"
+                 + ("" if r["running"] else "; not every robot started in time")},
+        {"figure": f"fleet {n}: sensor->cmd p95", "value": r["latency_p95_ms"], "baseline": 1e3 / RATE,
+         "unit": "ms", "note": f"{where}; p50 {r['latency_p50_ms']:.1f} ms; baseline: one control period"},
+        {"figure": f"fleet {n}: seq gaps", "value": r["seq_gaps"], "baseline": None, "unit": "msgs",
+         "note": f"{where}; proximity, encoders, odometry, obstacle, cmd/wheels; in the recording of all keys: "
+                 f"{r['recorded_gaps']}"},
+        {"figure": f"fleet {n}: CPU per robot", "value": r["cpu_per_robot"] * 100, "baseline": None, "unit": "%",
+         "note": f"{where}; {r['processes']} processes; router {r['router_cpu'] * 100:.0f} %; "
+                 f"RSS {r['rss_mb_per_robot']:.0f} MB per robot"},
+    ]
+
+
+def sweep(sizes: tuple[int, ...], window: float, *, shape: str = SHAPES[0], hosts: int = 1,
+          cores: int | None = None) -> list[dict]:
+    """One run per size, each with a recorder of the whole fleet."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = []
+        for n in sizes:
+            path = os.path.join(tmp, f"fleet{n}.mcap")
+            if hosts == 2:
+                out.append(run_two_hosts(n, window, record_to=path, shape=shape))
+            else:
+                out.append(run_fleet(n, window, record_to=path, shape=shape, cores=cores))
+        return out
+
+
 def measure(quick: bool = False, sizes: tuple[int, ...] | None = None) -> list[dict]:
+    """Both process shapes on one router, the second on two hosts, the knee of each, and 1 core vs 2."""
+    from khepera.tools.netns_pair import unavailable_reason
+
     sizes = sizes or ((1, 2, 4) if quick else (1, 2, 4, 8, 16))
     window = 5.0 if quick else 10.0
-    with tempfile.TemporaryDirectory() as tmp:
-        results = [run_fleet(n, window, record_to=os.path.join(tmp, f"fleet{n}.mcap")) for n in sizes]
     rows = []
-    for r in results:
-        n = r["robots"]
-        rows += [
-            {"figure": f"fleet {n}: rate per robot (min)", "value": r["rate_min"], "baseline": RATE, "unit": "Hz",
-             "note": f"median {r['rate_median']:.2f} Hz over {r['window_s']:.0f} s"
-                     + ("" if r["running"] else "; not every robot started in time")},
-            {"figure": f"fleet {n}: sensor->cmd p95", "value": r["latency_p95_ms"], "baseline": 1e3 / RATE,
-             "unit": "ms", "note": f"p50 {r['latency_p50_ms']:.1f} ms; baseline: one control period"},
-            {"figure": f"fleet {n}: seq gaps", "value": r["seq_gaps"], "baseline": None, "unit": "msgs",
-             "note": f"proximity, encoders, odometry, obstacle, cmd/wheels; in the recording of all keys: "
-                     f"{r['recorded_gaps']}"},
-            {"figure": f"fleet {n}: CPU per robot", "value": r["cpu_per_robot"] * 100, "baseline": None, "unit": "%",
-             "note": f"router {r['router_cpu'] * 100:.0f} %; RSS {r['rss_mb_per_robot']:.0f} MB per robot"},
-        ]
-    rows.append({"figure": "fleet knee on this machine", "value": knee(results), "baseline": None, "unit": "robots",
-                 "note": f"{os.cpu_count()} cores; largest N at >= 95 % rate and p95 < 1 period"})
-    return rows
+    for shape in SHAPES[:2]:
+        results = sweep(sizes, window, shape=shape)
+        rows += [row for r in results for row in figure_rows(r)]
+        rows.append({"figure": "fleet knee", "value": knee(results), "baseline": None, "unit": "robots",
+                     "note": f"{shape}; {len(os.sched_getaffinity(0))} cores; largest N at >= 95 % rate and "
+                             "p95 < 1 period"})
+    reason = unavailable_reason()
+    if reason:
+        rows.append({"figure": "fleet on two hosts", "value": float("nan"), "baseline": None, "unit": "",
+                     "note": f"skipped: {reason}"})
+    else:
+        results = sweep(sizes, window, shape=SHAPES[1], hosts=2)
+        rows += [row for r in results for row in figure_rows(r)]
+    return rows + core_rows(max(sizes), window)
+
+
+def core_rows(n: int, window: float) -> list[dict]:
+    """What one more core buys: the commands per second the whole fleet achieves on 1 core and on 2."""
+    if len(os.sched_getaffinity(0)) < 2:
+        return [{"figure": "fleet: 2 cores / 1 core", "value": float("nan"), "baseline": None, "unit": "",
+                 "note": "skipped: this process may use only one CPU"}]
+    one, two = (run_fleet(n, window, shape=SHAPES[1], cores=c) for c in (1, 2))
+    total = [r["rate_median"] * n for r in (one, two)]
+    return [{"figure": f"fleet {n}: commands/s, 2 cores", "value": total[1], "baseline": total[0], "unit": "Hz",
+             "note": f"{SHAPES[1]}; baseline: pinned to 1 core; p95 {two['latency_p95_ms']:.0f} vs "
+                     f"{one['latency_p95_ms']:.0f} ms"}]
+
+
+if __name__ == "__main__":  # the monitor of run_two_hosts, run inside a host's namespace
+    args = json.loads(sys.argv[1])
+    print(json.dumps(observe(args["endpoint"], args["robots"], args["pids"], args["window"],
+                             args["start_timeout"])))

@@ -12,7 +12,7 @@ import click
 
 from khepera.services.runtime import install_stop_handlers
 from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, free_port, port_is_free
-from khepera.tools.fleet import fleet_specs
+from khepera.tools.fleet import SHAPES, fleet_specs
 from khepera.tools.launcher import Launcher, ServiceSpec
 from khepera.tools.zopts import zenoh_options
 
@@ -82,9 +82,12 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
               help="A fleet: N simulated robots k0..k<N-1>, each with sim, odometry, obstacles, goals and "
                    "learner in real time at 10 Hz (added to SERVICES).")
 @click.option("--arena", default="paper", show_default=True, help="The fleet's arena (with --robots).")
+@click.option("--shape", type=click.Choice(SHAPES), default=SHAPES[0], show_default=True,
+              help="With --robots: each service of each robot its own process, each service of all robots "
+                   "in one process (khepera fleet-host), or everything in one process.")
 @click.pass_context
 def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, restart: bool,
-            router_port: int | None, robots: int | None, arena: str) -> None:
+            router_port: int | None, robots: int | None, arena: str, shape: str) -> None:
     """Start SERVICES, each a quoted khepera command line, e.g.
 
       khepera up "sim --arena paper" odometry obstacles goals
@@ -102,7 +105,7 @@ def command(ctx, zopts, services: tuple[str, ...], launch_file: str | None, rest
     if launch_file:
         specs += load_launch_file(launch_file)
     if robots:
-        specs = fleet_specs(robots, arena=arena) + specs
+        specs = fleet_specs(robots, arena=arena, shape=shape) + specs
     if not specs:
         raise click.UsageError("name at least one service, e.g. khepera up sim odometry")
     stop = threading.Event()
