@@ -259,77 +259,115 @@ def _observe_on(prefix: list[str], endpoint: str, robots: list[str], pids: dict[
 
 def knee(rows: list[dict]) -> int:
     """Largest N whose every robot reaches 95 % of the rate with p95 latency under one period."""
-    ok = [r["robots"] for r in rows
-          if r["running"] and r["rate_min"] >= 0.95 * RATE and r["latency_p95_ms"] < 1e3 / RATE]
-    return max(ok, default=0)
+    return max((r["robots"] for r in rows if holds(r)), default=0)
 
 
 def figure_rows(r: dict) -> list[dict]:
-    """The perf rows of one run."""
+    """The perf rows of one run; each also carries the run's size, shape, hosts, cores and ``metric``."""
     n = r["robots"]
     where = f"{r['shape']}, {r['hosts']} host{'s' if r['hosts'] > 1 else ''}, {r['cores']} cores"
-    return [
+    tag = {"robots": n, "shape": r["shape"], "hosts": r["hosts"], "cores": r["cores"]}
+    rows = [
         {"figure": f"fleet {n}: rate per robot (min)", "value": r["rate_min"], "baseline": RATE, "unit": "Hz",
-         "note": f"{where}; median {r['rate_median']:.2f} Hz over {r['window_s']:.0f} s"
-                 + ("" if r["running"] else "; not every robot started in time")},
+         "metric": "rate", "note": f"{where}; median {r['rate_median']:.2f} Hz over {r['window_s']:.0f} s"
+                                   + ("" if r["running"] else "; not every robot started in time")},
         {"figure": f"fleet {n}: sensor->cmd p95", "value": r["latency_p95_ms"], "baseline": 1e3 / RATE,
-         "unit": "ms", "note": f"{where}; p50 {r['latency_p50_ms']:.1f} ms; baseline: one control period"},
+         "unit": "ms", "metric": "p95", "note": f"{where}; p50 {r['latency_p50_ms']:.1f} ms; baseline: one period"},
         {"figure": f"fleet {n}: seq gaps", "value": r["seq_gaps"], "baseline": None, "unit": "msgs",
-         "note": f"{where}; proximity, encoders, odometry, obstacle, cmd/wheels; in the recording of all keys: "
-                 f"{r['recorded_gaps']}"},
+         "metric": "gaps", "note": f"{where}; proximity, encoders, odometry, obstacle, cmd/wheels"},
+        {"figure": f"fleet {n}: recorded seq gaps", "value": r["recorded_gaps"], "baseline": None, "unit": "msgs",
+         "metric": "recorded_gaps", "note": f"{where}; one recorder of all keys, read back with info"},
         {"figure": f"fleet {n}: CPU per robot", "value": r["cpu_per_robot"] * 100, "baseline": None, "unit": "%",
-         "note": f"{where}; {r['processes']} processes; router {r['router_cpu'] * 100:.0f} %; "
-                 f"RSS {r['rss_mb_per_robot']:.0f} MB per robot"},
+         "metric": "cpu", "note": f"{where}; {r['processes']} processes; router {r['router_cpu'] * 100:.0f} %"},
+        {"figure": f"fleet {n}: RSS per robot", "value": r["rss_mb_per_robot"], "baseline": None, "unit": "MB",
+         "metric": "rss", "note": where},
     ]
+    return [{**row, **tag} for row in rows if row["value"] is not None]
+
+
+def holds(r: dict) -> bool:
+    """Every robot at >= 95 % of the rate with a p95 latency under one period."""
+    return bool(r["running"] and r["rate_min"] >= 0.95 * RATE and r["latency_p95_ms"] < 1e3 / RATE)
+
+
+def next_size(results: list[dict], limit: int = 32, mem_available_mb: float | None = None) -> int | None:
+    """Twice the last size if it held, stays under ``limit`` and its projected memory fits in half of
+    what is available; else None."""
+    last = results[-1]
+    n = 2 * last["robots"]
+    if not holds(last) or n > limit:
+        return None
+    if mem_available_mb is not None and n * last["rss_mb_per_robot"] > mem_available_mb / 2:
+        return None
+    return n
+
+
+def _mem_available_mb() -> float | None:
+    try:
+        with open("/proc/meminfo") as f:
+            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("MemAvailable:"))
+    except (OSError, StopIteration, ValueError):
+        return None
 
 
 def sweep(sizes: tuple[int, ...], window: float, *, shape: str = SHAPES[0], hosts: int = 1,
-          cores: int | None = None) -> list[dict]:
-    """One run per size, each with a recorder of the whole fleet."""
+          cores: int | None = None, beyond: bool = False) -> list[dict]:
+    """One run per size, each with a recorder of the whole fleet; ``beyond``: then double while it holds."""
+    out: list[dict] = []
+    todo = list(sizes)
     with tempfile.TemporaryDirectory() as tmp:
-        out = []
-        for n in sizes:
+        while todo:
+            n = todo.pop(0)
             path = os.path.join(tmp, f"fleet{n}.mcap")
             if hosts == 2:
                 out.append(run_two_hosts(n, window, record_to=path, shape=shape))
             else:
                 out.append(run_fleet(n, window, record_to=path, shape=shape, cores=cores))
-        return out
+            more = next_size(out, mem_available_mb=_mem_available_mb()) if beyond and not todo else None
+            if more:
+                todo.append(more)
+    return out
+
+
+def knee_row(results: list[dict], shape: str, hosts: int = 1, cores: int | None = None) -> dict:
+    cores = cores or len(os.sched_getaffinity(0))
+    return {"figure": f"fleet knee, {hosts} host(s), {cores} core(s)", "value": knee(results), "baseline": None,
+            "unit": "robots", "metric": "knee", "shape": shape, "hosts": hosts, "cores": cores,
+            "note": f"{shape}; largest N at >= 95 % rate and p95 < 1 period"}
 
 
 def measure(quick: bool = False, sizes: tuple[int, ...] | None = None) -> list[dict]:
-    """Both process shapes on one router, the second on two hosts, the knee of each, and 1 core vs 2."""
+    """Both process shapes on one router, the second on two hosts and pinned to one core; the knees."""
     from khepera.tools.netns_pair import unavailable_reason
 
     sizes = sizes or ((1, 2, 4) if quick else (1, 2, 4, 8, 16))
     window = 5.0 if quick else 10.0
-    rows = []
+    rows, knees = [], {}
     for shape in SHAPES[:2]:
-        results = sweep(sizes, window, shape=shape)
-        rows += [row for r in results for row in figure_rows(r)]
-        rows.append({"figure": "fleet knee", "value": knee(results), "baseline": None, "unit": "robots",
-                     "note": f"{shape}; {len(os.sched_getaffinity(0))} cores; largest N at >= 95 % rate and "
-                             "p95 < 1 period"})
+        results = sweep(sizes, window, shape=shape, beyond=not quick)
+        rows += [row for r in results for row in figure_rows(r)] + [knee_row(results, shape)]
+        knees[shape] = knee(results)
     reason = unavailable_reason()
     if reason:
         rows.append({"figure": "fleet on two hosts", "value": float("nan"), "baseline": None, "unit": "",
                      "note": f"skipped: {reason}"})
     else:
-        results = sweep(sizes, window, shape=SHAPES[1], hosts=2)
-        rows += [row for r in results for row in figure_rows(r)]
-    return rows + core_rows(max(sizes), window)
+        results = sweep(sizes, window, shape=SHAPES[1], hosts=2, beyond=not quick)
+        rows += [row for r in results for row in figure_rows(r)] + [knee_row(results, SHAPES[1], hosts=2)]
+    return rows + core_rows(sizes, window, knees[SHAPES[1]], quick)
 
 
-def core_rows(n: int, window: float) -> list[dict]:
-    """What one more core buys: the commands per second the whole fleet achieves on 1 core and on 2."""
-    if len(os.sched_getaffinity(0)) < 2:
-        return [{"figure": "fleet: 2 cores / 1 core", "value": float("nan"), "baseline": None, "unit": "",
+def core_rows(sizes: tuple[int, ...], window: float, knee_all: int, quick: bool) -> list[dict]:
+    """What one more core buys: the knee pinned to one core against the knee on all of them."""
+    ncores = len(os.sched_getaffinity(0))
+    if ncores < 2:
+        return [{"figure": "fleet: one more core", "value": float("nan"), "baseline": None, "unit": "",
                  "note": "skipped: this process may use only one CPU"}]
-    one, two = (run_fleet(n, window, shape=SHAPES[1], cores=c) for c in (1, 2))
-    total = [r["rate_median"] * n for r in (one, two)]
-    return [{"figure": f"fleet {n}: commands/s, 2 cores", "value": total[1], "baseline": total[0], "unit": "Hz",
-             "note": f"{SHAPES[1]}; baseline: pinned to 1 core; p95 {two['latency_p95_ms']:.0f} vs "
-                     f"{one['latency_p95_ms']:.0f} ms"}]
+    results = sweep(sizes, window, shape=SHAPES[1], cores=1, beyond=not quick)
+    return [row for r in results for row in figure_rows(r)] + [knee_row(results, SHAPES[1], cores=1), {
+        "figure": f"fleet knee, {ncores} cores / 1 core", "value": knee_all, "baseline": knee(results),
+        "unit": "robots", "metric": "core_gain", "shape": SHAPES[1], "hosts": 1, "cores": ncores,
+        "note": "what the other core(s) buy, measured: both sweeps in this run"}]
 
 
 if __name__ == "__main__":  # the monitor of run_two_hosts, run inside a host's namespace

@@ -1,10 +1,12 @@
-"""Fleet specs and the fleet monitor's accounting (pure)."""
+"""Fleet specs of every shape, hosted cores against the commands' own, the monitor's accounting (pure)."""
 
 import pytest
+from click.testing import CliRunner
 
 from khepera import protocol as P
-from khepera.tools.fleet import fleet_specs
-from khepera.tools.perf_fleet import FleetMonitor, knee
+from khepera.tools import fleet_host, service_cmds
+from khepera.tools.fleet import SERVICES, SHAPES, fleet_specs, robot_specs
+from khepera.tools.perf_fleet import FleetMonitor, holds, knee, next_size, summarise
 
 
 def test_specs_name_every_robot_and_service_apart():
@@ -43,3 +45,76 @@ def test_knee_is_the_largest_size_that_keeps_rate_and_latency():
     assert knee(rows) == 8
     rows[-1]["latency_p95_ms"] = 150.0
     assert knee(rows) == 2
+
+
+# -- the second shape: several robots in one process ----------------------------------------------------------
+
+
+def test_shared_shapes_host_every_robot_in_five_processes_or_one():
+    per_kind = fleet_specs(8, shape="process-per-fleet-service", first=4)
+    assert [s.command for s in per_kind] == ["fleet-host"] * 5 and len({s.name for s in per_kind}) == 5
+    assert [s.args[s.args.index("--services") + 1] for s in per_kind] == list(SERVICES)
+    assert all(s.args[:4] == ["--robots", "8", "--first", "4"] for s in per_kind)
+    (one,) = fleet_specs(3, shape="process-per-fleet")
+    assert one.args[one.args.index("--services") + 1] == ",".join(SERVICES)
+    assert [s.args[-1] for s in fleet_specs(2, first=5) if s.command == "sim"] == ["k5", "k6"]
+    with pytest.raises(ValueError):
+        fleet_specs(2, shape="threads")
+    assert len(SHAPES) == 3
+
+
+def _core_of_command(monkeypatch, spec):
+    """The core ``khepera <spec>`` would run (its ``serve`` replaced: no zenoh)."""
+    got = {}
+    monkeypatch.setattr(service_cmds, "serve", lambda core, zopts: got.update(core=core, robot=zopts.robot))
+    result = CliRunner().invoke(getattr(service_cmds, spec.command), spec.args, standalone_mode=False)
+    assert result.exception is None, result.output
+    return got["core"], got["robot"]
+
+
+@pytest.mark.parametrize("service", SERVICES)
+def test_a_hosted_core_is_the_core_its_own_command_builds(monkeypatch, service):
+    spec = next(s for s in robot_specs("k3", seed=3) if s.command == service)
+    own, robot = _core_of_command(monkeypatch, spec)
+    [(hosted_robot, hosted)] = [(r, c) for r, c in fleet_host.hosted_cores([service], 1, 3, "paper", 10.0)]
+    assert (hosted_robot, type(hosted)) == (robot, type(own)) == ("k3", type(own))
+    assert getattr(hosted, "config", None) == getattr(own, "config", None)
+    if service == "goals":
+        assert hosted.source() == own.source()
+    if service == "sim":
+        assert hosted.tick_period == own.tick_period == 0.1
+
+
+def test_a_hosted_core_is_not_the_one_of_another_seed(monkeypatch):  # the control of the test above
+    spec = next(s for s in robot_specs("k3", seed=3) if s.command == "learner")
+    own, _ = _core_of_command(monkeypatch, spec)
+    [(_, other)] = fleet_host.hosted_cores(["learner"], 1, 2, "paper", 10.0)
+    assert other.config != own.config
+
+
+def test_fleet_host_refuses_unknown_services_with_exit_code_2():
+    result = CliRunner().invoke(fleet_host.command, ["--robots", "2", "--services", "sim,teleport"])
+    assert result.exit_code == 2 and "teleport" in result.output
+
+
+def _run(n, rate=10.0, p95=5.0, rss=100.0, running=True):
+    return dict(robots=n, running=running, rate_min=rate, latency_p95_ms=p95, rss_mb_per_robot=rss)
+
+
+def test_the_sweep_doubles_only_while_the_fleet_holds_and_fits_in_memory():
+    assert holds(_run(4)) and not holds(_run(4, rate=9.0)) and not holds(_run(4, p95=120.0))
+    assert next_size([_run(16)]) == 32
+    assert next_size([_run(16, rate=9.4)]) is None
+    assert next_size([_run(32)]) is None  # the limit
+    assert next_size([_run(16, rss=100.0)], mem_available_mb=6000) is None  # 32 x 100 MB > half of 6 GB
+    assert next_size([_run(16, rss=100.0)], mem_available_mb=7000) == 32
+
+
+def test_summary_counts_robot_processes_apart_from_routers_and_the_recorder():
+    obs = {"running": True, "window_s": 10.0, "rates": [10.0, 9.0], "latency": [0.001] * 19 + [0.050],
+           "seq_gaps": 0, "cpu": {"learner-k0-1": 0.2, "sim-k0-1": 0.1, "router-a": 0.5, "router": 0.1, "record": 0.3},
+           "rss": {"learner-k0-1": 100.0, "sim-k0-1": 60.0, "router-a": 40.0, "router": 40.0, "record": 50.0}}
+    r = summarise(2, obs, shape=SHAPES[1], hosts=2, cores=2, recorded_gaps=0)
+    assert r["processes"] == 2 and r["cpu_per_robot"] == pytest.approx(0.15)
+    assert r["router_cpu"] == pytest.approx(0.6) and r["rss_mb_per_robot"] == pytest.approx(80.0)
+    assert r["rate_min"] == 9.0 and 1.0 < r["latency_p95_ms"] < 50.0
