@@ -118,3 +118,17 @@ def test_summary_counts_robot_processes_apart_from_routers_and_the_recorder():
     assert r["processes"] == 2 and r["cpu_per_robot"] == pytest.approx(0.15)
     assert r["router_cpu"] == pytest.approx(0.6) and r["rss_mb_per_robot"] == pytest.approx(80.0)
     assert r["rate_min"] == 9.0 and 1.0 < r["latency_p95_ms"] < 50.0
+
+
+def test_the_report_tables_each_setup_from_the_perf_rows():
+    from khepera.tools.fleet_report import setups, table
+    from khepera.tools.perf_fleet import figure_rows
+
+    run = dict(summarise(2, {"running": True, "window_s": 10.0, "rates": [9.8, 10.0], "latency": [0.004], "seq_gaps": 0,
+                             "cpu": {"sim-k0": 0.1}, "rss": {"sim-k0": 60.0}}, shape=SHAPES[1], cores=2,
+                             recorded_gaps=0))
+    rows = figure_rows(run) + figure_rows(dict(run, robots=4, hosts=2, rate_min=7.0))
+    rows.append({"figure": "fleet knee", "value": 2, "metric": "knee", "note": ""})
+    assert list(setups(rows)) == [(SHAPES[1], 1, 2), (SHAPES[1], 2, 2)]
+    text = table(rows)
+    assert "| 2 | 9.80 | 4.0 | 0 / 0 | 5.0 | 30 |" in text and "| 4 | 7.00 |" in text and "fleet knee" in text
