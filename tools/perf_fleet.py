@@ -152,13 +152,14 @@ def summarise(n: int, obs: dict, *, shape: str, hosts: int = 1, cores: int | Non
     """The figures of one run from what ``observe`` heard."""
     lat, rates, cpu, rss = np.asarray(obs["latency"]), obs["rates"], obs["cpu"], obs["rss"]
     services = [name for name in cpu if not name.startswith("router") and name != "record"]
+    busiest = max(services, key=lambda s: cpu[s])
     return {
         "robots": n, "shape": shape, "hosts": hosts, "cores": cores or len(os.sched_getaffinity(0)),
         "running": obs["running"], "window_s": obs["window_s"],
         "rate_min": min(rates), "rate_median": float(np.median(rates)),
         "latency_p95_ms": float(np.percentile(lat, 95) * 1e3) if lat.size else float("nan"),
         "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else float("nan"),
-        "seq_gaps": obs["seq_gaps"], "processes": len(services),
+        "seq_gaps": obs["seq_gaps"], "processes": len(services), "busiest": (busiest, cpu[busiest]),
         "cpu_per_robot": sum(cpu[s] for s in services) / n,
         "router_cpu": sum(v for k, v in cpu.items() if k.startswith("router")),
         "rss_mb_per_robot": sum(rss[s] for s in services) / n,
@@ -278,7 +279,8 @@ def figure_rows(r: dict) -> list[dict]:
         {"figure": f"fleet {n}: recorded seq gaps", "value": r["recorded_gaps"], "baseline": None, "unit": "msgs",
          "metric": "recorded_gaps", "note": f"{where}; one recorder of all keys, read back with info"},
         {"figure": f"fleet {n}: CPU per robot", "value": r["cpu_per_robot"] * 100, "baseline": None, "unit": "%",
-         "metric": "cpu", "note": f"{where}; {r['processes']} processes; router {r['router_cpu'] * 100:.0f} %"},
+         "metric": "cpu", "note": f"{where}; {r['processes']} processes; router {r['router_cpu'] * 100:.0f} %; "
+                                  f"busiest {r['busiest'][0]} {r['busiest'][1] * 100:.0f} %"},
         {"figure": f"fleet {n}: RSS per robot", "value": r["rss_mb_per_robot"], "baseline": None, "unit": "MB",
          "metric": "rss", "note": where},
     ]
@@ -290,7 +292,7 @@ def holds(r: dict) -> bool:
     return bool(r["running"] and r["rate_min"] >= 0.95 * RATE and r["latency_p95_ms"] < 1e3 / RATE)
 
 
-def next_size(results: list[dict], limit: int = 32, mem_available_mb: float | None = None) -> int | None:
+def next_size(results: list[dict], limit: int = 256, mem_available_mb: float | None = None) -> int | None:
     """Twice the last size if it held, stays under ``limit`` and its projected memory fits in half of
     what is available; else None."""
     last = results[-1]

@@ -105,7 +105,7 @@ def test_the_sweep_doubles_only_while_the_fleet_holds_and_fits_in_memory():
     assert holds(_run(4)) and not holds(_run(4, rate=9.0)) and not holds(_run(4, p95=120.0))
     assert next_size([_run(16)]) == 32
     assert next_size([_run(16, rate=9.4)]) is None
-    assert next_size([_run(32)]) is None  # the limit
+    assert next_size([_run(256)]) is None  # the limit
     assert next_size([_run(16, rss=100.0)], mem_available_mb=6000) is None  # 32 x 100 MB > half of 6 GB
     assert next_size([_run(16, rss=100.0)], mem_available_mb=7000) == 32
 
