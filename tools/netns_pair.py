@@ -5,6 +5,7 @@
 ``prefix(host)`` is the argv prefix that runs a command on a host; ``close``
 deletes both namespaces (deleting a namespace removes its end of the cable).
 Names carry ``khperf<pid>``, so a leftover of a crashed run is recognisable.
+``ip`` and ``unavailable_reason`` serve the multi-host tests too.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ SUBNET = "10.78.0"
 HOSTS = ("a", "b")
 
 
-def _ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
+def ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
     argv = ["ip", *(["netns", "exec", ns, "ip"] if ns else []), *args]
     out = subprocess.run(argv, capture_output=True, text=True, timeout=20)
     if check and out.returncode:
@@ -25,18 +26,18 @@ def _ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.Com
     return out
 
 
-def unavailable_reason() -> str | None:
-    """Why two namespaces cannot be made here (not root, no ``ip``), or None."""
+def unavailable_reason(prefix: str = "khperf") -> str | None:
+    """Why namespaces cannot be made here (not root, no ``ip``), or None; the probe is ``<prefix><pid>xprobe``."""
     if os.geteuid() != 0:
         return "not root: network namespaces need root / CAP_SYS_ADMIN"
-    probe = f"khperf{os.getpid()}probe"
+    probe = f"{prefix}{os.getpid()}xprobe"
     try:
-        out = _ip("netns", "add", probe, check=False)
+        out = ip("netns", "add", probe, check=False)
     except FileNotFoundError:
         return "the `ip` command (iproute2) is not installed"
     if out.returncode:
-        return f"`ip netns add` failed: {out.stderr.strip()}"
-    _ip("netns", "delete", probe, check=False)
+        return f"`ip netns add` failed (needs root / CAP_SYS_ADMIN): {out.stderr.strip()}"
+    ip("netns", "delete", probe, check=False)
     return None
 
 
@@ -46,14 +47,14 @@ class HostPair:
         self.created: list[str] = []
         try:
             for host in HOSTS:
-                _ip("netns", "add", self.ns(host))
+                ip("netns", "add", self.ns(host))
                 self.created.append(self.ns(host))
-                _ip("link", "set", "lo", "up", ns=self.ns(host))
-            _ip("link", "add", "eth0", "type", "veth", "peer", "name", "eth1", "netns", self.ns("b"), ns=self.ns("a"))
-            _ip("link", "set", "eth1", "name", "eth0", ns=self.ns("b"))
+                ip("link", "set", "lo", "up", ns=self.ns(host))
+            ip("link", "add", "eth0", "type", "veth", "peer", "name", "eth1", "netns", self.ns("b"), ns=self.ns("a"))
+            ip("link", "set", "eth1", "name", "eth0", ns=self.ns("b"))
             for host in HOSTS:
-                _ip("addr", "add", f"{self.address(host)}/24", "dev", "eth0", ns=self.ns(host))
-                _ip("link", "set", "eth0", "up", ns=self.ns(host))
+                ip("addr", "add", f"{self.address(host)}/24", "dev", "eth0", ns=self.ns(host))
+                ip("link", "set", "eth0", "up", ns=self.ns(host))
         except Exception:
             self.close()
             raise
@@ -78,7 +79,7 @@ class HostPair:
 
     def close(self) -> None:
         for name in reversed(self.created):
-            _ip("netns", "delete", name, check=False)
+            ip("netns", "delete", name, check=False)
         self.created.clear()
 
     def __enter__(self) -> HostPair:

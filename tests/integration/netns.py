@@ -20,6 +20,9 @@ import sys
 import threading
 import time
 
+from khepera.tools.netns_pair import ip as _ip
+from khepera.tools.netns_pair import unavailable_reason as _unavailable
+
 PREFIX = "khtest"
 SUBNET = "10.77.0"  # /24, inside the namespaces only
 _count = itertools.count()
@@ -85,14 +88,6 @@ def khepera(*args: str) -> list[str]:
     return [sys.executable, "-m", "khepera.tools.cli", *args]
 
 
-def _ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
-    argv = ["ip", *(["netns", "exec", ns, "ip"] if ns else []), *args]
-    out = subprocess.run(argv, capture_output=True, text=True, timeout=20)
-    if check and out.returncode:
-        raise RuntimeError(f"{' '.join(argv)} failed: {out.stderr.strip()}")
-    return out
-
-
 def namespaces() -> list[str]:
     out = _ip("netns", "list", check=False)
     return [line.split()[0] for line in out.stdout.splitlines() if line.strip()]
@@ -111,15 +106,7 @@ def clean_leftovers(prefix: str = PREFIX) -> list[str]:
 
 def unavailable_reason() -> str | None:
     """Why namespaces cannot be made here (not root, no ``ip``), or None."""
-    name = f"{PREFIX}{os.getpid()}xprobe"
-    try:
-        out = _ip("netns", "add", name, check=False)
-    except FileNotFoundError:
-        return "the `ip` command (iproute2) is not installed"
-    if out.returncode:
-        return f"`ip netns add` failed (needs root / CAP_SYS_ADMIN): {out.stderr.strip()}"
-    _ip("netns", "delete", name, check=False)
-    return None
+    return _unavailable(PREFIX)
 
 
 class Network:
