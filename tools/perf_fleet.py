@@ -23,6 +23,7 @@ with a p95 latency under one control period.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -39,6 +40,8 @@ from khepera.services.runtime import Bus
 from khepera.services.zconfig import ZenohOptions, free_port
 from khepera.tools.fleet import SHAPES, fleet_specs, robot_names
 from khepera.tools.launcher import Launcher, ServiceSpec
+
+log = logging.getLogger("khepera.perf_fleet")
 
 RATE = 10.0  # [Hz] asked of every robot
 GAP_KEYS = ("sensors/proximity", "sensors/encoders", "odometry", "obstacle", "cmd/wheels")
@@ -167,6 +170,10 @@ def summarise(n: int, obs: dict, *, shape: str, hosts: int = 1, cores: int | Non
     }
 
 
+def _start_timeout(n: int) -> float:
+    return 30.0 + min(6.0 * n, 270.0)  # [s] a fleet that is not running by then is reported as such
+
+
 @contextmanager
 def _pinned(cores: int | None):
     """Children started inside inherit an affinity to the first ``cores`` CPUs of this process's set."""
@@ -196,7 +203,7 @@ def run_fleet(n: int, window: float = 10.0, arena: str = "paper", start_timeout:
         try:
             launcher.start()
             pids = {name: c.proc.pid for name, c in launcher.children.items()}
-            obs = observe(endpoint, robot_names(n), pids, window, start_timeout or 30.0 + 6.0 * n)
+            obs = observe(endpoint, robot_names(n), pids, window, start_timeout or _start_timeout(n))
         finally:
             launcher.stop()
     return summarise(n, obs, shape=shape, cores=cores,
@@ -240,7 +247,7 @@ def run_two_hosts(n: int, window: float = 10.0, arena: str = "paper", record_to:
             for launcher in launchers.values():
                 launcher.start()
             pids = {name: c.proc.pid for lr in launchers.values() for name, c in lr.children.items()}
-            obs = _observe_on(pair.prefix("a"), ep["a"], robot_names(n), pids, window, 30.0 + 6.0 * n)
+            obs = _observe_on(pair.prefix("a"), ep["a"], robot_names(n), pids, window, _start_timeout(n))
         finally:
             for launcher in launchers.values():
                 launcher.stop()
@@ -325,6 +332,7 @@ def sweep(sizes: tuple[int, ...], window: float, *, shape: str = SHAPES[0], host
                 out.append(run_two_hosts(n, window, record_to=path, shape=shape))
             else:
                 out.append(run_fleet(n, window, record_to=path, shape=shape, cores=cores))
+            log.info("fleet run: %s", json.dumps(out[-1]))
             more = next_size(out, mem_available_mb=_mem_available_mb()) if beyond and not todo else None
             if more:
                 todo.append(more)
