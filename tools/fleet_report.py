@@ -43,7 +43,8 @@ def table(rows: list[dict]) -> str:
                          f"{_cell(v, 'gaps', '.0f')} / {_cell(v, 'recorded_gaps', '.0f')} | "
                          f"{_cell(v, 'cpu', '.1f')} | {_cell(v, 'rss', '.0f')} |")
         parts.append("\n".join(lines))
-    knees = [f"| {r['figure']} | {r['value']:g} | {r.get('baseline', '')} | {r.get('note', '')} |"
+    knees = [f"| {r['figure']} | {r['value']:g} | {'–' if r.get('baseline') is None else r['baseline']} | "
+             f"{r.get('note', '')} |"
              for r in rows if r.get("metric") in ("knee", "core_gain") or "skipped" in r.get("note", "")]
     if knees:
         parts.append("\n".join(["| figure | value | baseline | note |", "|---|---|---|---|", *knees]))

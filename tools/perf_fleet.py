@@ -300,13 +300,16 @@ def holds(r: dict) -> bool:
 
 
 def next_size(results: list[dict], limit: int = 256, mem_available_mb: float | None = None) -> int | None:
-    """Twice the last size if it held, stays under ``limit`` and its projected memory fits in half of
-    what is available; else None."""
-    last = results[-1]
+    """Twice the last size while it holds (under ``limit``, its projected memory in half of what is
+    available); after the first failure one size halfway between the largest that held and it; else None."""
+    last, tried = results[-1], {r["robots"] for r in results}
+    held = max((r["robots"] for r in results if holds(r)), default=0)
+    failed = min((r["robots"] for r in results if not holds(r)), default=None)
+    if failed is not None:
+        mid = (held + failed) // 2
+        return mid if held and failed >= 2 * held and mid not in tried else None
     n = 2 * last["robots"]
-    if not holds(last) or n > limit:
-        return None
-    if mem_available_mb is not None and n * last["rss_mb_per_robot"] > mem_available_mb / 2:
+    if n > limit or (mem_available_mb is not None and n * last["rss_mb_per_robot"] > mem_available_mb / 2):
         return None
     return n
 

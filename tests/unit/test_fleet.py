@@ -101,10 +101,13 @@ def _run(n, rate=10.0, p95=5.0, rss=100.0, running=True):
     return dict(robots=n, running=running, rate_min=rate, latency_p95_ms=p95, rss_mb_per_robot=rss)
 
 
-def test_the_sweep_doubles_only_while_the_fleet_holds_and_fits_in_memory():
+def test_the_sweep_doubles_while_the_fleet_holds_then_looks_once_halfway():
     assert holds(_run(4)) and not holds(_run(4, rate=9.0)) and not holds(_run(4, p95=120.0))
     assert next_size([_run(16)]) == 32
-    assert next_size([_run(16, rate=9.4)]) is None
+    assert next_size([_run(16, rate=9.4)]) is None  # nothing held: nothing to refine
+    assert next_size([_run(16), _run(32, rate=9.4)]) == 24
+    assert next_size([_run(16), _run(32, rate=9.4), _run(24)]) is None
+    assert next_size([_run(16), _run(32, rate=9.4), _run(24, p95=150.0)]) is None
     assert next_size([_run(256)]) is None  # the limit
     assert next_size([_run(16, rss=100.0)], mem_available_mb=6000) is None  # 32 x 100 MB > half of 6 GB
     assert next_size([_run(16, rss=100.0)], mem_available_mb=7000) == 32
