@@ -28,8 +28,6 @@ def ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.Comp
 
 def unavailable_reason(prefix: str = "khperf") -> str | None:
     """Why namespaces cannot be made here (not root, no ``ip``), or None; the probe is ``<prefix><pid>xprobe``."""
-    if os.geteuid() != 0:
-        return "not root: network namespaces need root / CAP_SYS_ADMIN"
     probe = f"{prefix}{os.getpid()}xprobe"
     try:
         out = ip("netns", "add", probe, check=False)
