@@ -13,7 +13,8 @@ import click
 
 from khepera.services.core import Core
 from khepera.tools.fleet import SERVICES, robot_names
-from khepera.tools.service_cmds import _goal_source, config_of
+from khepera.tools.params import build
+from khepera.tools.service_cmds import _goal_source
 from khepera.tools.zopts import zenoh_options
 
 
@@ -22,23 +23,23 @@ def make_core(service: str, seed: int, *, arena: str = "paper", rate: float = 10
     if service == "sim":
         from khepera.sim.service import SimConfig, SimCore
 
-        return SimCore(config_of(SimConfig, None, (), arena=arena, lockstep=False, rate=rate, seed=seed))
+        return SimCore(build(SimConfig, arena=arena, lockstep=False, rate=rate, seed=seed))
     if service == "odometry":
         from khepera.services.odometry import OdometryConfig, OdometryCore
 
-        return OdometryCore(config_of(OdometryConfig, None, ()))
+        return OdometryCore(build(OdometryConfig))
     if service == "obstacles":
         from khepera.services.obstacles import ObstacleConfig, ObstacleCore
 
-        return ObstacleCore(config_of(ObstacleConfig, None, ()))
+        return ObstacleCore(build(ObstacleConfig))
     if service == "goals":
         from khepera.services.goals import GoalConfig, GoalCore
 
-        return GoalCore(config_of(GoalConfig, None, ()), _goal_source((), None, arena, False, 0))
+        return GoalCore(build(GoalConfig), _goal_source((), None, arena, False, 0))
     if service == "learner":
         from khepera.services.learner import LearnerConfig, LearnerCore
 
-        return LearnerCore(config_of(LearnerConfig, None, (), seed=seed))
+        return LearnerCore(build(LearnerConfig, seed=seed))
     raise ValueError(f"unknown fleet service {service!r} (one of {', '.join(SERVICES)})")
 
 

@@ -66,7 +66,7 @@ def test_shared_shapes_host_every_robot_in_five_processes_or_one():
 def _core_of_command(monkeypatch, spec):
     """The core ``khepera <spec>`` would run (its ``serve`` replaced: no zenoh)."""
     got = {}
-    monkeypatch.setattr(service_cmds, "serve", lambda core, zopts: got.update(core=core, robot=zopts.robot))
+    monkeypatch.setattr(service_cmds, "serve", lambda core, zopts, config=None: got.update(core=core, robot=zopts.robot))
     result = CliRunner().invoke(getattr(service_cmds, spec.command), spec.args, standalone_mode=False)
     assert result.exception is None, result.output
     return got["core"], got["robot"]
