@@ -17,6 +17,7 @@ from . import baselines, planner
 from .bench_episode import Stack, odom_bounds, run_learning, run_test, to_frame
 
 BASELINES = ("random", "avoid", "tabq", "planner")
+TRAP_ARENAS = ("u_trap", "long_wall", "zigzag")  # where go-to-goal steering with avoidance fails
 LEARNING_BASELINES = ("tabq",)
 FOLLOW_MARGIN = 0.012  # [m] extra clearance of the path the planner baseline follows
 
