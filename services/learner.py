@@ -51,14 +51,15 @@ class LearnerCore(Core):
     name = "learner"
     inputs = (Odometry, Obstacle, Goal)
 
-    def __init__(self, config: LearnerConfig = LearnerConfig()):
+    def __init__(self, config: LearnerConfig = LearnerConfig(), policy=None):
+        """``policy``: anything with SomQ's ``act`` and ``reset_episode`` (the bench's baselines); default a SomQ."""
         if config.config not in CONFIGS:
             raise ValueError(f"unknown learner configuration {config.config!r}; known: {', '.join(CONFIGS)}")
         if config.phase not in ("learn", "test"):
             raise ValueError(f"phase must be learn or test, not {config.phase!r}")
         self.config = config
         self.tick_period = config.autosave_period if config.map_path else None
-        self.somq = self._initial_map()
+        self.somq = self._initial_map() if policy is None else policy
         self.phase = config.phase
         self.step = 0
         self.goal: Goal | None = None

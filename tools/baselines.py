@@ -5,8 +5,15 @@
 - ``TabularQ``: Q-learning on a (x, y, heading) grid of the odometry-frame workspace,
   5 discrete actions, epsilon-greedy, obstacle avoidance near walls (as the learner),
   a progress reward, same step budget.
+- ``Reactive``: go-to-goal steering (the graph learner's ``steer``, same speed and
+  gain) and, when an obstacle is near, the obstacle detector's avoidance action; no
+  learning. What learning adds is measured against it.
 - ``PurePursuit``: follows the planner's shortest path (odometry frame) with a
-  pure-pursuit controller: shows that the sim allows the path.
+  pure-pursuit controller: shows that the sim allows the path. Given one route
+  per goal, it follows the route that ends nearest the goal it is asked for.
+
+They plug into ``LearnerCore(config, policy=...)``, so the bench runs them
+through the same learner service as SOM-Q.
 """
 
 from __future__ import annotations
@@ -91,18 +98,43 @@ class TabularQ:
         return _result(ACTIONS[a], reward=r, q=float(self.q[s + (a,)]))
 
 
-class PurePursuit:
-    """Follow waypoints [m, odometry frame] with a lookahead point."""
+class Reactive:
+    """Steer at the goal; the avoidance action when an obstacle is near."""
 
-    def __init__(self, waypoints, lookahead=0.03, speed=0.6, gain=1.2):
-        self.path = [tuple(p) for p in waypoints]
+    def __init__(self, speed=0.6, gain=1.2):
+        self.speed, self.gain = speed, gain
+
+    def reset_episode(self) -> None:
+        pass
+
+    def act(self, x, y, theta, gx, gy, near, avoid_left, avoid_right, phase) -> StepResult:
+        if near:
+            return _result((avoid_left / WHEEL, avoid_right / WHEEL), avoiding=True)
+        return _result(steer(x, y, theta, gx, gy, self.speed, self.gain))
+
+
+class PurePursuit:
+    """Follow waypoints [m, odometry frame] with a lookahead point; ``routes``: several, one per goal."""
+
+    def __init__(self, waypoints=(), lookahead=0.03, speed=0.6, gain=1.2, routes=()):
+        self.routes = [[tuple(p) for p in r] for r in (routes or [waypoints])]
+        self.path = self.routes[0]
         self.lookahead, self.speed, self.gain = lookahead, speed, gain
         self.reset_episode()
 
     def reset_episode(self) -> None:
         self._i = 0
+        self._goal = None
+
+    def _choose(self, gx, gy) -> None:
+        """The route ending nearest the goal, from its start."""
+        self._goal = (gx, gy)
+        self.path = min(self.routes, key=lambda r: math.dist(r[-1], (gx, gy)))
+        self._i = 0
 
     def act(self, x, y, theta, gx, gy, near, avoid_left, avoid_right, phase) -> StepResult:
+        if self._goal != (gx, gy):
+            self._choose(gx, gy)
         while self._i < len(self.path) - 1 and math.dist(self.path[self._i], (x, y)) < self.lookahead:
             self._i += 1
         tx, ty = self._target((x, y))

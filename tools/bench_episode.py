@@ -1,24 +1,42 @@
-"""One bench run in-process: the simulator, odometry, obstacle detector and a policy, as the stack wires them.
+"""One bench run in-process: the service cores the stack runs, on one ``InProcessBus``.
 
-Per control step (0.1 s): the sim applies the wheel command; the odometry core
-integrates the encoder counters (odometry frame: origin = the start pose of
-the phase); the obstacle core turns the IR readings into (near, avoidance
-action); the policy sees the odometry pose, the detector's output and the goal
-transformed into the odometry frame. Success is judged on the sim's ground
-truth: the robot centre within the goal tolerance in the arena frame.
+``Stack`` wires ``SimCore``, ``OdometryCore``, ``ObstacleCore``, ``GoalCore``
+and ``LearnerCore`` (with the policy under test) as the processes are wired:
+sim -> odometry and obstacles -> learner -> sim, and goals between odometry
+and the learner. One step = one control period (0.1 s): the bus delivers until
+the sim has applied one wheel command. A phase ends as a spent step budget
+ends it in the learner (it stops acting; the other cores still get the last
+observation), and the next starts the way ``khepera demo`` starts it, through
+the cores' requests: ``srv/reset`` (sim back at the start, odometry origin
+there), ``srv/goal`` (the test goal in the odometry frame), ``srv/phase``.
+
+The goal manager decides in the odometry frame, as on the robot: a learning
+goal is reached (and, with changing goals, replaced) when the odometry says so,
+and in the test phase the learner stops when the odometry says the goal is
+reached. The bench judges the test on ground truth (``sim/pose``): success is
+the robot's centre within the goal tolerance in the arena frame; path length,
+contacts and takeovers are read from ``sim/pose`` and ``learner/step``.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from khepera.services.goals import to_start_frame
-from khepera.services.obstacles import ObstacleConfig, ObstacleDetector
-from khepera.services.odometry import OdometryConfig, OdometryIntegrator
-from khepera.sim.world import World
+from khepera.protocol import Episode, GoalRequest, LearnerStep, PhaseRequest, ResetRequest, SimPose
+from khepera.services.goals import GoalConfig, GoalCore, to_start_frame
+from khepera.services.inprocess import InProcessBus
+from khepera.services.learner import LearnerConfig, LearnerCore
+from khepera.services.obstacles import ObstacleCore
+from khepera.services.odometry import OdometryCore
+from khepera.sim.service import SimConfig, SimCore
+from khepera.sim.world import MotionConfig, World
+
+CONTROL_PERIOD = 0.1  # [s] one bench step
+BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
 
 
 @dataclass
@@ -27,7 +45,7 @@ class Leg:
 
     goal: tuple[float, float]
     success: bool = False
-    steps: int = 0  # steps taken (to the goal when successful)
+    steps: int = 0  # learner steps taken (to the goal when successful)
     path_length: float = 0.0  # [m] ground truth
     contacts: int = 0
     takeovers: int = 0  # steps in which obstacle avoidance chose the action
@@ -46,83 +64,108 @@ def odom_bounds(arena, start) -> tuple[float, float, float, float]:
     return (*pts.min(axis=0), *pts.max(axis=0))
 
 
+def _is_sim_pose(msg) -> bool:
+    return type(msg) is SimPose
+
+
 class Stack:
-    """The sim plus the odometry and obstacle cores, stepped in lockstep."""
+    """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
 
-    def __init__(self, arena, seed: int):
-        self.arena = arena
-        self.world = World(arena, seed=seed, noise=True, control_period=0.1)
-        self.detector = ObstacleDetector(ObstacleConfig())
-        self.start_phase()
+    def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
+                 wheel_bias: float = BENCH_WHEEL_BIAS):
+        self.arena, self.start = arena, tuple(arena.start)
+        world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
+                      motion=MotionConfig(wheel_bias=wheel_bias))
+        self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
+        self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal="next" if changing else "continue"),
+                              source=lambda start=self.start: to_frame(start, learning_goals()))
+        self.learner = LearnerCore(LearnerConfig(phase="learn"), policy=policy)
+        self.bus = InProcessBus([self.goals, self.sim, OdometryCore(), ObstacleCore(), self.learner], guard=False)
+        self.bus.taps.append(self._tap)
+        self.trace: list | None = None
+        self._begin()
 
-    def start_phase(self, pose=None) -> None:
-        """Robot back at ``pose`` (default: the arena start); odometry origin there."""
-        obs = self.world.reset(pose, keep_counters=True)
-        self.start = self.world.pose
-        self.odometry = OdometryIntegrator(OdometryConfig())
-        self.odometry.update(*obs.encoders, obs.time)
-        self.detector.avoider.reset()
-        self._obs = obs
+    def copy(self) -> Stack:
+        """An independent copy (cores, sim state, queued messages) sharing the arena's geometry."""
+        memo = {id(self.arena): self.arena, id(self.sim.world._walls): self.sim.world._walls}
+        return copy.deepcopy(self, memo)
 
-    def sense(self):
-        """(x, y, theta) odometry pose and the detector's (near, avoid_left, avoid_right)."""
-        o = self.odometry
-        near, _, _, left, right = self.detector.detect([int(v) for v in self._obs.proximity])
-        return (o.x, o.y, o.theta), near, left, right
+    # -- what the bench reads off the bus -------------------------------------
+    def _begin(self) -> None:
+        self.pose: SimPose | None = None
+        self.path_length = 0.0  # [m] ground truth since the phase began
+        self.steps = self.takeovers = self.reached = 0
 
-    def step(self, left: int, right: int) -> float:
-        """Apply a wheel command for one control period; returns the ground-truth distance moved [m]."""
-        x0, y0, _ = self.world.pose
-        self._obs = self.world.step(left, right)
-        self.odometry.update(*self._obs.encoders, self._obs.time)
-        x1, y1, _ = self.world.pose
-        return math.hypot(x1 - x0, y1 - y0)
+    def _tap(self, msg) -> None:
+        kind = type(msg)
+        if kind is SimPose:
+            if self.pose is not None:
+                self.path_length += math.hypot(msg.x - self.pose.x, msg.y - self.pose.y)
+            self.pose = msg
+        elif kind is LearnerStep:
+            self.steps += 1
+            self.takeovers += msg.avoiding
+            if self.trace is not None:
+                self.trace.append((self.pose.x, self.pose.y, self.pose.theta, msg.winner, msg.q, msg.avoiding))
+        elif kind is Episode:
+            self.reached += msg.success
+
+    @property
+    def contacts(self) -> int:
+        return self.pose.collisions if self.pose is not None else 0
 
     def at(self, goal, tolerance: float) -> bool:
-        x, y, _ = self.world.pose
-        return math.hypot(x - goal[0], y - goal[1]) <= tolerance
+        return math.hypot(self.pose.x - goal[0], self.pose.y - goal[1]) <= tolerance
+
+    # -- driving ---------------------------------------------------------------
+    def settle(self) -> None:
+        """Let the sim republish its observation (and the goal manager its goal), as an idle stack does."""
+        self.bus.advance(self.sim.config.idle_period + CONTROL_PERIOD)
+
+    def step(self) -> bool:
+        """One control period; False when the stack has stopped (nothing left to deliver)."""
+        self.bus.advance(CONTROL_PERIOD)
+        return self.bus.run(until=_is_sim_pose)
+
+    def stop(self) -> None:
+        """End the phase as a spent step budget does: the learner stops acting, the rest delivers what is queued."""
+        self.learner.halted = True  # what LearnerCore does when its budget is spent, without the zero command
+        self.bus.run()
+
+    def start_test(self, goal) -> None:
+        """Stop, robot and odometry back at the start, the test goal (odometry frame), test phase."""
+        self.stop()
+        replies = self.bus.call(ResetRequest())
+        gx, gy = to_frame(self.start, goal)
+        replies += self.bus.call(GoalRequest(x=gx, y=gy, tolerance=self.arena.goal_tolerance))
+        replies += self.bus.call(PhaseRequest(phase="test"))
+        assert len(replies) == 4 and all(r["ok"] for r in replies), f"a phase switch failed: {replies}"
+        self._begin()
+        self.settle()
 
 
-def run_learning(stack: Stack, policy, goal_source, steps: int) -> dict:
-    """Learning phase of ``steps`` steps; ``goal_source()`` gives the goal (called again when reached)."""
-    stack.start_phase()
-    policy.reset_episode()
-    goal = goal_source(None)
-    tol = stack.arena.goal_tolerance
-    reached = takeovers = 0
-    contacts0 = stack.world.collisions
-    for _ in range(steps):
-        (x, y, th), near, al, ar = stack.sense()
-        gx, gy = to_frame(stack.start, goal)
-        res = policy.act(x, y, th, gx, gy, near, al, ar, "learn")
-        takeovers += res.avoiding
-        stack.step(res.left, res.right)
-        if stack.at(goal, tol):
-            reached += 1
-            goal = goal_source(goal)
-    return {"learn_reached": reached, "learn_contacts": stack.world.collisions - contacts0,
-            "learn_takeovers": takeovers}
+def run_learning(stack: Stack, steps: int) -> dict:
+    """Learning phase of ``steps`` steps from the stack's current state (the goal manager holds the goal)."""
+    steps0, takeovers0, reached0, contacts0 = stack.steps, stack.takeovers, stack.reached, stack.contacts
+    if stack.pose is None:
+        stack.settle()
+    while stack.steps - steps0 < steps and stack.step():
+        pass
+    return {"learn_reached": stack.reached - reached0, "learn_contacts": stack.contacts - contacts0,
+            "learn_takeovers": stack.takeovers - takeovers0}
 
 
-def run_test(stack: Stack, policy, goal, steps: int, trace: bool = False) -> Leg:
-    """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` steps."""
-    stack.start_phase()
-    policy.reset_episode()
+def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
+    """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` learner steps."""
+    stack.start_test(goal)
+    stack.trace = [] if trace else None
     leg = Leg(goal=tuple(goal))
-    contacts0 = stack.world.collisions
-    gx, gy = to_frame(stack.start, goal)
-    for i in range(steps):
-        if stack.at(goal, stack.arena.goal_tolerance):
-            leg.success = True
-            break
-        (x, y, th), near, al, ar = stack.sense()
-        res = policy.act(x, y, th, gx, gy, near, al, ar, "test")
-        leg.takeovers += res.avoiding
-        leg.path_length += stack.step(res.left, res.right)
-        leg.steps = i + 1
-        if trace:
-            leg.trace.append((*stack.world.pose, res.winner, res.q, res.avoiding))
-    else:
-        leg.success = stack.at(goal, stack.arena.goal_tolerance)
-    leg.contacts = stack.world.collisions - contacts0
+    tolerance = stack.arena.goal_tolerance
+    while stack.steps < steps and not stack.at(goal, tolerance) and stack.step():
+        pass
+    leg.success = stack.at(goal, tolerance)
+    leg.steps, leg.path_length, leg.takeovers = stack.steps, stack.path_length, stack.takeovers
+    leg.contacts = stack.contacts
+    leg.trace = stack.trace or []
+    stack.trace = None
     return leg

@@ -1,4 +1,9 @@
-"""Bench tasks: one (protocol, arena, policy, seed) run -> test legs with metrics (runs in a worker)."""
+"""Bench tasks: one (protocol, arena, policy, seed) run -> test legs with metrics (runs in a worker).
+
+A policy is a SomQConfig name (``CONFIGS``, or a variant handed in), the same
+name with ``@0`` (tested with no learning: ``graph@0``), or a baseline. Every
+policy runs inside ``LearnerCore`` on the in-process bus (``bench_episode.Stack``).
+"""
 
 from __future__ import annotations
 
@@ -14,11 +19,12 @@ from khepera.sim.arena import load_arena
 from khepera.sim.constants import BODY_RADIUS
 
 from . import baselines, planner
-from .bench_episode import Stack, odom_bounds, run_learning, run_test, to_frame
+from .bench_episode import BENCH_WHEEL_BIAS, Stack, odom_bounds, run_learning, run_test, to_frame
 
-BASELINES = ("random", "avoid", "tabq", "planner")
-TRAP_ARENAS = ("u_trap", "long_wall", "zigzag")  # where go-to-goal steering with avoidance fails
+BASELINES = ("random", "avoid", "reactive", "tabq", "planner")
 LEARNING_BASELINES = ("tabq",)
+UNTRAINED = "@0"  # suffix: the configuration tested with 0 learning steps
+TRAP_ARENAS = ("u_trap", "long_wall", "zigzag")  # where go-to-goal steering with avoidance fails
 FOLLOW_MARGIN = 0.012  # [m] extra clearance of the path the planner baseline follows
 
 
@@ -26,12 +32,24 @@ FOLLOW_MARGIN = 0.012  # [m] extra clearance of the path the planner baseline fo
 class Task:
     protocol: str  # "fixed" (the arena's goal) or "changing" (random goals, held-out test goals)
     arena: str
-    policy: str  # a SomQConfig name, or a baseline
+    policy: str  # a SomQConfig name (+ "@0"), or a baseline
     seed: int
     learn_steps: int
     test_steps: int
     config: SomQConfig | None = None  # for SOM-Q policies not in CONFIGS (ablations)
     test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
+    wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
+
+
+def base_name(policy: str) -> str:
+    return policy[: -len(UNTRAINED)] if policy.endswith(UNTRAINED) else policy
+
+
+def learn_budget(task: Task) -> int:
+    """Learning steps the policy gets: none for ``@0`` and for the baselines that do not learn."""
+    if task.policy.endswith(UNTRAINED) or (task.policy in BASELINES and task.policy not in LEARNING_BASELINES):
+        return 0
+    return task.learn_steps
 
 
 @lru_cache(maxsize=None)
@@ -54,23 +72,29 @@ def follow_path(name: str, start, goal) -> tuple:
     raise ValueError(f"no path from {start} to {goal} in {name!r}")
 
 
-def lstar(name: str, start, goal) -> float:
-    """Shortest collision-free path length [m] for the robot's radius."""
-    return planner.path_length(planned(name, tuple(start), tuple(goal), BODY_RADIUS))
+def lstar(name: str, start, goal) -> tuple[float, float]:
+    """Shortest collision-free path [m] for the robot's radius: to the tolerance circle (SPL's L*), to the goal."""
+    path = planned(name, tuple(start), tuple(goal), BODY_RADIUS)
+    circle = planner.until_circle(path, goal, arena_of(name).goal_tolerance)
+    return planner.path_length(circle), planner.path_length(path)
 
 
-def make_policy(task: Task, arena, start, goal):
+def make_policy(task: Task, arena, goals):
+    start = arena.start
     bounds = odom_bounds(arena, start)
     seed = task.seed * 7919 + 17
     if task.policy == "random":
         return baselines.RandomPolicy(seed)
     if task.policy == "avoid":
         return baselines.AvoidancePolicy()
+    if task.policy == "reactive":
+        return baselines.Reactive()
     if task.policy == "tabq":
         return baselines.TabularQ(seed, bounds=bounds)
     if task.policy == "planner":
-        return baselines.PurePursuit([to_frame(start, p) for p in follow_path(task.arena, start, goal)])
-    config = task.config or CONFIGS[task.policy]
+        routes = [[to_frame(start, p) for p in follow_path(task.arena, start, g)] for g in goals]
+        return baselines.PurePursuit(routes=routes)
+    config = task.config or CONFIGS[base_name(task.policy)]
     return SomQ(config, seed=seed, bounds=bounds)
 
 
@@ -86,7 +110,7 @@ def tested_goals(held: list, seed: int, k: int) -> list:
 
 def goal_sampler(arena, rng, avoid: list, tol: float):
     """Random free goals, never within 2 tolerances of a held-out goal (changing-goals learning)."""
-    def draw(_previous):
+    def draw(_previous=None):
         while True:
             g = arena.random_free_point(rng, margin=0.035)
             if all(math.dist(g, h) > 2 * tol for h in avoid):
@@ -94,31 +118,41 @@ def goal_sampler(arena, rng, avoid: list, tol: float):
     return draw
 
 
+def learning_goals(task: Task, arena):
+    """The goal source of the learning phase (arena frame): the arena's goal, or random ones."""
+    if task.protocol == "fixed":
+        return lambda: tuple(arena.goal)
+    return goal_sampler(arena, np.random.default_rng(task.seed + 99991), held_out_goals(arena), arena.goal_tolerance)
+
+
+def test_goals_of(task: Task, arena) -> list:
+    if task.protocol == "fixed":
+        return [tuple(arena.goal)]
+    return tested_goals(held_out_goals(arena), task.seed, task.test_goals)
+
+
+def build_stack(task: Task, goals=None) -> Stack:
+    arena = arena_of(task.arena)
+    policy = make_policy(task, arena, goals or test_goals_of(task, arena))
+    return Stack(arena, task.seed, policy, learning_goals(task, arena), changing=task.protocol == "changing",
+                 wheel_bias=task.wheel_bias)
+
+
+def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:
+    ls, centre = lstar(task.arena, arena_of(task.arena).start, leg.goal)
+    return {
+        "protocol": task.protocol, "arena": task.arena, "policy": task.policy, "seed": task.seed,
+        "wheel_bias": task.wheel_bias, "learn_steps": learn_steps,
+        "goal": list(leg.goal), "success": leg.success, "steps": leg.steps, "path_length": leg.path_length,
+        "lstar": ls, "lstar_centre": centre, "spl": (ls / max(ls, leg.path_length)) if leg.success else 0.0,
+        "contacts": leg.contacts, "takeovers": leg.takeovers, **info,
+    }
+
+
 def run_task(task: Task) -> list[dict]:
     arena = arena_of(task.arena)
-    stack = Stack(arena, seed=task.seed)
-    start = stack.start
-    held = held_out_goals(arena)
-    goals = [tuple(arena.goal)] if task.protocol == "fixed" else tested_goals(held, task.seed, task.test_goals)
-    policy = make_policy(task, arena, start, goals[0])
-    learned = task.policy not in BASELINES or task.policy in LEARNING_BASELINES
-    info = {}
-    if learned and task.learn_steps > 0:
-        if task.protocol == "fixed":
-            source = lambda _prev: tuple(arena.goal)  # noqa: E731
-        else:
-            source = goal_sampler(arena, np.random.default_rng(task.seed + 99991), held, arena.goal_tolerance)
-        info = run_learning(stack, policy, source, task.learn_steps)
-    legs = []
-    for goal in goals:
-        if task.policy == "planner":
-            policy = make_policy(task, arena, start, goal)
-        leg = run_test(stack, policy, goal, task.test_steps)
-        ls = lstar(task.arena, start, goal)
-        legs.append({
-            "protocol": task.protocol, "arena": task.arena, "policy": task.policy, "seed": task.seed,
-            "goal": list(goal), "success": leg.success, "steps": leg.steps, "path_length": leg.path_length,
-            "lstar": ls, "spl": (ls / max(ls, leg.path_length)) if leg.success else 0.0,
-            "contacts": leg.contacts, "takeovers": leg.takeovers, **info,
-        })
-    return legs
+    goals = test_goals_of(task, arena)
+    stack = build_stack(task, goals)
+    budget = learn_budget(task)
+    info = run_learning(stack, budget) if budget else {}
+    return [leg_record(task, run_test(stack, goal, task.test_steps), budget, info) for goal in goals]

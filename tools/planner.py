@@ -116,3 +116,27 @@ def shortest_path(arena, start, goal, radius: float, resolution: float = 0.0025)
     pts = [tuple(start[:2])] + [(ox + (ix + 0.5) * res, oy + (iy + 0.5) * res) for iy, ix in cells[1:-1]]
     pts.append(tuple(goal[:2]))
     return string_pull(pts, np.asarray(arena.segments, dtype=float), radius * 0.999)
+
+
+def until_circle(points, centre, radius: float) -> list[tuple[float, float]]:
+    """The polyline up to where it first comes within ``radius`` of ``centre`` (the robot's stopping rule).
+
+    Cut on the shortest path to the centre, this is the shortest path to the
+    tolerance circle when the robot's free space within ``radius`` of the
+    centre is star-shaped around it (a point of the circle then sees the
+    centre, so no path to the circle is shorter than L* - radius).
+    """
+    pts = [tuple(p[:2]) for p in points]
+    cx, cy = centre
+    if math.dist(pts[0], centre) <= radius:
+        return pts[:1]
+    for i, (a, b) in enumerate(zip(pts, pts[1:])):
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        fx, fy = a[0] - cx, a[1] - cy
+        qa, qb, qc = dx * dx + dy * dy, 2 * (fx * dx + fy * dy), fx * fx + fy * fy - radius * radius
+        disc = qb * qb - 4 * qa * qc
+        if qa > 0 and disc >= 0:
+            t = (-qb - math.sqrt(disc)) / (2 * qa)  # the first crossing along a -> b
+            if 0.0 <= t <= 1.0:
+                return pts[: i + 1] + [(a[0] + t * dx, a[1] + t * dy)]
+    return pts

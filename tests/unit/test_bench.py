@@ -35,7 +35,7 @@ def test_two_seed_run_returns_the_metrics(tmp_path):
         assert 0.0 <= lo <= row["success"] <= hi <= 1.0
         for key in ("steps", "spl", "path_ratio", "contacts", "takeovers"):
             assert len(row[key]) == 2
-        assert row["lstar"] == pytest.approx(math.dist((0.04, 0.04), (0.26, 0.26)), rel=1e-6)
+        assert row["lstar"] == pytest.approx(math.dist((0.04, 0.04), (0.26, 0.26)) - 0.03, rel=1e-6)  # to the circle
     assert ("changing", "graph") in rows and ("changing", "tabq") in rows
     for leg in result["records"]:
         assert set(leg) >= {"success", "steps", "path_length", "lstar", "spl", "contacts", "takeovers", "goal"}
