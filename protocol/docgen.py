@@ -9,12 +9,13 @@ from __future__ import annotations
 import sys
 
 from .fields import specs
+from .graph import GRAPH, describe_topic, servers
 from .messages import TOPICS
 from .requests import REQUESTS
 
 HEADER = """# Wire protocol reference
 
-Generated from `protocol/messages.py` and `protocol/requests.py` by
+Generated from `protocol/messages.py`, `protocol/requests.py` and `protocol/graph.py` by
 `python -m khepera.protocol.docgen docs/protocol.md`; do not edit by hand.
 The contract itself (transport, liveliness, safety) is `PROTOCOL.md`; this is
 its full, current field reference.
@@ -38,15 +39,28 @@ def _table(cls) -> list[str]:
     return rows
 
 
+def _names(classes) -> str:
+    return ", ".join(f"`{c.SUFFIX}`" for c in classes) or "-"
+
+
+def _dataflow() -> list[str]:
+    rows = ["## Dataflow (`protocol/graph.py`)", "", "| service | subscribes | publishes | serves | what |",
+            "|---|---|---|---|---|"]
+    for n in GRAPH:
+        takes = "every key" if n.name == "recorder" else _names(n.inputs)
+        rows.append(f"| `{n.name}` | {takes} | {_names(n.outputs)} | {_names(n.serves)} | {n.doc} |")
+    return rows + ["", "Every service also publishes its counters on `stats/<service>` once a second.", ""]
+
+
 def render() -> str:
-    out = [HEADER, "## Topics", "", "| key | schema | publishers → subscribers |", "|---|---|---|"]
+    out = [HEADER, *_dataflow(), "## Topics", "", "| key | schema | publishers → subscribers |", "|---|---|---|"]
     for cls in TOPICS:
-        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {cls.PUBLISHERS} → {cls.SUBSCRIBERS} |")
+        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {describe_topic(cls)} |")
     for cls in TOPICS:
         out += ["", f"### `{cls.SUFFIX}` — `{cls.SCHEMA}`", "", cls.DOC, ""] + _table(cls)
     out += ["", "## Services (queryables)", "", "| key | request schema | served by |", "|---|---|---|"]
     for cls in REQUESTS:
-        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {cls.SERVERS} |")
+        out.append(f"| `<ns>/{cls.SUFFIX}` | `{cls.SCHEMA}` | {', '.join(servers(cls))} |")
     for cls in REQUESTS:
         out += ["", f"### `{cls.SUFFIX}` — `{cls.SCHEMA}`", "", cls.DOC, ""] + _table(cls)
     return "\n".join(out) + "\n"

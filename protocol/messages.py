@@ -1,7 +1,8 @@
 """Every message of the wire contract (``PROTOCOL.md``), one frozen dataclass each.
 
 Each class names its key suffix under ``khepera/<robot>/``, its schema name and
-its fields with type, unit and range. Nothing else in the project defines
+its fields with type, unit and range; who publishes and subscribes each is
+declared in ``protocol/graph.py``. Nothing else in the project defines
 a message. Unknown fields on the wire are ignored (the contract only ever
 adds fields); missing, mistyped or out-of-range fields are a ProtocolError.
 """
@@ -26,8 +27,6 @@ class Message:
     SUFFIX: ClassVar[str] = ""
     SCHEMA: ClassVar[str] = ""
     DOC: ClassVar[str] = ""
-    PUBLISHERS: ClassVar[str] = ""
-    SUBSCRIBERS: ClassVar[str] = ""
 
     stamp: float = spec("float", "publisher's clock: wall time, or simulated time in the simulator", unit="s", default=0.0,
                         required=True)
@@ -40,7 +39,6 @@ class Proximity(Message):
     SUFFIX = "sensors/proximity"
     SCHEMA = "khepera.Proximity/1"
     DOC = "The 8 IR proximity readings (N command)."
-    PUBLISHERS, SUBSCRIBERS = "driver or sim", "obstacles, recorder"
     values: tuple[int, ...] = spec(
         "int[]",
         "0 left 90°, 1 left 45°, 2 front-left, 3 front-right, 4 right 45°, 5 right 90°, 6 back-right, 7 back-left",
@@ -56,7 +54,6 @@ class Encoders(Message):
     SUFFIX = "sensors/encoders"
     SCHEMA = "khepera.Encoders/1"
     DOC = "Wheel position counters (H command)."
-    PUBLISHERS, SUBSCRIBERS = "driver or sim", "odometry, recorder"
     left: int = spec("int", "left wheel position counter", unit="pulses", lo=INT32[0], hi=INT32[1])
     right: int = spec("int", "right wheel position counter", unit="pulses", lo=INT32[0], hi=INT32[1])
 
@@ -69,7 +66,6 @@ class WheelCommand(Message):
         "Wheel speeds (D command). Integers within ±127 are valid on the wire; the driver and the sim"
         " clamp them to their configured limit (default ±10) before they reach the wheels."
     )
-    PUBLISHERS, SUBSCRIBERS = "learner (or a user)", "driver or sim, recorder"
     left: int = spec("int", "left wheel speed", unit="pulses / 10 ms", lo=-WHEEL_WIRE_LIMIT, hi=WHEEL_WIRE_LIMIT)
     right: int = spec("int", "right wheel speed", unit="pulses / 10 ms", lo=-WHEEL_WIRE_LIMIT, hi=WHEEL_WIRE_LIMIT)
     source: str = spec("str", "who sent it; seq counts per source", default="user")
@@ -80,7 +76,6 @@ class Odometry(Message):
     SUFFIX = "odometry"
     SCHEMA = "khepera.Odometry/1"
     DOC = "Dead-reckoned pose; origin = the pose at start or at the last srv/reset."
-    PUBLISHERS, SUBSCRIBERS = "odometry", "learner, goals, recorder"
     x: float = spec("float", "position along the origin's heading", unit="m")
     y: float = spec("float", "position to the origin's left", unit="m")
     theta: float = spec("float", "heading, CCW, 0 along +x", unit="rad", lo=-PI, hi=PI)
@@ -93,7 +88,6 @@ class Obstacle(Message):
     SUFFIX = "obstacle"
     SCHEMA = "khepera.Obstacle/1"
     DOC = "Obstacle detection from IR sums, with the avoidance controller's wheel speeds."
-    PUBLISHERS, SUBSCRIBERS = "obstacles", "learner, recorder"
     near: bool = spec("bool", "front_sum or back_sum above its threshold")
     front_sum: int = spec("int", "sum of sensors 0-5", unit="Khepera IR units", lo=0, hi=6 * 1023)
     back_sum: int = spec("int", "sum of sensors 6-7", unit="Khepera IR units", lo=0, hi=2 * 1023)
@@ -106,7 +100,6 @@ class Goal(Message):
     SUFFIX = "goal"
     SCHEMA = "khepera.Goal/1"
     DOC = "The goal manager's current goal, in the odometry frame. Republished once a second (latched)."
-    PUBLISHERS, SUBSCRIBERS = "goals", "learner, recorder"
     id: int = spec("int", "goal number, from 0", lo=0)
     x: float = spec("float", "goal position", unit="m")
     y: float = spec("float", "goal position", unit="m")
@@ -119,7 +112,6 @@ class LearnerStep(Message):
     SUFFIX = "learner/step"
     SCHEMA = "khepera.LearnerStep/1"
     DOC = "One control step of the learner."
-    PUBLISHERS, SUBSCRIBERS = "learner", "recorder, plots, demo"
     phase: str = spec("enum", "learning or test phase", choices=("learn", "test"))
     step: int = spec("int", "step number within the phase", lo=0)
     reward: float = spec("float", "reinforcement of the last transition (+1 towards the goal, -1 away)")
@@ -136,7 +128,6 @@ class Episode(Message):
     SUFFIX = "episode"
     SCHEMA = "khepera.Episode/1"
     DOC = "One goal attempt, closed when the goal is reached or abandoned."
-    PUBLISHERS, SUBSCRIBERS = "goals", "recorder, bench, demo"
     goal_id: int = spec("int", "the goal", lo=0)
     phase: str = spec("enum", "learner phase during the attempt", choices=("learn", "test"))
     success: bool = spec("bool", "the goal was reached")
@@ -151,7 +142,6 @@ class SimPose(Message):
     SUFFIX = "sim/pose"
     SCHEMA = "khepera.SimPose/1"
     DOC = "Ground truth from the simulator, in the arena frame."
-    PUBLISHERS, SUBSCRIBERS = "sim only", "recorder, bench, goals"
     x: float = spec("float", "arena position", unit="m")
     y: float = spec("float", "arena position", unit="m")
     theta: float = spec("float", "heading, CCW, 0 along +x", unit="rad", lo=-PI, hi=PI)
@@ -164,7 +154,6 @@ class Stats(Message):
     SUFFIX = "stats/*"
     SCHEMA = "khepera.Stats/1"
     DOC = "A service's counters, once a second, on stats/<service>."
-    PUBLISHERS, SUBSCRIBERS = "every service", "khepera ps --stats, recorder"
     service: str = spec("str", "the service name")
     counters: dict = spec("map", "per-key received / invalid / published counts and service figures (e.g. poll_hz)")
 

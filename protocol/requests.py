@@ -17,7 +17,6 @@ class Request:
     SUFFIX: ClassVar[str] = ""
     SCHEMA: ClassVar[str] = ""
     DOC: ClassVar[str] = ""
-    SERVERS: ClassVar[str] = ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -25,7 +24,6 @@ class GoalRequest(Request):
     SUFFIX = "srv/goal"
     SCHEMA = "khepera.GoalRequest/1"
     DOC = "Set the active goal (odometry frame). Reply: the Goal's fields."
-    SERVERS = "goals"
     x: float = spec("float", "goal position", unit="m")
     y: float = spec("float", "goal position", unit="m")
     tolerance: float = spec("float", "reach tolerance; 0 keeps the manager's default", unit="m", lo=0.0, default=0.0)
@@ -36,7 +34,6 @@ class PhaseRequest(Request):
     SUFFIX = "srv/phase"
     SCHEMA = "khepera.PhaseRequest/1"
     DOC = "Switch the learner between learning and test (an empty request just reads the phase)."
-    SERVERS = "learner, goals"
     phase: str = spec("enum", "the phase to switch to ('' reads)", choices=("learn", "test", ""), default="")
 
 
@@ -45,7 +42,6 @@ class SaveRequest(Request):
     SUFFIX = "srv/save"
     SCHEMA = "khepera.SaveRequest/1"
     DOC = "Save the learner's map atomically. Reply: {path}."
-    SERVERS = "learner"
     path: str = spec("str", "file to write ('' = the learner's --map file)", default="")
 
 
@@ -54,7 +50,6 @@ class LoadRequest(Request):
     SUFFIX = "srv/load"
     SCHEMA = "khepera.LoadRequest/1"
     DOC = "Load a saved map into the learner; a map of another configuration is refused."
-    SERVERS = "learner"
     path: str = spec("str", "file to read ('' = the learner's --map file)", default="")
 
 
@@ -66,7 +61,6 @@ class ResetRequest(Request):
         "Place the simulated robot (arena frame; no pose = the arena's start) and reset the odometry origin"
         " to the robot's pose. Served by the sim and the odometry: query it with target ALL."
     )
-    SERVERS = "sim, odometry"
     x: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
     y: float = spec("float", "arena position (with use_pose)", unit="m", default=0.0)
     theta: float = spec("float", "arena heading (with use_pose)", unit="rad", default=0.0)

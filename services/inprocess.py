@@ -19,7 +19,8 @@ from ``services/runtime.py`` (``Bus`` and ``ServiceRunner``):
 
 There is no msgpack and no thread: ``run(until)`` delivers until the queue is
 empty or a published message satisfies ``until``; ``taps`` see every message
-as it is published (the bench's and perf's probes, like a recorder).
+as it is published, with the publishing core's name (the bench's probes, like
+a recorder).
 """
 
 from __future__ import annotations
@@ -35,12 +36,12 @@ from khepera.protocol.codec import checked, to_dict
 from .core import Core, LogLimiter, ServiceError
 
 log = logging.getLogger("khepera.inprocess")
-Tap = Callable[[P.Message], None]
+Tap = Callable[[P.Message, str], None]  # (message, name of the publishing core)
 
 
 def stamped(msg: P.Message, seq: int) -> P.Message:
     """``msg`` with ``seq``, validated as the runner's encode validates it (raises ProtocolError)."""
-    data = to_dict(msg)
+    data = dict(vars(msg))  # the field values; checked() accepts tuples where the wire has lists
     data["seq"] = seq
     return type(msg)(**checked(type(msg), data))
 
@@ -84,7 +85,7 @@ class InProcessBus:
             self.queue.append(msg)
             out.append(msg)
             for tap in self.taps:
-                tap(msg)
+                tap(msg, source)
         return out
 
     # -- delivery -----------------------------------------------------------
@@ -102,18 +103,21 @@ class InProcessBus:
     def deliver(self, msg: P.Message) -> list[P.Message]:
         """Hand one message to its subscribers; returns what they published."""
         out = []
-        for core in self._routes.get(type(msg), ()):
-            self.counters[self.key_of(msg)]["received"] += 1
+        cores = self._routes.get(type(msg), ())
+        if cores:
+            self.counters[self.key_of(msg)]["received"] += len(cores)
+        for core in cores:
             out += self.publish(self._guarded(core, core.on_message, msg, self.now), core.name)
         return out
 
     def run(self, until: Callable[[P.Message], bool] | None = None, limit: int = 1_000_000) -> bool:
         """Deliver queued messages in order; True as soon as a message published meanwhile satisfies ``until``."""
+        queue, deliver = self.queue, self.deliver
         for _ in range(limit):
-            if not self.queue:
+            if not queue:
                 return False
-            out = self.deliver(self.queue.popleft())
-            if until is not None and any(until(m) for m in out):
+            out = deliver(queue.popleft())
+            if until is not None and out and any(until(m) for m in out):
                 return True
         raise RuntimeError(f"the bus delivered {limit} messages without settling: a loop without a stop")
 

@@ -1,131 +1,179 @@
-"""``khepera bench``: learning quality in-process (same learner and sim code, no zenoh).
+"""``khepera bench``: learning quality, the service cores run in-process on one bus (no zenoh).
 
-Arenas x seeds x (SOM-Q configurations + baselines), the fixed-goal protocol
-(learn N steps, test from the start for at most M steps) and the
-changing-goals protocol (learn with random goals, test on held-out goals).
-Runs are spread over worker processes (``spawn`` context). Output: a table on
-stdout, ``--json`` (summary rows and every leg), ``--plot DIR``.
+Arenas x seeds x (SOM-Q configurations + baselines) x wheel biases, the
+fixed-goal protocol (learn N steps, test from the start for at most M steps),
+the changing-goals protocol (learn with random goals, test on held-out goals)
+and whether what is learned depends on the goal. ``--curve``: success and SPL
+against learning steps instead. Runs are spread over worker processes
+(``spawn`` context). Output: a table on stdout, ``--json``, ``--plot DIR``.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing
 import sys
 import time
 
 import click
 
-from .bench_runs import BASELINES, Task, run_task
+from .bench_episode import BENCH_WHEEL_BIAS, CONTROL_PERIOD
+from .bench_goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
+from .bench_progress import Progress
+from .bench_runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, base_name, run_task
 from .bench_stats import summarise, table
 
-DEFAULT_ARENAS = "paper,open,wall,maze"
-DEFAULT_CONFIGS = "paper,graph"
+DEFAULT_ARENAS = ("paper", "open", "wall", "maze", *TRAP_ARENAS)
+WANTED_CONFIGS = ("somq", "somq-shuffled", "somq-zero", "graph", "paper")  # those in CONFIGS are the default
+CHANGING_BASELINES = ("tabq", "reactive", "planner")
+
+
+def default_configs() -> list[str]:
+    from khepera.services.somq import CONFIGS
+    return [c for c in WANTED_CONFIGS if c in CONFIGS] + [f"graph{UNTRAINED}"]
 
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
-                variants=None, test_goals=2) -> list[Task]:
+                variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,)) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
-    policies = list(configs) + list(variants) + (list(BASELINES) if baselines else [])
-    tasks = []
-    for arena in arenas:
-        for policy in policies:
-            for seed in range(seeds):
-                tasks.append(Task("fixed", arena, policy, seed, learn_steps, test_steps, variants.get(policy)))
+    learners = list(configs) + list(variants)
+    protocols = [("fixed", learners + (list(BASELINES) if baselines else []))]
     if changing_goals:
-        for arena in arenas:
-            for policy in list(configs) + list(variants) + (["tabq"] if baselines else []):
-                for seed in range(seeds):
-                    tasks.append(Task("changing", arena, policy, seed, learn_steps, test_steps,
-                                      variants.get(policy), test_goals))
-    return tasks
+        protocols.append(("changing", learners + (list(CHANGING_BASELINES) if baselines else [])))
+    return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
+                 test_goals if protocol == "changing" else 2, bias)
+            for bias in wheel_biases for protocol, policies in protocols for arena in arenas
+            for policy in policies for seed in range(seeds)]
 
 
-def run_tasks(tasks: list[Task], jobs: int = 2, progress: bool = True) -> list[dict]:
-    """Run tasks (in ``jobs`` spawned processes when > 1); returns every leg's record."""
-    records, t0 = [], time.monotonic()
-    order = sorted(range(len(tasks)), key=lambda i: tasks[i].arena != "maze")  # long ones first
-    ordered = [tasks[i] for i in order]
+def _quiet_services() -> None:
+    """Workers: the cores' info lines (phase switches) would flood the terminal."""
+    logging.getLogger("khepera.services").setLevel(logging.WARNING)
 
-    def report(done):
-        if progress:
-            el = time.monotonic() - t0
-            eta = el / done * (len(tasks) - done) if done else 0.0
-            click.echo(f"\rbench: {done}/{len(tasks)} runs, {el:.0f} s elapsed, ~{eta:.0f} s left ",
-                       err=True, nl=False)
 
-    if jobs <= 1:
-        for i, task in enumerate(ordered):
-            records.extend(run_task(task))
-            report(i + 1)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(jobs) as pool:
-            for i, legs in enumerate(pool.imap_unordered(run_task, ordered, chunksize=2)):
-                records.extend(legs)
-                report(i + 1)
-    if progress:
-        click.echo("", err=True)
+def run_tasks(tasks: list, jobs: int = 2, progress: bool = True, fn=run_task, label: str = "bench") -> list:
+    """``fn(task)`` for every task (in ``jobs`` spawned processes when > 1); the lists they return, joined."""
+    records = []
+    order = sorted(tasks, key=lambda t: -getattr(t, "learn_steps", 0))  # long runs first
+    bar = Progress(len(tasks), label, enabled=progress)
+    _quiet_services()
+    try:
+        if jobs <= 1:
+            for task in order:
+                records.extend(fn(task))
+                bar.update()
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ctx.Pool(jobs, initializer=_quiet_services) as pool:
+                for legs in pool.imap_unordered(fn, order, chunksize=2):
+                    records.extend(legs)
+                    bar.update()
+    finally:
+        bar.close()
     return records
 
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
-          jobs=2, progress=True, variants=None, test_goals=2) -> dict:
-    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "seconds"}."""
+          jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
+          goal_dependence=True) -> dict:
+    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals)
-    records = run_tasks(tasks, jobs, progress)
+                        test_goals, wheel_biases)
+    learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
+    dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
+                                      learn_steps, wheel_biases[0], variants) if goal_dependence else []
+    records = run_tasks(tasks + dep_tasks, jobs, progress, fn=_run_any)
+    legs = [r for r in records if "protocol" in r]
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
-                "held_out_goals_per_seed": test_goals,
-                "control_period_s": 0.1}
-    return {"settings": settings, "rows": summarise(records), "records": records,
-            "seconds": time.monotonic() - t0}
+                "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
+                "control_period_s": CONTROL_PERIOD}
+    return {"settings": settings, "rows": summarise(legs), "records": legs,
+            "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
 
 
-def _split(text: str) -> list[str]:
+def _run_any(task) -> list[dict]:
+    return run_task(task) if isinstance(task, Task) else run_goal_dependence(task)
+
+
+def split(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
+def check_configs(names: list[str]) -> list[str]:
+    from khepera.services.somq import CONFIGS
+    unknown = [c for c in names if base_name(c) not in CONFIGS]
+    if unknown:
+        raise click.BadParameter(f"unknown configuration(s) {unknown}; known: {sorted(CONFIGS)} "
+                                 f"(each also as NAME{UNTRAINED}: tested with no learning)", param_hint="--configs")
+    return names
+
+
+def parse_biases(text: str) -> list[float]:
+    try:
+        values = [float(v) / 100.0 for v in split(text)]
+    except ValueError:
+        raise click.BadParameter(f"percentages separated by commas, e.g. 0,1,2; got {text!r}",
+                                 param_hint="--wheel-bias") from None
+    if not values or any(not 0.0 <= v < 0.5 for v in values):
+        raise click.BadParameter("each bias is a percentage in [0, 50)", param_hint="--wheel-bias")
+    return values
+
+
+def write_json(result: dict, json_out: str) -> None:
+    text = json.dumps(result, indent=1)
+    if json_out == "-":
+        click.echo(text)
+    else:
+        with open(json_out, "w") as f:
+            f.write(text)
+
+
 @click.command("bench")
-@click.option("--arenas", default=DEFAULT_ARENAS, show_default=True, help="comma-separated arena names or files")
-@click.option("--configs", default=DEFAULT_CONFIGS, show_default=True, help="comma-separated SOM-Q configurations")
+@click.option("--arenas", default=None, help="comma-separated arena names or files "
+              f"[default: {','.join(DEFAULT_ARENAS)}; with --curve: the curve's arenas]")
+@click.option("--configs", default=None, help="comma-separated SOM-Q configurations, NAME@0 for no learning "
+              f"[default: those of {','.join(WANTED_CONFIGS)} that exist, and graph@0]")
 @click.option("--seeds", default=50, show_default=True, type=click.IntRange(1), help="seeds per arena and policy")
 @click.option("--learn-steps", default=1000, show_default=True, type=click.IntRange(0))
 @click.option("--test-steps", default=300, show_default=True, type=click.IntRange(1))
+@click.option("--wheel-bias", "wheel_bias", default=f"{100 * BENCH_WHEEL_BIAS:g}", show_default=True,
+              help="per-wheel scale error (SD, percent, drawn per seed); several: 0,1,2")
 @click.option("--baselines/--no-baselines", default=True, show_default=True)
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
+@click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,
+              help="learn each seed for two goals and compare the maps")
 @click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
               help="changing goals: held-out goals tested per seed")
+@click.option("--curve", is_flag=True, help="learning curves instead: success and SPL against learning steps")
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(1), help="worker processes")
 @click.option("--json", "json_out", default=None, help="write results as JSON to FILE ('-' = stdout)")
 @click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
+@click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
-def command(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, goals_per_seed, jobs,
-            json_out, plot_dir, quick):
-    """Learning quality of SOM-Q against baselines, in-process (one step = one 0.1 s control period)."""
-    from khepera.services.somq import CONFIGS
-    config_names = _split(configs)
-    unknown = [c for c in config_names if c not in CONFIGS]
-    if unknown:
-        raise click.BadParameter(f"unknown configuration(s) {unknown}; known: {sorted(CONFIGS)}",
-                                 param_hint="--configs")
+def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, baselines, changing_goals,
+            goal_dependence, goals_per_seed, curve, jobs, json_out, plot_dir, progress, quick):
+    """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
+    biases = parse_biases(wheel_bias)
     if quick:
         seeds, learn_steps, test_steps = 2, 200, 100
-    result = bench(_split(arenas), config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
-                   test_goals=goals_per_seed)
+    if curve:
+        from .bench_curve import curve_command
+        return curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick)
+    config_names = check_configs(split(configs) if configs is not None else default_configs())
+    arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
+    result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
+                   progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence)
     if json_out != "-":
         click.echo(table(result["rows"]))
+        for line in goal_lines(result["goal_dependence"]):
+            click.echo(line)
         click.echo(f"{len(result['records'])} legs in {result['seconds']:.0f} s", err=True)
     if json_out:
-        text = json.dumps(result, indent=1)
-        if json_out == "-":
-            click.echo(text)
-        else:
-            with open(json_out, "w") as f:
-                f.write(text)
+        write_json(result, json_out)
     if plot_dir:
         from .bench_plot import plot_bench
         for path in plot_bench(result, plot_dir):

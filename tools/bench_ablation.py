@@ -50,7 +50,7 @@ def variants() -> dict:
 def ablation(seeds: int = 10, arenas=("paper", "open", "wall"), jobs: int = 1, only=None) -> list[dict]:
     chosen = {k: v for k, v in variants().items() if not only or k in only}
     result = bench(list(arenas), [], seeds=seeds, baselines=False, changing_goals=False, jobs=jobs,
-                   variants=chosen)
+                   variants=chosen, goal_dependence=False)
     lines = []
     for name in chosen:
         line = {"variant": name}

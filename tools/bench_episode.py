@@ -96,7 +96,7 @@ class Stack:
         self.path_length = 0.0  # [m] ground truth since the phase began
         self.steps = self.takeovers = self.reached = 0
 
-    def _tap(self, msg) -> None:
+    def _tap(self, msg, _source: str) -> None:
         kind = type(msg)
         if kind is SimPose:
             if self.pose is not None:

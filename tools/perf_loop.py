@@ -20,29 +20,26 @@ SERIAL_CYCLE = 0.025  # [s] N + H + D round trips at 38400 baud, 8N2
 
 
 def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> float:
-    """The same sim, odometry, obstacle and learner cores in one loop, no zenoh."""
-    from khepera.services.learner import LearnerCore
+    """The same sim, odometry, obstacle, goal and learner cores on the in-process bus, no zenoh."""
+    from khepera.services.goals import GoalConfig, GoalCore, goal_list, to_start_frame
+    from khepera.services.inprocess import InProcessBus
+    from khepera.services.learner import LearnerConfig, LearnerCore
     from khepera.services.obstacles import ObstacleCore
     from khepera.services.odometry import OdometryCore
+    from khepera.sim.arena import load_arena
     from khepera.sim.service import SimConfig, SimCore
     from khepera.tools.bench_episode import odom_bounds
-    from khepera.services.learner import LearnerConfig
-    from khepera.sim.arena import load_arena
 
     a = load_arena(arena)
-    sim, odo, obs = SimCore(SimConfig(arena=arena)), OdometryCore(), ObstacleCore()
+    sim = SimCore(SimConfig(arena=arena))
+    goals = GoalCore(GoalConfig(at_goal="continue"), source=goal_list([to_start_frame(a.goal, a.start)]))
     learner = LearnerCore(LearnerConfig(config=config, bounds=odom_bounds(a, a.start)))
-    learner.on_message(P.Goal(id=0, x=0.2, y=0.2, tolerance=0.03, status="active"), 0.0)
-    msgs = sim.on_tick(0.0)
+    bus = InProcessBus([goals, sim, OdometryCore(), ObstacleCore(), learner], guard=False)
+    bus.advance(sim.config.idle_period + 0.1)  # the goal, then the sim's first observation
     t0 = time.perf_counter()
     for _ in range(steps):
-        cmd = None
-        for m in msgs:
-            out = odo.on_message(m, 0.0) if isinstance(m, P.Encoders) else \
-                obs.on_message(m, 0.0) if isinstance(m, P.Proximity) else []
-            for o in out:
-                cmd = next((c for c in learner.on_message(o, 0.0) if isinstance(c, P.WheelCommand)), cmd)
-        msgs = sim.on_message(cmd or P.WheelCommand(left=0, right=0), 0.0)
+        bus.advance(0.1)
+        bus.run(until=lambda m: isinstance(m, P.SimPose))
     return steps / (time.perf_counter() - t0)
 
 

@@ -18,6 +18,7 @@ import pytest
 import zenoh
 
 from khepera import protocol as P
+from khepera.protocol import graph
 from khepera.services.runtime import Bus
 from khepera.services.zconfig import ZenohOptions, free_port
 from tests import reliability
@@ -26,12 +27,11 @@ from tests.integration.junk import huge_junk, hypothesis_junk, is_invalid, seede
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
-SUBSCRIBERS = {P.Proximity: ("obstacles",), P.Encoders: ("odometry",), P.WheelCommand: ("sim",),
-               P.Odometry: ("learner", "goals"), P.Obstacle: ("learner",), P.Goal: ("learner",),
-               P.LearnerStep: ("goals",), P.SimPose: ("goals",)}
-SERVERS = {P.GoalRequest: ("goals",), P.PhaseRequest: ("learner",), P.SaveRequest: ("learner",),
-           P.LoadRequest: ("learner",), P.ResetRequest: ("sim", "odometry")}
 SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
+CORES = SERVICES[:-1]  # the recorder takes every key; the cores are what bad input must not crash
+SUBSCRIBERS = {cls: tuple(s for s in graph.subscribers(cls) if s in CORES) for cls in P.TOPICS}  # protocol/graph.py
+SUBSCRIBERS = {cls: svcs for cls, svcs in SUBSCRIBERS.items() if svcs}
+SERVERS = {cls: tuple(s for s in graph.servers(cls) if s in CORES) for cls in P.REQUESTS}
 PER_KEY = 1500  # seeded junk payloads per key, plus the hypothesis-drawn ones
 BLOCK = zenoh.CongestionControl.BLOCK
 

@@ -20,7 +20,7 @@ def test_wilson_known_values():
 
 def test_mean_ci():
     m, h = bench_stats.mean_ci([1.0, 2.0, 3.0])
-    assert m == 2.0 and h == pytest.approx(1.959963984540054 / math.sqrt(3))
+    assert m == 2.0 and h == pytest.approx(4.303 / math.sqrt(3))  # Student's t, 2 degrees of freedom
     assert math.isnan(bench_stats.mean_ci([])[0])
 
 
