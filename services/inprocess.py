@@ -26,7 +26,7 @@ a recorder).
 from __future__ import annotations
 
 import logging
-from collections import defaultdict, deque
+from collections import Counter, defaultdict, deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -59,6 +59,8 @@ class InProcessBus:
         self.core_errors = 0
         self._routes = {cls: [c for c in self.cores if cls in c.inputs] for cls in P.TOPICS}
         self._seq: dict[tuple[str, str], int] = defaultdict(int)
+        self._published: Counter[str] = Counter()
+        self._received: Counter[str] = Counter()
         self._next_tick = {id(c): c.tick_period for c in self.cores if c.tick_period}
         self._keys = {cls: P.key(cls, robot) for cls in P.TOPICS if cls is not P.Stats}
         self._limit = LogLimiter()
@@ -73,15 +75,16 @@ class InProcessBus:
         """Validate and stamp ``seq`` per (source, key), queue for delivery; returns what was queued."""
         out = []
         for msg in msgs:
-            k = self.key_of(msg)
+            k = self._keys.get(type(msg)) or self.key_of(msg)
+            n = self._seq[source, k]
             try:
-                msg = stamped(msg, self._seq[source, k])
+                msg = stamped(msg, n)
             except P.ProtocolError as exc:  # a core bug: say it, keep running
                 self.counters[k]["invalid_published"] += 1
                 log.error("%s produced an invalid message: %s", source or "a caller", exc)
                 continue
-            self._seq[source, k] += 1
-            self.counters[k]["published"] += 1
+            self._seq[source, k] = n + 1
+            self._published[k] += 1
             self.queue.append(msg)
             out.append(msg)
             for tap in self.taps:
@@ -102,12 +105,14 @@ class InProcessBus:
 
     def deliver(self, msg: P.Message) -> list[P.Message]:
         """Hand one message to its subscribers; returns what they published."""
-        out = []
+        out: list[P.Message] = []
         cores = self._routes.get(type(msg), ())
         if cores:
-            self.counters[self.key_of(msg)]["received"] += len(cores)
+            self._received[self._keys.get(type(msg)) or self.key_of(msg)] += len(cores)
         for core in cores:
-            out += self.publish(self._guarded(core, core.on_message, msg, self.now), core.name)
+            res = self._guarded(core, core.on_message, msg, self.now) if self.guard else core.on_message(msg, self.now)
+            if res:
+                out += self.publish(res, core.name)
         return out
 
     def run(self, until: Callable[[P.Message], bool] | None = None, limit: int = 1_000_000) -> bool:
@@ -167,5 +172,10 @@ class InProcessBus:
             return {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}
 
     def snapshot(self) -> dict[str, dict[str, int]]:
-        return {k: dict(v) for k, v in self.counters.items()}
+        """Per key: published, received (deliveries), invalid_published; per request key: served, errors."""
+        out = {k: dict(v) for k, v in self.counters.items()}
+        for name, counts in (("published", self._published), ("received", self._received)):
+            for k, n in counts.items():
+                out.setdefault(k, {})[name] = n
+        return out
 

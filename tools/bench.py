@@ -34,17 +34,23 @@ def default_configs() -> list[str]:
     return [c for c in WANTED_CONFIGS if c in CONFIGS] + [f"graph{UNTRAINED}"]
 
 
+def changing_arenas_of(arenas) -> list[str]:
+    """The changing-goals protocol's default arenas: all but the trap arenas, whose point is their fixed goal."""
+    return [a for a in arenas if a not in TRAP_ARENAS]
+
+
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
-                variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,)) -> list[Task]:
+                variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
-    protocols = [("fixed", learners + (list(BASELINES) if baselines else []))]
+    protocols = [("fixed", arenas, learners + (list(BASELINES) if baselines else []))]
     if changing_goals:
-        protocols.append(("changing", learners + (list(CHANGING_BASELINES) if baselines else [])))
+        protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
+                          learners + (list(CHANGING_BASELINES) if baselines else [])))
     return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
                  test_goals if protocol == "changing" else 2, bias)
-            for bias in wheel_biases for protocol, policies in protocols for arena in arenas
+            for bias in wheel_biases for protocol, where, policies in protocols for arena in where
             for policy in policies for seed in range(seeds)]
 
 
@@ -77,11 +83,11 @@ def run_tasks(tasks: list, jobs: int = 2, progress: bool = True, fn=run_task, la
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True) -> dict:
+          goal_dependence=True, changing_arenas=None) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals, wheel_biases)
+                        test_goals, wheel_biases, changing_arenas)
     learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
     dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
                                       learn_steps, wheel_biases[0], variants) if goal_dependence else []
@@ -90,6 +96,7 @@ def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
                 "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
+                "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
                 "control_period_s": CONTROL_PERIOD}
     return {"settings": settings, "rows": summarise(legs), "records": legs,
             "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
@@ -146,6 +153,8 @@ def write_json(result: dict, json_out: str) -> None:
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
 @click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,
               help="learn each seed for two goals and compare the maps")
+@click.option("--changing-arenas", default=None,
+              help="arenas of the changing-goals protocol [default: --arenas without the trap arenas]")
 @click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
               help="changing goals: held-out goals tested per seed")
 @click.option("--curve", is_flag=True, help="learning curves instead: success and SPL against learning steps")
@@ -155,7 +164,7 @@ def write_json(result: dict, json_out: str) -> None:
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
 def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, baselines, changing_goals,
-            goal_dependence, goals_per_seed, curve, jobs, json_out, plot_dir, progress, quick):
+            goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir, progress, quick):
     """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
     biases = parse_biases(wheel_bias)
     if quick:
@@ -166,7 +175,8 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, baselin
     config_names = check_configs(split(configs) if configs is not None else default_configs())
     arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
-                   progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence)
+                   progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
+                   changing_arenas=split(changing_arenas) if changing_arenas is not None else None)
     if json_out != "-":
         click.echo(table(result["rows"]))
         for line in goal_lines(result["goal_dependence"]):
