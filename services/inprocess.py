@@ -61,7 +61,7 @@ class InProcessBus:
         self._seq: dict[tuple[str, str], int] = defaultdict(int)
         self._published: Counter[str] = Counter()
         self._received: Counter[str] = Counter()
-        self._next_tick = {id(c): c.tick_period for c in self.cores if c.tick_period}
+        self._next_tick = [c.tick_period for c in self.cores]  # [s] per core (None: never ticked); copies keep it
         self._keys = {cls: P.key(cls, robot) for cls in P.TOPICS if cls is not P.Stats}
         self._limit = LogLimiter()
 
@@ -136,10 +136,10 @@ class InProcessBus:
     def advance(self, dt: float) -> None:
         """Move the clock by ``dt`` seconds and run the ticks that fall due (their outputs are queued)."""
         self.now += dt
-        for core in self.cores:
-            due = self._next_tick.get(id(core))
-            if due is not None and self.now >= due:
-                self._next_tick[id(core)] = max(due + core.tick_period, self.now)
+        for i, core in enumerate(self.cores):
+            due = self._next_tick[i]
+            if due is not None and self.now >= due - 1e-9:  # a clock summed from 0.1 s steps lags by ulps
+                self._next_tick[i] = max(due + core.tick_period, self.now)
                 self.publish(self._guarded(core, core.on_tick, self.now), core.name)
 
     def stop(self) -> None:

@@ -116,8 +116,9 @@ class Reactive:
 class PurePursuit:
     """Follow waypoints [m, odometry frame] with a lookahead point; ``routes``: several, one per goal."""
 
-    def __init__(self, waypoints=(), lookahead=0.03, speed=0.6, gain=1.2, routes=()):
+    def __init__(self, waypoints=(), lookahead=0.03, speed=0.6, gain=1.2, routes=(), avoid=True):
         self.routes = [[tuple(p) for p in r] for r in (routes or [waypoints])]
+        self.avoid = avoid  # the same avoidance as the others when near: odometry drift pushes it onto walls
         self.path = self.routes[0]
         self.lookahead, self.speed, self.gain = lookahead, speed, gain
         self.reset_episode()
@@ -135,6 +136,8 @@ class PurePursuit:
     def act(self, x, y, theta, gx, gy, near, avoid_left, avoid_right, phase) -> StepResult:
         if self._goal != (gx, gy):
             self._choose(gx, gy)
+        if near and self.avoid:
+            return _result((avoid_left / WHEEL, avoid_right / WHEEL), avoiding=True)
         while self._i < len(self.path) - 1 and math.dist(self.path[self._i], (x, y)) < self.lookahead:
             self._i += 1
         tx, ty = self._target((x, y))

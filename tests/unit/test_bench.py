@@ -1,5 +1,6 @@
-"""Bench: the metrics structure of a small run, and the statistics."""
+"""Bench: the metrics of small runs through the in-process stack, the statistics, curves, goal dependence, the CLI."""
 
+import io
 import json
 import math
 
@@ -7,6 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from khepera.tools import bench, bench_stats
+from khepera.tools.bench_runs import Task, run_task
 
 
 def test_wilson_known_values():
@@ -18,33 +20,55 @@ def test_wilson_known_values():
     assert bench_stats.wilson(0, 0) == (0.0, 1.0)
 
 
-def test_mean_ci():
+def test_mean_ci_uses_student_t_for_small_samples():
     m, h = bench_stats.mean_ci([1.0, 2.0, 3.0])
-    assert m == 2.0 and h == pytest.approx(4.303 / math.sqrt(3))  # Student's t, 2 degrees of freedom
-    assert math.isnan(bench_stats.mean_ci([])[0])
+    assert m == 2.0 and h == pytest.approx(4.303 / math.sqrt(3))  # t(0.975, 2 df); sd = 1
+    assert bench_stats.mean_ci([0.0, 2.0])[1] == pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2))
+    assert bench_stats.t95(35) == 2.042 and bench_stats.t95(5000) == bench_stats.Z95
+    assert math.isnan(bench_stats.mean_ci([])[0]) and math.isnan(bench_stats.mean_ci([1.0])[1])
 
 
 def test_two_seed_run_returns_the_metrics(tmp_path):
-    result = bench.bench(["open"], ["paper", "graph"], seeds=2, learn_steps=60, test_steps=40,
-                         baselines=True, changing_goals=True, jobs=1, progress=False)
+    result = bench.bench(["open"], ["paper", "graph", "graph@0"], seeds=2, learn_steps=60, test_steps=40,
+                         jobs=1, progress=False, goal_dependence=False)
     rows = {(r["protocol"], r["policy"]): r for r in result["rows"]}
-    for policy in ("paper", "graph", "random", "avoid", "tabq", "planner"):
+    for policy in ("paper", "graph", "graph@0", "random", "avoid", "reactive", "tabq", "planner"):
         row = rows[("fixed", policy)]
-        assert row["n"] == 2 and 0.0 <= row["success"] <= 1.0
+        assert row["n"] == 2 and 0.0 <= row["success"] <= 1.0 and row["wheel_bias"] == 0.01
         lo, hi = row["success_ci"]
         assert 0.0 <= lo <= row["success"] <= hi <= 1.0
         for key in ("steps", "spl", "path_ratio", "contacts", "takeovers"):
             assert len(row[key]) == 2
-        assert row["lstar"] == pytest.approx(math.dist((0.04, 0.04), (0.26, 0.26)) - 0.03, rel=1e-6)  # to the circle
-    assert ("changing", "graph") in rows and ("changing", "tabq") in rows
+        # fair L*: the straight line to the 3 cm tolerance circle, not to the goal's centre
+        assert row["lstar"] == pytest.approx(math.dist((0.04, 0.04), (0.26, 0.26)) - 0.03, rel=1e-6)
+    for policy in ("graph", "reactive", "tabq", "planner"):
+        assert ("changing", policy) in rows
+    learned = {r["policy"]: r["learn_steps"] for r in result["records"] if r["protocol"] == "fixed"}
+    assert learned["graph"] == 60 and learned["graph@0"] == 0 and learned["reactive"] == 0 and learned["tabq"] == 60
     for leg in result["records"]:
-        assert set(leg) >= {"success", "steps", "path_length", "lstar", "spl", "contacts", "takeovers", "goal"}
+        assert set(leg) >= {"success", "steps", "path_length", "lstar", "lstar_centre", "spl", "contacts", "goal"}
         assert 0.0 <= leg["spl"] <= 1.0 and leg["steps"] <= 40
         assert leg["success"] or leg["spl"] == 0.0
-    assert "success" in bench_stats.table(result["rows"])
+        assert leg["lstar_centre"] == pytest.approx(leg["lstar"] + 0.03)
+    assert "reactive" in bench_stats.table(result["rows"])
     from khepera.tools.bench_plot import plot_bench
     paths = plot_bench(result, tmp_path / "plots")
     assert sorted(p.rsplit("/", 1)[-1] for p in paths) == ["bench_changing.png", "bench_fixed.png"]
+
+
+def test_the_trap_arenas_hold_the_reactive_baseline_and_not_the_planner():
+    """Four seeds per trap, no wheel bias: reactive (go-to-goal + avoidance) reaches the goal at most once, the
+    planner's path follower always (with bias, its open-loop following drifts: the bench reports that)."""
+    for arena in ("u_trap", "long_wall", "zigzag"):
+        reached = {p: sum(run_task(Task("fixed", arena, p, s, 0, 300, wheel_bias=0.0))[0]["success"]
+                          for s in range(4)) for p in ("reactive", "planner")}
+        assert reached["reactive"] <= 1 and reached["planner"] == 4, (arena, reached)
+
+
+def test_maze_held_out_goals_are_not_its_fixed_goal():
+    from khepera.tools.bench_runs import arena_of, held_out_goals
+    maze = arena_of("maze")
+    assert len(held_out_goals(maze)) >= 4 and tuple(maze.goal) not in held_out_goals(maze)
 
 
 def test_held_out_goals_are_never_learning_goals():
@@ -59,13 +83,80 @@ def test_held_out_goals_are_never_learning_goals():
         assert a.is_free(*g, 0.035)
 
 
-def test_cli_json_and_bad_config():
+def test_wheel_bias_draws_the_configured_spread():
+    from khepera.tools.bench_runs import build_stack
+    scales = {b: [build_stack(Task("fixed", "open", "reactive", s, 0, 1, wheel_bias=b)).sim.world.wheel_scale
+                  for s in range(40)] for b in (0.0, 0.02)}
+    assert all(list(s) == [1.0, 1.0] for s in scales[0.0])
+    spread = math.sqrt(sum((v - 1.0) ** 2 for s in scales[0.02] for v in s) / 80)
+    assert 0.014 < spread < 0.026  # SD 2 %, 80 draws
+
+
+def test_a_curve_point_is_the_run_learned_that_long():
+    """Learning once and testing copies gives what separate runs of each budget give."""
+    from khepera.tools.bench_curve import CurveTask, curve_rows, run_curve_task
+    points = run_curve_task(CurveTask("open", "graph", 1, (0, 40, 80), 60, 0.01))
+    assert [p["learn_steps"] for p in points] == [0, 40, 80]
+    for p in points:
+        alone = run_task(Task("fixed", "open", "graph", 1, p["learn_steps"], 60))[0]
+        assert (p["success"], p["steps"], p["path_length"]) == (alone["success"], alone["steps"], alone["path_length"])
+    rows = curve_rows(points)
+    assert [r["learn_steps"] for r in rows] == [0, 40, 80] and all(r["n"] == 1 for r in rows)
+
+
+def test_goal_dependence_tells_a_goal_blind_learner_from_a_rewarded_one():
+    from khepera.tools.bench_goals import GoalDepTask, goal_lines, run_goal_dependence
+    graph = run_goal_dependence(GoalDepTask("paper", "graph", 0, 80, 0.01))[0]
+    paper = run_goal_dependence(GoalDepTask("paper", "paper", 0, 80, 0.01))[0]
+    assert not graph["differs"] and set(graph["mean_abs_difference"].values()) == {0.0}  # goal-blind exploration
+    assert paper["differs"] and paper["mean_abs_difference"]["Wq"] > 0  # the reward uses the goal
+    assert "differ in 0/1 seeds" in goal_lines([graph])[0]
+
+
+def test_progress_without_a_terminal_prints_status_lines_in_runs():
+    from khepera.tools.bench_progress import Progress
+    out = io.StringIO()
+    bar = Progress(3, "bench", stream=out, period=0.0)
+    for _ in range(3):
+        bar.update()
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3 and lines[-1].startswith("bench: 3/3 runs")
+
+
+def test_reactive_steers_at_the_goal_and_avoids_when_near():
+    from khepera.tools.baselines import PurePursuit, Reactive
+    r = Reactive()
+    ahead = r.act(0.0, 0.0, 0.0, 0.2, 0.0, False, -5, 5, "test")
+    assert ahead.left == ahead.right > 0 and not ahead.avoiding
+    near = r.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test")
+    assert (near.left, near.right, near.avoiding) == (-5, 5, True)
+    pp = PurePursuit(routes=[[(0.0, 0.0), (0.2, 0.0)], [(0.0, 0.0), (0.0, 0.2)]])
+    pp.act(0.0, 0.0, 0.0, 0.0, 0.21, False, 0, 0, "test")
+    assert pp.path[-1] == (0.0, 0.2)  # the route that ends nearest the goal asked for
+
+
+def test_cli_json_bad_config_and_bad_bias():
     runner = CliRunner()
     out = runner.invoke(bench.command, ["--arenas", "open", "--configs", "paper", "--seeds", "1", "--learn-steps",
                                         "20", "--test-steps", "10", "--no-baselines", "--no-changing-goals",
-                                        "--jobs", "1", "--json", "-"])
+                                        "--no-goal-dependence", "--wheel-bias", "0,2", "--jobs", "1", "--json", "-"])
     assert out.exit_code == 0, out.output
     data = json.loads(out.stdout)
-    assert data["settings"]["seeds"] == 1 and data["rows"][0]["policy"] == "paper"
+    assert data["settings"]["seeds"] == 1 and data["settings"]["wheel_biases"] == [0.0, 0.02]
+    assert [(r["policy"], r["wheel_bias"]) for r in data["rows"]] == [("paper", 0.0), ("paper", 0.02)]
     bad = runner.invoke(bench.command, ["--configs", "nope"])
-    assert bad.exit_code != 0 and "unknown configuration" in bad.output
+    assert bad.exit_code == 2 and "unknown configuration" in bad.output
+    bad = runner.invoke(bench.command, ["--wheel-bias", "one"])
+    assert bad.exit_code == 2 and "percentages" in bad.output
+
+
+def test_cli_curve_writes_table_json_and_png(tmp_path):
+    out = CliRunner().invoke(bench.command, ["--curve", "--quick", "--arenas", "open", "--configs", "graph,tabq",
+                                             "--seeds", "1", "--jobs", "1", "--no-progress", "--plot", str(tmp_path),
+                                             "--json", str(tmp_path / "curve.json")])
+    assert out.exit_code == 0, out.output
+    data = json.loads((tmp_path / "curve.json").read_text())
+    assert {(r["policy"], r["learn_steps"]) for r in data["rows"]} == {(p, n) for p in ("graph", "tabq")
+                                                                       for n in (0, 100, 200)}
+    assert (tmp_path / "bench_curve.png").stat().st_size > 0 and "100 steps" in out.stdout
