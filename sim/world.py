@@ -52,7 +52,7 @@ def _shared_walls(segments: np.ndarray) -> geo.SegmentSet:
 @dataclass(frozen=True)
 class MotionConfig:
     wheel_noise: float = 0.03  # SD of per-tick multiplicative ground-travel noise
-    wheel_bias: float = 0.005  # SD of the fixed per-wheel scale error (per seed); the bench uses 1 %
+    wheel_bias: float = 0.002  # SD of the fixed per-wheel scale error (per seed); the bench draws 1 %
     blocked_slip: float = 0.15  # fraction of blocked rotation still counted
     max_substep: float = 0.004  # [m] largest centre move checked for contact
     contact_release: float = 0.001  # [m] clearance beyond the radius ending a contact

@@ -83,7 +83,7 @@ def curve_table(rows: list[dict]) -> str:
     return "\n".join("  ".join(v.ljust(w) for v, w in zip(line, widths)) for line in lines)
 
 
-def plot_curve(rows: list[dict], path: str) -> str:
+def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
     """Success (Wilson 95 %) and SPL (Student 95 %) against learning steps, one column per arena."""
     import matplotlib
     matplotlib.use("Agg")
@@ -113,6 +113,8 @@ def plot_curve(rows: list[dict], path: str) -> str:
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=8, loc="lower right")
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -149,5 +151,7 @@ def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, pl
         click.echo(f"{len(result['records'])} tests in {result['seconds']:.0f} s", err=True)
     if json_out:
         write_json(result, json_out)
-    path = plot_curve(result["rows"], os.path.join(plot_dir or "docs/img", CURVE_PNG))
+    title = (f"fixed goal, {result['settings']['seeds']} seeds, {test_steps} test steps, "
+             f"{100 * biases[0]:g} % wheel bias")
+    path = plot_curve(result["rows"], os.path.join(plot_dir or "docs/img", CURVE_PNG), title)
     click.echo(f"wrote {path}", err=True)
