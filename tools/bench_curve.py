@@ -108,8 +108,10 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
         axes[1][col].set_xlabel("learning steps")
     axes[0][0].set_ylabel("success (Wilson 95 %)")
     axes[1][0].set_ylabel("SPL (mean, 95 %)")
+    budgets = sorted({r["learn_steps"] for r in rows})
     for ax in axes.ravel():
-        ax.set_xscale("symlog", linthresh=250)
+        ax.set_xscale("symlog", linthresh=max(1, min((b for b in budgets if b), default=1)))
+        ax.set_xticks(budgets, [str(b) for b in budgets], fontsize=7)
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=8, loc="lower right")
