@@ -21,7 +21,6 @@ class Request:
     SUFFIX: ClassVar[str] = ""
     SCHEMA: ClassVar[str] = ""
     DOC: ClassVar[str] = ""
-    SERVERS: ClassVar[str] = ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -29,7 +28,6 @@ class GoalRequest(Request):
     SUFFIX = "srv/goal"
     SCHEMA = "khepera.GoalRequest/1"
     DOC = "Set the active goal (odometry frame). Reply: the Goal's fields."
-    SERVERS = "goals"
     x: float = spec("float", "goal position", **_XY)
     y: float = spec("float", "goal position", **_XY)
     tolerance: float = spec("float", "reach tolerance; 0 keeps the manager's default", unit="m", lo=0.0,
@@ -41,7 +39,6 @@ class PhaseRequest(Request):
     SUFFIX = "srv/phase"
     SCHEMA = "khepera.PhaseRequest/1"
     DOC = "Switch the learner between learning and test (an empty request just reads the phase)."
-    SERVERS = "learner, goals"
     phase: str = spec("enum", "the phase to switch to ('' reads)", choices=("learn", "test", ""), default="")
 
 
@@ -50,7 +47,6 @@ class SaveRequest(Request):
     SUFFIX = "srv/save"
     SCHEMA = "khepera.SaveRequest/1"
     DOC = "Save the learner's map atomically. Reply: {path}."
-    SERVERS = "learner"
     path: str = spec("str", "file to write ('' = the learner's --map file)", default="")
 
 
@@ -59,7 +55,6 @@ class LoadRequest(Request):
     SUFFIX = "srv/load"
     SCHEMA = "khepera.LoadRequest/1"
     DOC = "Load a saved map into the learner; a map of another configuration is refused."
-    SERVERS = "learner"
     path: str = spec("str", "file to read ('' = the learner's --map file)", default="")
 
 
@@ -72,7 +67,6 @@ class ResetRequest(Request):
         " to the robot's pose. Served by the sim and the odometry: query it with target ALL. All or nothing:"
         " Bus.call first sends it with check=true, and only when every server accepts sends it for real."
     )
-    SERVERS = "sim, odometry"
     x: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)
     y: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)
     theta: float = spec("float", "arena heading (with use_pose)", unit="rad", lo=-2 * PI, hi=2 * PI, default=0.0)
@@ -88,7 +82,6 @@ class ParamsRequest(Request):
         "Read a running service's effective parameters (read-only). Served by every service: query it with"
         " target ALL. Reply: {service, params} (params: the map --params reads, tables as maps)."
     )
-    SERVERS = "every service"
 
 
 REQUESTS: tuple[type[Request], ...] = (GoalRequest, PhaseRequest, SaveRequest, LoadRequest, ResetRequest,

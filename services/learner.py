@@ -69,7 +69,8 @@ class LearnerCore(Core):
     name = "learner"
     inputs = (Odometry, Obstacle, Goal)
 
-    def __init__(self, config: LearnerConfig = LearnerConfig()):
+    def __init__(self, config: LearnerConfig = LearnerConfig(), policy=None):
+        """``policy``: anything with SomQ's ``act`` and ``reset_episode`` (the bench's baselines); default a SomQ."""
         self.somq_config = somq_config_of(config)  # ValueError: an unknown configuration or a bad option
         if config.phase not in ("learn", "test"):
             raise ValueError(f"phase must be learn or test, not {config.phase!r}")
@@ -77,7 +78,7 @@ class LearnerCore(Core):
         log.info("SOM-Q configuration %s (fingerprint %s)%s", self.somq_config.name, self.somq_config.fingerprint(),
                  f", a variant of {config.config}: {dict(config.somq)}" if config.somq else "")
         self.tick_period = config.autosave_period if config.map_path else None
-        self.somq = self._initial_map()
+        self.somq = self._initial_map() if policy is None else policy
         self.phase = config.phase
         self.step = 0
         self.goal: Goal | None = None

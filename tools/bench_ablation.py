@@ -82,7 +82,7 @@ def ablation(seeds: int = 10, arenas=("paper", "open", "wall"), jobs: int = 1, o
              table: str = "all") -> list[dict]:
     chosen = {k: v for k, v in variants(table).items() if not only or k in only}
     result = bench(list(arenas), [], seeds=seeds, baselines=False, changing_goals=False, jobs=jobs,
-                   variants=chosen)
+                   variants=chosen, goal_dependence=False)
     lines = []
     for name in chosen:
         line = {"variant": name}

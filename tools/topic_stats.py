@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from khepera import protocol as P
+from khepera.protocol import graph
 from khepera.protocol.fields import specs
 
 
@@ -152,9 +153,10 @@ def describe(cls: type) -> list[str]:
     is_request = issubclass(cls, P.Request)
     head = [f"{cls.SCHEMA}  on khepera/<robot>/{cls.SUFFIX}" + ("  (service)" if is_request else ""), f"  {cls.DOC}"]
     if is_request:
-        head.append(f"  served by: {cls.SERVERS}")
+        head.append(f"  served by: {', '.join(graph.servers(cls))}")
     else:
-        head.append(f"  published by: {cls.PUBLISHERS}; read by: {cls.SUBSCRIBERS}")
+        pubs = [graph.STATS_NOTE] if cls is P.Stats else graph.publishers(cls)
+        head.append(f"  published by: {', '.join(pubs) or '-'}; read by: {', '.join(graph.subscribers(cls)) or '-'}")
     rows = [(n, s.type_name(), s.unit, s.describe_range(), "" if s.required else "optional", s.doc)
             for n, s in specs(cls)]
     if not rows:
