@@ -165,7 +165,8 @@ class LearnerCore(Core):
 
     def _map(self, stamp: float, winner: int) -> list[Message]:
         """The map for viewers, at most once per ``map_period`` of wall time, and at the first step of a phase."""
-        if not self.config.map_period or not self.map_throttle.due(self.now, force=self.step == 1):
+        if (not self.config.map_period or not isinstance(self.somq, SomQ)  # a bench baseline has no map
+                or not self.map_throttle.due(self.now, force=self.step == 1)):
             return []
         goal = (self.goal.x, self.goal.y) if self.goal is not None else None
         return [map_message(self.somq, stamp=stamp, phase=self.phase, step=self.step, winner=winner, goal=goal)]

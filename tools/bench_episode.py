@@ -72,14 +72,15 @@ class Stack:
     """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
-                 wheel_bias: float = BENCH_WHEEL_BIAS):
+                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0):
         self.arena, self.start = arena, tuple(arena.start)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))
         self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
         self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal="next" if changing else "continue"),
                               source=lambda start=self.start: to_frame(start, learning_goals()))
-        self.learner = LearnerCore(LearnerConfig(phase="learn"), policy=policy)
+        # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
+        self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
         self.bus = InProcessBus([self.goals, self.sim, OdometryCore(), ObstacleCore(), self.learner], guard=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None

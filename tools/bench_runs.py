@@ -131,11 +131,11 @@ def test_goals_of(task: Task, arena) -> list:
     return tested_goals(held_out_goals(arena), task.seed, task.test_goals)
 
 
-def build_stack(task: Task, goals=None) -> Stack:
+def build_stack(task: Task, goals=None, map_period: float = 0.0) -> Stack:
     arena = arena_of(task.arena)
     policy = make_policy(task, arena, goals or test_goals_of(task, arena))
     return Stack(arena, task.seed, policy, learning_goals(task, arena), changing=task.protocol == "changing",
-                 wheel_bias=task.wheel_bias)
+                 wheel_bias=task.wheel_bias, map_period=map_period)
 
 
 def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:

@@ -4,7 +4,7 @@ from collections import defaultdict
 import pytest
 
 from khepera import protocol as P
-from khepera.protocol.graph import GRAPH, NODES, Node, node
+from khepera.protocol.graph import GRAPH, NODES, RUNNER_SERVES, Node, node
 from khepera.services.driver import DriverConfig
 from khepera.services.driver_core import DriverCore
 from khepera.services.goals import GoalCore
@@ -56,7 +56,7 @@ def test_a_core_that_takes_an_undeclared_input_is_caught():
 
 def test_published_messages_are_the_declared_outputs():
     """The five cores the stack runs, on the in-process bus for a learning and a test phase."""
-    stack = build_stack(Task("fixed", "open", "graph", 0, 150, 120))
+    stack = build_stack(Task("fixed", "open", "graph", 0, 150, 120), map_period=1.0)  # learner/map as in a stack
     seen = defaultdict(set)
     stack.bus.taps.append(lambda msg, source: seen[source].add(type(msg)))
     run_learning(stack, 150)
@@ -70,5 +70,5 @@ def test_published_messages_are_the_declared_outputs():
 def test_every_topic_has_a_publisher_and_every_request_a_server():
     published = {cls for n in GRAPH for cls in n.outputs} | {P.Stats}
     assert set(P.TOPICS) <= published
-    assert set(P.REQUESTS) <= {cls for n in GRAPH for cls in n.serves}
+    assert set(P.REQUESTS) <= {cls for n in GRAPH for cls in n.serves} | set(RUNNER_SERVES)  # srv/params: the runner
     assert len(NODES) == len(GRAPH)

@@ -189,21 +189,19 @@ def test_save_load_carries_the_td_state(tmp_path):
 
 
 def test_seeded_learning_ends_closer_to_the_goal_than_a_random_policy():
-    from khepera.tools.baselines import RandomPolicy
-    from khepera.tools.bench_episode import Stack, run_learning, run_test
-    from khepera.tools.bench_runs import arena_of, odom_bounds
-    arena = arena_of("paper")
-    goal = tuple(arena.goal)
+    """The real cores on the in-process bus (the bench's stack): somq after 1000 learning steps against the
+    paper's a_rand policy, both tested from the start for 300 steps; deterministic in lockstep."""
+    from khepera.tools.bench_episode import run_learning, run_test
+    from khepera.tools.bench_runs import Task, arena_of, build_stack
+    goal = tuple(arena_of("paper").goal)
     learned, rand = [], []
     for seed in range(3):
-        for policy, out in ((None, learned), (RandomPolicy(seed), rand)):
-            stack = Stack(arena, seed=seed)
-            if policy is None:
-                policy = SomQ(SOMQ, seed=seed, bounds=odom_bounds(arena, stack.start))
-                run_learning(stack, policy, lambda _g: goal, 1000)
-            run_test(stack, policy, goal, 300)
-            x, y, _ = stack.world.pose
-            out.append(math.dist((x, y), goal))
+        for policy, out in (("somq", learned), ("random", rand)):
+            stack = build_stack(Task("fixed", "paper", policy, seed, 1000, 300))
+            if policy == "somq":
+                run_learning(stack, 1000)
+            run_test(stack, goal, 300)
+            out.append(math.dist((stack.pose.x, stack.pose.y), goal))
     assert np.mean(learned) < 0.6 * np.mean(rand), (learned, rand)
 
 
