@@ -111,25 +111,24 @@ Examples:
 """
 
 
+def _meter_options(fn):
+    """The zenoh options, KEY, --window and --duration of ``hz`` and ``bw``."""
+    fn = click.option("--duration", type=click.FloatRange(min=0.1, max=86400), default=None,
+                      help="Exit after this many seconds (exit 1 if nothing arrived).")(fn)
+    fn = click.option("--window", type=click.IntRange(2, 100000), default=100, show_default=True,
+                      help="Samples the statistics are taken over.")(fn)
+    return zenoh_options(click.argument("key", shell_complete=complete_key)(fn))
+
+
 @click.command("hz", epilog=EPILOG_HZ)
-@zenoh_options
-@click.argument("key", shell_complete=complete_key)
-@click.option("--window", type=click.IntRange(2, 100000), default=100, show_default=True,
-              help="Samples the statistics are taken over.")
-@click.option("--duration", type=click.FloatRange(min=0.1, max=86400), default=None,
-              help="Exit after this many seconds (exit 1 if nothing arrived).")
+@_meter_options
 def hz(zopts, key: str, window: int, duration: float | None) -> None:
     """Print the rate of KEY and the min / max / std dev of its period, once a second (like ros2 topic hz)."""
     _measure(zopts, key, duration, T.RateMeter.hz_line, window)
 
 
 @click.command("bw", epilog=EPILOG_HZ.replace("hz", "bw"))
-@zenoh_options
-@click.argument("key", shell_complete=complete_key)
-@click.option("--window", type=click.IntRange(2, 100000), default=100, show_default=True,
-              help="Samples the statistics are taken over.")
-@click.option("--duration", type=click.FloatRange(min=0.1, max=86400), default=None,
-              help="Exit after this many seconds (exit 1 if nothing arrived).")
+@_meter_options
 def bw(zopts, key: str, window: int, duration: float | None) -> None:
     """Print the bandwidth of KEY and its sample sizes, once a second (like ros2 topic bw)."""
     _measure(zopts, key, duration, T.RateMeter.bw_line, window)

@@ -33,7 +33,9 @@ SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
 CORES = SERVICES[:-1]  # the recorder takes every key; the cores are what bad input must not crash
 SUBSCRIBERS = {cls: tuple(s for s in graph.subscribers(cls) if s in CORES) for cls in P.TOPICS}  # protocol/graph.py
 SUBSCRIBERS = {cls: svcs for cls, svcs in SUBSCRIBERS.items() if svcs}
-SERVERS = {cls: tuple(s for s in graph.servers(cls) if s in CORES) for cls in P.REQUESTS}
+# the cores' requests; srv/params (served by every runner) has no field to corrupt: any map is a valid request
+SERVERS = {cls: tuple(s for s in graph.servers(cls) if s in CORES) for cls in P.REQUESTS
+           if cls not in graph.RUNNER_SERVES}
 PER_KEY = 1500  # seeded junk payloads per key, plus the hypothesis-drawn ones
 BLOCK = zenoh.CongestionControl.BLOCK
 
