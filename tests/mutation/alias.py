@@ -1,0 +1,65 @@
+"""pytest plugin for mutation runs: ``khepera.X`` is the mutated copy of ``X`` under ``mutants/``.
+
+The package installs from root folders (``khepera.protocol = protocol`` ...), so
+an import of ``khepera.services.driver_core`` would load the editable install's
+original file, not mutmut's copy, and mutmut keys its mutants by the copy's
+path (``services.driver_core``). This finder, first on ``sys.meta_path``, makes
+``khepera.X.Y`` the very module object ``X.Y`` imported from the working
+directory (mutants/), so tests exercise the mutants and every module exists
+once. It also empties the codec's per-class caches at each session start:
+mutmut forks the mutant runs from a process that already ran the suite, and a
+cached validator compiled from the original code would hide the mutant.
+
+Used only by mutmut (``pytest_add_cli_args`` in pyproject.toml).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.machinery
+import sys
+import types
+
+PREFIX = "khepera"
+
+
+class _Existing(importlib.abc.Loader):
+    def __init__(self, module: types.ModuleType):
+        self.module = module
+
+    def create_module(self, spec):
+        return self.module
+
+    def exec_module(self, module):
+        pass
+
+
+class _AliasFinder(importlib.abc.MetaPathFinder):
+    """``khepera`` is an empty package; ``khepera.X.Y`` is the module ``X.Y``."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == PREFIX:
+            return importlib.machinery.ModuleSpec(fullname, None, is_package=True)
+        if not fullname.startswith(PREFIX + "."):
+            return None
+        module = importlib.import_module(fullname[len(PREFIX) + 1:])
+        return importlib.machinery.ModuleSpec(fullname, _Existing(module), is_package=hasattr(module, "__path__"))
+
+
+def install() -> None:
+    if not any(isinstance(f, _AliasFinder) for f in sys.meta_path):
+        stale = [name for name in sys.modules if name == PREFIX or name.startswith(PREFIX + ".")]
+        for name in stale:  # loaded from the original sources before this plugin
+            del sys.modules[name]
+        sys.meta_path.insert(0, _AliasFinder())
+
+
+install()
+
+
+def pytest_sessionstart(session):
+    from khepera.protocol import compiled, fields
+
+    compiled.compiled.cache_clear()
+    fields.specs.cache_clear()

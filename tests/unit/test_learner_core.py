@@ -1,0 +1,323 @@
+"""LearnerCore driven in-process through FakeBus: pairing, goals, budgets, halts, clock restarts, map files."""
+
+import pytest
+
+from khepera.protocol import (
+    Goal, LearnerStep, LoadRequest, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
+)
+from khepera.services.core import FakeBus
+from khepera.services.learner import CLOCK_RESTART, LearnerConfig, LearnerCore
+from khepera.services.somq_store import MapFileError
+
+
+def odo(stamp, x=0.0, y=0.0):
+    return Odometry(stamp=stamp, x=x, y=y, theta=0.0, v=0.0, omega=0.0)
+
+
+def obst(stamp):
+    return Obstacle(stamp=stamp, near=False, front_sum=0, back_sum=0, avoid_left=0, avoid_right=0)
+
+
+def goal(id=0, x=0.3, y=0.0, status="active", stamp=0.0):
+    return Goal(stamp=stamp, id=id, x=x, y=y, tolerance=0.03, status=status)
+
+
+def observe(bus, stamp, x=0.0, y=0.0):
+    """One observation: odometry then obstacle of the same stamp; the learner's reply."""
+    bus.send(odo(stamp, x, y))
+    return bus.send(obst(stamp))
+
+
+def learner(goal_msg=goal(), **cfg):
+    bus = FakeBus(LearnerCore(LearnerConfig(**cfg)))
+    if goal_msg is not None:
+        bus.send(goal_msg)
+    return bus
+
+
+def is_stop(msg):
+    return isinstance(msg, WheelCommand) and (msg.left, msg.right) == (0, 0)
+
+
+class ResetSpy:
+    """Counts somq.reset_episode calls (the start of a new episode)."""
+
+    def __init__(self, core):
+        self.calls, real = 0, core.somq.reset_episode
+
+        def spy():
+            self.calls += 1
+            real()
+
+        core.somq.reset_episode = spy
+
+
+# ---- pairing ------------------------------------------------------------------
+
+def test_acts_once_per_observation_with_a_command_and_a_step():
+    bus = learner(source="me")
+    assert bus.send(odo(1.0)) == []  # half an observation
+    out = bus.send(obst(1.0))
+    assert [type(m) for m in out] == [WheelCommand, LearnerStep]
+    cmd, step = out
+    assert (cmd.stamp, cmd.source, step.stamp, step.step, step.phase, step.goal_id) == (1.0, "me", 1.0, 0, "learn", 0)
+    assert bus.core.stats()["steps"] == 1
+
+
+def test_obstacle_first_pairs_too_and_mismatched_stamps_do_not():
+    bus = learner()
+    assert bus.send(obst(1.0)) == []
+    assert len(bus.send(odo(1.0))) == 2
+    assert bus.send(odo(2.0)) == [] and bus.send(obst(2.5)) == []  # stamps differ: no observation
+    assert bus.core.stats()["steps"] == 1
+
+
+def test_step_numbers_count_up_within_the_phase():
+    bus = learner()
+    for k in range(4):
+        observe(bus, 1.0 + k)
+    assert [s.step for s in bus.of_type(LearnerStep)] == [0, 1, 2, 3]
+
+
+def test_repeated_stamp_is_counted_as_unpaired_and_not_acted_on():
+    bus = learner()
+    observe(bus, 5.0)
+    assert bus.send(obst(5.0)) == []  # the same observation again (a duplicate obstacle message)
+    assert observe(bus, 5.0 - CLOCK_RESTART / 2) == []  # a late one, not a restart
+    assert observe(bus, 5.0 - CLOCK_RESTART) == []  # exactly CLOCK_RESTART back: still late
+    assert bus.core.stats()["unpaired"] == 3 and bus.core.stats()["clock_restarts"] == 0
+    assert len(bus.of_type(LearnerStep)) == 1
+
+
+# ---- goals --------------------------------------------------------------------
+
+def test_no_goal_no_action():
+    bus = learner(goal_msg=None)
+    assert observe(bus, 1.0) == []
+    bus.send(goal())
+    assert len(observe(bus, 2.0)) == 2  # the stamp 1.0 was never acted on, so 2.0 is new
+
+
+def test_cancelled_goal_makes_it_idle_until_a_new_goal():
+    bus = learner()
+    assert len(observe(bus, 1.0)) == 2
+    bus.send(goal(status="cancelled"))
+    assert observe(bus, 2.0) == [] and observe(bus, 3.0) == []
+    bus.send(goal(id=1, x=-0.2))
+    assert len(observe(bus, 4.0)) == 2
+    assert bus.of_type(LearnerStep)[-1].goal_id == 1
+
+
+def test_goal_reached_in_test_stops_the_wheels_once():
+    bus = learner(phase="test")
+    observe(bus, 1.0)
+    out = bus.send(goal(status="reached", stamp=1.5))
+    assert len(out) == 1 and is_stop(out[0]) and out[0].stamp == 1.5
+    assert bus.send(goal(status="reached", stamp=2.5)) == []  # latched republish: no second stop
+    assert observe(bus, 3.0) == [] and bus.core.stats()["halted"] is True
+
+
+def test_goal_reached_while_learning_does_not_stop():
+    bus = learner(phase="learn")
+    observe(bus, 1.0)
+    assert bus.send(goal(status="reached")) == []
+    assert len(observe(bus, 2.0)) == 2 and bus.core.stats()["halted"] is False
+
+
+def test_switching_to_test_on_a_reached_goal_stops_at_the_next_observation():
+    bus = learner()
+    bus.send(goal(status="reached"))
+    observe(bus, 1.0)
+    assert bus.call(PhaseRequest(phase="test")) == {"ok": True, "phase": "test", "step": 0}
+    out = observe(bus, 2.0)
+    assert len(out) == 1 and is_stop(out[0]) and out[0].stamp == 2.0
+    assert observe(bus, 3.0) == []
+
+
+def test_a_new_goal_starts_a_new_episode_and_a_republish_does_not():
+    bus = learner()
+    spy = ResetSpy(bus.core)
+    observe(bus, 1.0)
+    bus.send(goal())  # the latched republish of the same goal
+    assert spy.calls == 0
+    bus.send(goal(id=1))  # a new goal at the same place
+    assert spy.calls == 1
+    bus.send(goal(id=1, x=0.1))  # the same goal moved
+    assert spy.calls == 2
+    bus.send(goal(id=1, x=0.1, y=0.2))
+    assert spy.calls == 3
+
+
+# ---- budgets and phases ---------------------------------------------------------
+
+@pytest.mark.parametrize("phase", ["learn", "test"])
+def test_budget_gives_exactly_that_many_steps_then_one_stop(phase):
+    budget = 3
+    bus = learner(phase=phase, learn_steps=budget if phase == "learn" else 0,
+                  test_steps=budget if phase == "test" else 0)
+    outs = [observe(bus, 1.0 + k) for k in range(budget + 2)]
+    assert [len(o) for o in outs] == [2, 2, 3, 0, 0]
+    assert is_stop(outs[budget - 1][-1]) and outs[budget - 1][-1].stamp == float(budget)
+    assert len(bus.of_type(LearnerStep)) == budget
+    assert bus.core.stats()["halted"] is True
+
+
+def test_zero_budget_means_no_limit():
+    bus = learner(learn_steps=0, test_steps=2)
+    for k in range(6):
+        assert len(observe(bus, 1.0 + k)) == 2
+
+
+def test_the_other_phase_budget_does_not_apply():
+    bus = learner(phase="learn", learn_steps=0, test_steps=1)
+    assert [len(observe(bus, 1.0 + k)) for k in range(3)] == [2, 2, 2]
+
+
+def test_phase_request_restarts_a_spent_budget():
+    bus = learner(learn_steps=1, test_steps=2)
+    spy = ResetSpy(bus.core)
+    assert len(observe(bus, 1.0)) == 3 and observe(bus, 2.0) == []
+    assert bus.call(PhaseRequest(phase="test")) == {"ok": True, "phase": "test", "step": 0}
+    assert spy.calls == 1
+    assert [len(observe(bus, 3.0 + k)) for k in range(3)] == [2, 3, 0]
+    assert [s.phase for s in bus.of_type(LearnerStep)] == ["learn", "test", "test"]
+
+
+def test_empty_phase_request_only_reads():
+    bus = learner()
+    observe(bus, 1.0)
+    observe(bus, 2.0)
+    assert bus.call(PhaseRequest()) == {"ok": True, "phase": "learn", "step": 2}
+    assert len(observe(bus, 3.0)) == 2 and bus.of_type(LearnerStep)[-1].step == 2
+
+
+def test_wait_starts_halted_until_a_phase_is_started():
+    bus = learner(wait=True)
+    assert observe(bus, 1.0) == []
+    bus.call(PhaseRequest(phase="learn"))
+    assert len(observe(bus, 2.0)) == 2
+
+
+# ---- clock restarts ---------------------------------------------------------------
+
+def test_clock_restart_follows_the_new_clock_and_starts_a_new_episode():
+    bus = learner()
+    spy = ResetSpy(bus.core)
+    observe(bus, 100.0)
+    observe(bus, 101.0)
+    out = observe(bus, 0.5)  # the sim restarted: far behind the last stamp
+    assert len(out) == 2 and out[0].stamp == 0.5
+    assert bus.core.stats()["clock_restarts"] == 1 and spy.calls == 1
+    assert len(observe(bus, 0.6)) == 2  # the new clock is followed
+    assert bus.core.stats()["unpaired"] == 0
+
+
+# ---- configuration ---------------------------------------------------------------
+
+def test_bad_configuration_is_refused():
+    with pytest.raises(ValueError, match="unknown learner configuration"):
+        LearnerCore(LearnerConfig(config="nope"))
+    with pytest.raises(ValueError, match="phase must be learn or test"):
+        LearnerCore(LearnerConfig(phase="play"))
+
+
+def test_ticks_only_with_a_map_file(tmp_path):
+    assert LearnerCore(LearnerConfig()).tick_period is None
+    core = LearnerCore(LearnerConfig(map_path=str(tmp_path / "m.npz"), autosave_period=7.0))
+    assert core.tick_period == 7.0
+
+
+# ---- map files ----------------------------------------------------------------------
+
+def test_save_request_writes_the_map(tmp_path):
+    path = str(tmp_path / "map.npz")
+    bus = learner(map_path=path)
+    observe(bus, 1.0)
+    assert bus.call(SaveRequest()) == {"ok": True, "path": path}
+    other = str(tmp_path / "other.npz")
+    assert bus.call(SaveRequest(path=other)) == {"ok": True, "path": other}
+    assert (tmp_path / "map.npz").is_file() and (tmp_path / "other.npz").is_file()
+    assert bus.core.stats()["saves"] == 2
+
+
+def test_save_refusals_are_errors_not_crashes(tmp_path):
+    bus = learner()
+    reply = bus.call(SaveRequest())
+    assert reply["ok"] is False and "no map file" in reply["error"]
+    reply = bus.call(SaveRequest(path=str(tmp_path / "no" / "such" / "dir" / "m.npz")))
+    assert reply["ok"] is False and "cannot save the map" in reply["error"]
+    assert bus.core.stats()["saves"] == 0
+
+
+def test_load_request_replaces_the_map_and_refusals_are_errors(tmp_path):
+    path = tmp_path / "map.npz"
+    bus = learner(map_path=str(path))
+    observe(bus, 1.0)
+    bus.call(SaveRequest())
+    saved = bus.core.somq
+    assert bus.call(LoadRequest()) == {"ok": True, "path": str(path)}
+    assert bus.core.somq is not saved
+    assert len(observe(bus, 2.0)) == 2  # it acts on the loaded map
+
+    assert learner().call(LoadRequest())["ok"] is False  # no path at all
+    reply = bus.call(LoadRequest(path=str(tmp_path / "missing.npz")))
+    assert reply["ok"] is False and reply["error"]
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a map")
+    reply = bus.call(LoadRequest(path=str(junk)))
+    assert reply["ok"] is False and reply["error"]
+    paper = learner(config="paper")
+    reply = paper.call(LoadRequest(path=str(path)))  # a map of another configuration
+    assert reply["ok"] is False and reply["error"]
+
+
+def test_a_map_file_is_loaded_at_start_and_a_corrupt_one_refused(tmp_path):
+    path = tmp_path / "map.npz"
+    first = learner(map_path=str(path))
+    for k in range(5):
+        observe(first, 1.0 + k)
+    first.call(SaveRequest())
+    again = LearnerCore(LearnerConfig(map_path=str(path)))
+    fresh = LearnerCore(LearnerConfig(seed=123))
+    assert (again.somq.weights == first.core.somq.weights).all()
+    assert not (fresh.somq.weights.shape == again.somq.weights.shape and (fresh.somq.weights == again.somq.weights).all())
+    path.write_bytes(b"corrupt")
+    with pytest.raises(MapFileError):
+        LearnerCore(LearnerConfig(map_path=str(path)))
+
+
+def test_autosave_on_tick_only_after_learning(tmp_path):
+    path = tmp_path / "map.npz"
+    bus = learner(map_path=str(path))
+    bus.tick(0.0)
+    assert not path.exists()  # nothing learned yet
+    observe(bus, 1.0)
+    bus.tick(30.0)
+    assert path.is_file() and bus.core.stats()["saves"] == 1
+    bus.tick(60.0)
+    assert bus.core.stats()["saves"] == 1  # not dirty again
+
+
+def test_test_phase_steps_do_not_make_the_map_dirty(tmp_path):
+    path = tmp_path / "map.npz"
+    bus = learner(map_path=str(path), phase="test")
+    observe(bus, 1.0)
+    bus.tick(30.0)
+    assert not path.exists()
+
+
+def test_autosave_failure_is_logged_not_raised(tmp_path, caplog):
+    bus = learner(map_path=str(tmp_path / "no" / "dir" / "m.npz"))
+    observe(bus, 1.0)
+    assert bus.tick(30.0) == []
+    assert "autosave failed" in caplog.text and bus.core.stats()["saves"] == 0
+
+
+def test_stop_saves_a_dirty_map_and_stops_the_wheels(tmp_path):
+    path = tmp_path / "map.npz"
+    bus = learner(map_path=str(path))
+    observe(bus, 4.0)
+    (cmd,) = bus.core.on_stop(5.0)
+    assert is_stop(cmd) and cmd.stamp == 4.0 and path.is_file()
+    (cmd,) = LearnerCore(LearnerConfig()).on_stop(1.0)
+    assert is_stop(cmd) and cmd.stamp == 0.0  # never acted: no stamp to reuse
