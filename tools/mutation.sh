@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Mutation testing with mutmut 3 (docs/testing.md); prints the table per module.
+#   tools/mutation.sh ci            the safety-critical part: driver core and protocol validation (CI runs this)
+#   tools/mutation.sh release       every module of [tool.mutmut] only_mutate (before a release)
+#   tools/mutation.sh MODULE ...    chosen modules, e.g. services.learner protocol.codec
+# MUTMUT_MIN=90 makes it fail when a module's kill rate (equivalent mutants set apart) is lower.
+# mutmut copies the sources to mutants/ (ignored by git) and runs the unit tests against each mutant.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+case "${1:-ci}" in
+    ci) set -- services.driver_core protocol.codec protocol.compiled protocol.fields ;;
+    release) set -- services.driver_core protocol.codec protocol.compiled protocol.fields services.odometry \
+                 services.obstacles services.somq services.learner services.goals tools.mcap_read ;;
+esac
+rm -rf mutants  # a fresh copy: results never come from older sources or tests
+globs=()
+for m in "$@"; do globs+=("$m.*"); done
+"$(dirname "$PY")/mutmut" run "${globs[@]}" > mutants.log 2>&1 || { tail -n 40 mutants.log; exit 1; }
+mv mutants.log mutants/run.log
+"$PY" -m tests.mutation.summary ${MUTMUT_MIN:+--min "$MUTMUT_MIN"} "$@"
