@@ -44,9 +44,13 @@ def diff_of(name: str) -> str:
 def equivalents() -> set[tuple[str, str]]:
     if not EQUIVALENT.exists():
         return set()
-    rows = (ln.split(" | ") for ln in EQUIVALENT.read_text(encoding="utf-8").splitlines()
-            if ln.strip() and not ln.startswith("#"))
-    return {(r[0].strip(), r[1].strip()) for r in rows if len(r) == 3}
+    out = set()
+    for ln in EQUIVALENT.read_text(encoding="utf-8").splitlines():
+        if ln.strip() and not ln.startswith("#"):
+            func, rest = ln.split(" | ", 1)
+            line, _why = rest.rsplit(" | ", 1)  # the mutated line may hold " | " itself
+            out.add((func.strip(), line.strip()))
+    return out
 
 
 def table(modules: list[str], rate_min: float | None, show: bool) -> int:

@@ -129,23 +129,30 @@ def test_rate_meter_ignores_a_repeated_time():
 def test_rate_is_logged_once_per_log_period(robot, caplog):
     bus = FakeBus(make_core(robot, log_period=1.0))
     with caplog.at_level(logging.INFO, "khepera.driver"):
-        ticks(bus, 0.0, 3.0)
+        ticks(bus, 0.0, 2.75)
     lines = [r for r in caplog.records if r.getMessage().startswith("poll rate")]
-    assert len(lines) == 3  # at 1.0, 2.0 and 3.0 s of the tick clock
+    assert len(lines) == 2  # at 1.0 and 2.0 s of the tick clock
 
 
 def test_measure_poll_rate_ticks_at_the_period(robot):
-    core = make_core(robot, poll_hz=20.0)
+    core = make_core(robot, poll_hz=4.0)
     clock = robot.clock
-    slept = []
+    clock.t = 100.0
+    core.on_tick(clock.t)  # polls before the measurement do not count
+    tick, slept = core.on_tick, []
+
+    def slow_tick(now):  # each tick takes an eighth of a second
+        clock.t += 0.125
+        return tick(now)
 
     def sleep(s):
         slept.append(s)
         clock.t += s
 
-    hz = measure_poll_rate(core, seconds=1.0, clock=clock, sleep=sleep)
-    assert core.polls == 20 and hz == pytest.approx(20.0)
-    assert slept == pytest.approx([0.05] * 20)
+    core.on_tick = slow_tick
+    hz = measure_poll_rate(core, clock=clock, sleep=sleep)  # 2 s by default
+    assert core.polls == 1 + 8 and hz == 4.0
+    assert slept == [0.125] * 8  # the period less the tick's own time
 
 
 # ---- stopping and giving up ----------------------------------------------------------------
