@@ -6,9 +6,11 @@ original file, not mutmut's copy, and mutmut keys its mutants by the copy's
 path (``services.driver_core``). This finder, first on ``sys.meta_path``, makes
 ``khepera.X.Y`` the very module object ``X.Y`` imported from the working
 directory (mutants/), so tests exercise the mutants and every module exists
-once. It also empties the codec's per-class caches at each session start:
-mutmut forks the mutant runs from a process that already ran the suite, and a
-cached validator compiled from the original code would hide the mutant.
+once. It also empties the codec's per-class caches before each test: mutmut
+forks the mutant runs from a process that already ran the suite, so a cached
+validator compiled from the original code would hide the mutant, and mutmut
+must see every test that validates a message as a user of the compiler (it
+runs against a mutant only the tests that called the mutated function).
 
 Used only by mutmut (``pytest_add_cli_args`` in pyproject.toml).
 """
@@ -58,7 +60,7 @@ def install() -> None:
 install()
 
 
-def pytest_sessionstart(session):
+def pytest_runtest_setup(item):
     from khepera.protocol import compiled, fields
 
     compiled.compiled.cache_clear()
