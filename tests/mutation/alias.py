@@ -12,6 +12,10 @@ validator compiled from the original code would hide the mutant, and mutmut
 must see every test that validates a message as a user of the compiler (it
 runs against a mutant only the tests that called the mutated function).
 
+Property tests run at most ``MAX_EXAMPLES`` derandomised examples per mutant:
+the hand-written cases still run in full, and a mutant's verdict is the same
+on every run (a full hypothesis budget per mutant made a run take hours).
+
 Used only by mutmut (``pytest_add_cli_args`` in pyproject.toml).
 """
 
@@ -24,6 +28,7 @@ import sys
 import types
 
 PREFIX = "khepera"
+MAX_EXAMPLES = 10
 
 
 class _Existing(importlib.abc.Loader):
@@ -58,6 +63,17 @@ def install() -> None:
 
 
 install()
+
+
+def pytest_collection_modifyitems(items):
+    from hypothesis import settings
+
+    for item in items:
+        test = getattr(item, "obj", None)
+        old = getattr(test, "_hypothesis_internal_use_settings", None)
+        if old is not None:
+            test._hypothesis_internal_use_settings = settings(
+                old, max_examples=min(old.max_examples, MAX_EXAMPLES), derandomize=True, database=None)
 
 
 def pytest_runtest_setup(item):
