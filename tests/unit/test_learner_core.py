@@ -1,12 +1,16 @@
 """LearnerCore driven in-process through FakeBus: pairing, goals, budgets, halts, clock restarts, map files."""
 
+import math
+
 import pytest
 
+from khepera import protocol as P
 from khepera.protocol import (
     Goal, LearnerStep, LoadRequest, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
 )
 from khepera.services.core import FakeBus
 from khepera.services.learner import CLOCK_RESTART, LearnerConfig, LearnerCore
+from khepera.services.somq import CONFIGS, SomQ
 from khepera.services.somq_store import MapFileError
 
 
@@ -321,3 +325,74 @@ def test_stop_saves_a_dirty_map_and_stops_the_wheels(tmp_path):
     assert is_stop(cmd) and cmd.stamp == 4.0 and path.is_file()
     (cmd,) = LearnerCore(LearnerConfig()).on_stop(1.0)
     assert is_stop(cmd) and cmd.stamp == 0.0  # never acted: no stamp to reuse
+
+
+# ---- what it publishes ------------------------------------------------------------------
+
+def test_outputs_are_the_maps_decisions_and_valid_on_the_wire():
+    """Each step and command equals what a SomQ of the same seed and bounds decides on the same inputs."""
+    bounds = (-1.0, -1.0, 1.0, 1.0)
+    bus = learner(goal_msg=goal(x=0.4, y=-0.2), seed=7, bounds=bounds, source="L")
+    ref = SomQ(CONFIGS["graph"], seed=7, bounds=bounds)
+    ref.reset_episode()  # as the learner did when the goal arrived
+    seen_nan = False
+    for k in range(12):
+        near = k % 4 == 3
+        o = Obstacle(stamp=1.0 + k, near=near, front_sum=900 if near else 0, back_sum=0,
+                     avoid_left=-4 if near else 0, avoid_right=4 if near else 0)
+        od = odo(1.0 + k, x=0.02 * k, y=-0.01 * k)
+        bus.send(od)
+        cmd, step = bus.send(o)
+        res = ref.act(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn")
+        seen_nan |= not math.isfinite(res.q)
+        assert (cmd.left, cmd.right, cmd.source) == (res.left, res.right, "L")
+        assert (step.reward, step.winner, step.action, step.avoiding, step.discounted_return) == \
+            (res.reward, res.winner, tuple(res.action), res.avoiding, res.discounted_return)
+        assert step.q == (res.q if math.isfinite(res.q) else 0.0)
+        P.validate(cmd)  # every field within its declared range
+        P.validate(step)
+    assert seen_nan, "no step without a winner: the q fallback was not exercised"
+    assert bus.core.stats() == {"steps": 12, "saves": 0, "unpaired": 0, "clock_restarts": 0, "phase": "learn",
+                                "step": 12, "halted": False}
+
+
+def test_stop_commands_carry_the_source():
+    bus = learner(learn_steps=1, source="L")
+    stop = observe(bus, 1.0)[-1]
+    assert is_stop(stop) and stop.source == "L"
+    (last,) = bus.core.on_stop(2.0)  # no map file: nothing to save, and no error
+    assert last.source == "L"
+
+
+def test_stamps_within_a_microsecond_pair():
+    bus = learner()
+    bus.send(odo(0.0))
+    assert len(bus.send(obst(1e-6))) == 2
+
+
+def test_clock_restarts_are_counted_each_time():
+    bus = learner()
+    for start in (100.0, 50.0, 10.0):
+        observe(bus, start)
+    assert bus.core.stats()["clock_restarts"] == 2
+
+
+def test_error_texts_name_the_cause(tmp_path):
+    known = ", ".join(CONFIGS)
+    with pytest.raises(ValueError, match=f"known: {known}$"):
+        LearnerCore(LearnerConfig(config="nope"))
+    bus = learner()
+    hint = "no map file: give a path or start the learner with --map FILE"
+    assert bus.call(SaveRequest()) == {"ok": False, "error": hint}
+    assert bus.call(LoadRequest()) == {"ok": False, "error": hint}
+    missing = str(tmp_path / "missing.npz")
+    assert missing in bus.call(LoadRequest(path=missing))["error"]
+
+
+def test_a_map_of_another_configuration_is_refused_at_start(tmp_path):
+    path = str(tmp_path / "graph.npz")
+    bus = learner(map_path=path)
+    observe(bus, 1.0)
+    bus.call(SaveRequest())
+    with pytest.raises(MapFileError):
+        LearnerCore(LearnerConfig(config="paper", map_path=path))
