@@ -3,13 +3,16 @@
 #   tools/mutation.sh ci            the safety-critical part: driver core and protocol validation (CI runs this)
 #   tools/mutation.sh release       every module of [tool.mutmut] only_mutate (before a release)
 #   tools/mutation.sh MODULE ...    chosen modules, e.g. services.learner protocol.codec
+# MUTATION_TESTS="tests/unit/test_x.py ..." limits the tests (ci: the modules' own unit tests; else all unit tests).
 # MUTMUT_MIN=90 makes it fail when a module's kill rate (equivalent mutants set apart) is lower.
 # mutmut copies the sources to mutants/ (ignored by git) and runs the unit tests against each mutant.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 case "${1:-ci}" in
-    ci) set -- services.driver_core protocol.codec protocol.compiled protocol.fields ;;
+    ci) set -- services.driver_core protocol.codec protocol.compiled protocol.fields  # judged by their own tests:
+        export MUTATION_TESTS="${MUTATION_TESTS-tests/unit/test_driver tests/unit/test_protocol.py \
+            tests/unit/test_compiled.py tests/unit/test_codec_helpers.py}" ;;
     release) set -- services.driver_core protocol.codec protocol.compiled protocol.fields services.odometry \
                  services.obstacles services.somq services.learner services.goals tools.mcap_read ;;
 esac

@@ -16,12 +16,17 @@ Property tests run at most ``MAX_EXAMPLES`` derandomised examples per mutant:
 the hand-written cases still run in full, and a mutant's verdict is the same
 on every run (a full hypothesis budget per mutant made a run take hours).
 
+``MUTATION_TESTS`` (test file paths, space-separated) keeps only those tests:
+``tools/mutation.sh ci`` judges the safety-critical modules by their own unit
+tests, so that the run fits in CI.
+
 Used only by mutmut (``pytest_add_cli_args`` in pyproject.toml).
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import importlib.abc
 import importlib.machinery
 import sys
@@ -65,8 +70,14 @@ def install() -> None:
 install()
 
 
-def pytest_collection_modifyitems(items):
+def pytest_collection_modifyitems(config, items):
     from hypothesis import settings
+
+    keep = os.environ.get("MUTATION_TESTS", "").split()
+    if keep:
+        chosen = [i for i in items if any(i.nodeid.startswith(k) for k in keep)]
+        config.hook.pytest_deselected(items=[i for i in items if i not in chosen])
+        items[:] = chosen
 
     for item in items:
         test = getattr(item, "obj", None)
