@@ -183,3 +183,18 @@ def test_check_scalars():
     with pytest.raises(P.ProtocolError, match="expected a bool, got int"):
         check("S", "x", Spec("bool", ""), 1)
     assert check("S", "x", Spec("bool", ""), False) is False
+
+
+def test_error_texts_say_what_failed():
+    with pytest.raises(P.ProtocolError, match=r"^cannot pack: TypeError: "):
+        codec.pack({"a": object()})
+    with pytest.raises(P.ProtocolError, match=r"cannot pack: TypeError: "):
+        P.encode(P.Stats(service="x", counters={"k": object()}))
+    with pytest.raises(P.ProtocolError, match=r"^khepera\.WheelCommand/1: not msgpack: "):
+        P.decode(P.WheelCommand, b"\xc1")
+    with pytest.raises(P.ProtocolError, match=r"^a service reply must be a map with a bool 'ok'$"):
+        codec.decode_reply(codec.pack([]))
+
+
+def test_bytes_stay_bytes():
+    assert codec.unpack(codec.pack({"raw": b"\x00\xff"})) == {"raw": b"\x00\xff"}
