@@ -329,13 +329,15 @@ def test_stop_saves_a_dirty_map_and_stops_the_wheels(tmp_path):
 
 # ---- what it publishes ------------------------------------------------------------------
 
-def test_outputs_are_the_maps_decisions_and_valid_on_the_wire():
+@pytest.mark.parametrize("config", ["paper", "graph"])
+def test_outputs_are_the_maps_decisions_and_valid_on_the_wire(config):
     """Each step and command equals what a SomQ of the same seed and bounds decides on the same inputs."""
-    bounds = (-1.0, -1.0, 1.0, 1.0)
-    bus = learner(goal_msg=goal(x=0.4, y=-0.2), seed=7, bounds=bounds, source="L")
-    ref = SomQ(CONFIGS["graph"], seed=7, bounds=bounds)
+    bounds = (-0.7, -0.6, 0.9, 0.8)  # not the default: the learner must pass its own
+    bus = learner(goal_msg=goal(x=0.4, y=-0.2), config=config, seed=7, bounds=bounds, source="L")
+    ref = SomQ(CONFIGS[config], seed=7, bounds=bounds)
+    other = SomQ(CONFIGS[config], seed=8, bounds=bounds)
     ref.reset_episode()  # as the learner did when the goal arrived
-    seen_nan = False
+    seen_nan, differs = False, False
     for k in range(12):
         near = k % 4 == 3
         o = Obstacle(stamp=1.0 + k, near=near, front_sum=900 if near else 0, back_sum=0,
@@ -344,14 +346,19 @@ def test_outputs_are_the_maps_decisions_and_valid_on_the_wire():
         bus.send(od)
         cmd, step = bus.send(o)
         res = ref.act(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn")
+        alt = other.act(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn")
         seen_nan |= not math.isfinite(res.q)
+        differs |= (alt.left, alt.right, alt.q) != (res.left, res.right, res.q)
         assert (cmd.left, cmd.right, cmd.source) == (res.left, res.right, "L")
         assert (step.reward, step.winner, step.action, step.avoiding, step.discounted_return) == \
             (res.reward, res.winner, tuple(res.action), res.avoiding, res.discounted_return)
         assert step.q == (res.q if math.isfinite(res.q) else 0.0)
         P.validate(cmd)  # every field within its declared range
         P.validate(step)
-    assert seen_nan, "no step without a winner: the q fallback was not exercised"
+    if config == "graph":  # its map grows from nothing: steps without a winner
+        assert seen_nan, "no step without a winner: the q fallback was not exercised"
+    else:  # random initial weights: the seed matters
+        assert differs, "another seed decides alike: the seed would go untested"
     assert bus.core.stats() == {"steps": 12, "saves": 0, "unpaired": 0, "clock_restarts": 0, "phase": "learn",
                                 "step": 12, "halted": False}
 
