@@ -198,3 +198,38 @@ def test_error_texts_say_what_failed():
 
 def test_bytes_stay_bytes():
     assert codec.unpack(codec.pack({"raw": b"\x00\xff"})) == {"raw": b"\x00\xff"}
+
+
+# ---- every refusal names its schema and field; 64-bit ints -------------------------------
+
+def unbounded_class() -> type:
+    @dataclasses.dataclass(frozen=True, kw_only=True)
+    class Unbounded:
+        SCHEMA = "test.Unbounded/1"
+        n: int = spec("int", "no declared range")
+        ns: tuple = spec("int[]", "no declared range", length=2)
+        f: float = spec("float", "no declared range")
+
+    return Unbounded
+
+
+@pytest.mark.parametrize("field, value", [("n", 2**63), ("n", -(2**63) - 1), ("ns", (0, 2**63)), ("ns", (-(2**63) - 1, 0))])
+def test_ints_beyond_64_bits_are_refused_without_a_declared_range(field, value):
+    cls = unbounded_class()
+    data = {"n": 0, "ns": [0, 0], "f": 0.0, field: value}
+    with pytest.raises(P.ProtocolError, match="does not fit in 64 bits"):
+        codec.from_dict(cls, data)
+    edge = {"n": 2**63 - 1, "ns": [-(2**63), 2**63 - 1], "f": -1e300}
+    assert codec.checked(cls, edge) == {"n": 2**63 - 1, "ns": (-(2**63), 2**63 - 1), "f": -1e300}
+
+
+@pytest.mark.parametrize("s, value, field", [
+    (Spec("int[]", ""), 3, "x"), (Spec("int[]", "", length=2), [1], "x"), (Spec("int[]", "", lo=0), [0, -1], "x[1]"),
+    (Spec("map", ""), [1], "x"), (Spec("int", ""), "1", "x"), (Spec("int", ""), 2**64, "x"), (Spec("float", ""), "1", "x"),
+    (Spec("float", ""), float("nan"), "x"), (Spec("bool", ""), 0, "x"), (Spec("str", ""), 0, "x"),
+    (Spec("enum", "", choices=("a",)), "b", "x"), (Spec("int", "", hi=1), 2, "x"),
+])
+def test_every_refusal_names_its_schema_and_field(s, value, field):
+    with pytest.raises(P.ProtocolError) as err:
+        check("S/1", "x", s, value)
+    assert (err.value.schema, err.value.field) == ("S/1", field)
