@@ -233,3 +233,19 @@ def test_every_refusal_names_its_schema_and_field(s, value, field):
     with pytest.raises(P.ProtocolError) as err:
         check("S/1", "x", s, value)
     assert (err.value.schema, err.value.field) == ("S/1", field)
+
+
+def test_decode_turns_any_other_failure_into_a_protocol_error():
+    @dataclasses.dataclass(frozen=True, kw_only=True)
+    class Checked:
+        SCHEMA = "test.Checked/1"
+        n: int = spec("int", "must be even")
+
+        def __post_init__(self):
+            if self.n % 2:
+                raise ValueError("odd")
+
+    assert P.decode(Checked, codec.pack({"n": 2})).n == 2
+    with pytest.raises(P.ProtocolError, match=r"^test\.Checked/1: ValueError: odd$") as err:
+        P.decode(Checked, codec.pack({"n": 3}))
+    assert err.value.schema == "test.Checked/1"
