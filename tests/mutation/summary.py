@@ -67,8 +67,8 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
             else:
                 survivors.append(name)
         counts[m["module"]][status] += 1
-    print("| module | mutants | killed | survived | no tests | equivalent | kill rate (non-equivalent) |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| module | mutants | killed | survived | no tests | equivalent | not run | kill rate (non-equivalent) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     worst, total = 100.0, Counter()
     for module, c in counts.items():
         total.update(c)
@@ -88,7 +88,8 @@ def _row(module: str, c: Counter) -> float:
     killed = c["killed"] + c["timeout"]
     live = n - c["equivalent"] - c["not checked"] - c["skipped"]
     rate = 100.0 * killed / live if live else 100.0
-    print(f"| {module} | {n} | {killed} | {c['survived']} | {c['no tests']} | {c['equivalent']} | {rate:.1f} % |")
+    print(f"| {module} | {n} | {killed} | {c['survived']} | {c['no tests']} | {c['equivalent']} | {c['not checked']} "
+          f"| {rate:.1f} % |")
     return rate
 
 
