@@ -128,10 +128,14 @@ def test_rate_meter_ignores_a_repeated_time():
 
 def test_rate_is_logged_once_per_log_period(robot, caplog):
     bus = FakeBus(make_core(robot, log_period=1.0))
+    logged_at = []
     with caplog.at_level(logging.INFO, "khepera.driver"):
-        ticks(bus, 0.0, 2.75)
-    lines = [r for r in caplog.records if r.getMessage().startswith("poll rate")]
-    assert len(lines) == 2  # at 1.0 and 2.0 s of the tick clock
+        for k in range(12):  # ticks at 0, 0.25, ..., 2.75 s
+            before = len(caplog.records)
+            bus.tick(k * 0.25)
+            if any(r.getMessage().startswith("poll rate") for r in caplog.records[before:]):
+                logged_at.append(k * 0.25)
+    assert logged_at == [1.0, 2.0]  # one period after the first tick, then every period
 
 
 def test_measure_poll_rate_ticks_at_the_period(robot):
