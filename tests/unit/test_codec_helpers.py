@@ -249,3 +249,11 @@ def test_decode_turns_any_other_failure_into_a_protocol_error():
     with pytest.raises(P.ProtocolError, match=r"^test\.Checked/1: ValueError: odd$") as err:
         P.decode(Checked, codec.pack({"n": 3}))
     assert err.value.schema == "test.Checked/1"
+
+
+def test_unpack_takes_exactly_the_limit_and_int_keys():
+    exact = codec.pack("x" * (codec.MAX_PAYLOAD - 5))  # str 32 header: 5 bytes
+    assert len(exact) == codec.MAX_PAYLOAD and len(codec.unpack(exact)) == codec.MAX_PAYLOAD - 5
+    assert codec.unpack(codec.pack({1: "a"})) == {1: "a"}  # keys need not be strings on the wire
+    with pytest.raises(P.ProtocolError, match=r"^not msgpack: (?!NoneType)\w+: "):
+        codec.unpack(b"\xc1")
