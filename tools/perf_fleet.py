@@ -98,7 +98,7 @@ class FleetMonitor:
             self.gaps.clear()
 
 
-def _cpu_seconds(pid: int) -> float:
+def cpu_seconds(pid: int) -> float:
     try:
         with open(f"/proc/{pid}/stat") as f:
             fields = f.read().rsplit(")", 1)[1].split()
@@ -135,12 +135,12 @@ def observe(endpoint: str, robots: list[str], pids: dict[str, int], window: floa
     with Bus(ZenohOptions(connect=(endpoint,))) as bus:
         bus.subscribe_raw("khepera/**", monitor.on_sample)
         running = _wait_running(monitor, robots, start_timeout)
-        cpu0 = {name: _cpu_seconds(pid) for name, pid in pids.items()}
+        cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
         monitor.reset_window()
         t0 = time.monotonic()
         time.sleep(window)
         elapsed = time.monotonic() - t0
-        cpu = {name: (_cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
+        cpu = {name: (cpu_seconds(pid) - cpu0[name]) / elapsed for name, pid in pids.items()}
         rss = {name: _rss_mb(pid) for name, pid in pids.items()}
         with monitor.lock:
             rates = [len(monitor.commands.get(r, ())) / elapsed for r in robots]

@@ -43,15 +43,18 @@ def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "grap
     return steps / (time.perf_counter() - t0)
 
 
-def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> float:
+def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> tuple[float, dict[str, float]]:
+    """Steps per second of the loop through the processes, and each process's CPU time per step [s]
+    (user + system from ``/proc``, over the whole phase): where the time of a step goes."""
     from khepera.services.runtime import Bus
     from khepera.tools.demo import call_ok, wait_alive
+    from khepera.tools.perf_fleet import cpu_seconds
     from khepera.tools.up import start_stack
 
     specs = [ServiceSpec("sim", "sim", ["--arena", arena]), ServiceSpec("odometry", "odometry"),
              ServiceSpec("obstacles", "obstacles"), ServiceSpec("goals", "goals", ["--arena", arena]),
              ServiceSpec("learner", "learner", ["--config", config, "--wait", "--learn-steps", str(steps)])]
-    launcher, endpoint = start_stack(specs, ZenohOptions(), restart=False, log_level="warning", router_port=None)
+    launcher, endpoint = start_stack(specs, ZenohOptions(), restart=False, log_level="warning", router_port=0)
     stamps: list[float] = []
     done = threading.Event()
 
@@ -66,20 +69,27 @@ def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "gra
             bus.subscribe(P.LearnerStep, on_step)
             wait_alive(bus, ("sim", "odometry", "obstacles", "goals", "learner"))
             time.sleep(1.5)  # the latched goal reaches the learner
+            pids = {name: c.proc.pid for name, c in launcher.children.items()}
+            cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
             call_ok(bus, P.PhaseRequest(phase="learn"))
             done.wait(120.0)
+            cpu = {name: (cpu_seconds(pid) - cpu0[name]) / max(len(stamps), 1) for name, pid in pids.items()}
     finally:
         launcher.stop()
     warm = len(stamps) // 10  # skip the start (first idle step, caches)
-    return (len(stamps) - 1 - warm) / (stamps[-1] - stamps[warm])
+    return (len(stamps) - 1 - warm) / (stamps[-1] - stamps[warm]), cpu
 
 
 def measure(quick: bool = False) -> list[dict]:
     steps = 300 if quick else 1000
     local = in_process_steps_per_s(steps)
-    dist = distributed_steps_per_s(steps)
+    dist, cpu = distributed_steps_per_s(steps)
     overhead = 1.0 / dist - 1.0 / local  # [s] per step
+    total = sum(cpu.values())
+    where = ", ".join(f"{name} {t * 1e6:.0f}" for name, t in sorted(cpu.items(), key=lambda kv: -kv[1]))
     return [
+        {"figure": "CPU per step, all processes", "value": total * 1e6, "baseline": 1e6 / local, "unit": "us",
+         "note": f"us per step: {where}; baseline: one process's wall time per step"},
         {"figure": "control loop, separate processes", "value": dist, "baseline": local, "unit": "step/s",
          "note": f"{steps} lockstep steps; baseline: the same cores in one process"},
         {"figure": "per-step overhead / serial cycle", "value": overhead * 1e3, "baseline": SERIAL_CYCLE * 1e3,
