@@ -169,7 +169,8 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default=None,
               help="Run directory [runs/demo-<time>].")
-@click.option("--router-port", type=click.IntRange(1, 65535), default=None, help="Embedded router port.")
+@click.option("--router-port", type=click.IntRange(0, 65535), default=None,
+              help="Embedded router port (0: one the router picks) [7447 if free].")
 @click.option("--quiet-services", is_flag=True, help="Do not forward the services' logs.")
 def command(arena, somq_config, learn_steps, test_steps, seed, out_dir, router_port, quiet_services) -> None:
     """Learn a path in the simulator, then test it from the start: summary, plots, recording."""
