@@ -31,7 +31,7 @@ CHOICES = {
     "learn_goals": ("task", "task_home"),
     "selection": ("nearest", "soft"),
     "potential_at": ("neuron", "pose"),
-    "optimism": ("straight", "heading"),
+    "optimism": ("straight", "heading", "constant"),
 }
 
 
@@ -107,6 +107,8 @@ class SomQConfig:
     metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
+    optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
+    count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
@@ -177,6 +179,9 @@ SOMQ = replace(
     gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
     # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
     caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # exploration without a goal prior: an untried prototype is worth a constant (in the shaped utility, i.e.
+    # Q initialised to Phi; Wiewiora 2003): only the reward tells where the goal is
+    optimism="constant", optimism_value=0.0,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")

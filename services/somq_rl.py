@@ -95,6 +95,13 @@ def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, 
     return v_unshaped
 
 
+def tie_break(n: int, k: int, scale: float = 1e-6) -> np.ndarray:
+    """(n, k) fixed tiny offsets that break exact ties between prototypes in a scrambled, goal-free order
+    (without them ``argmax`` picks the first prototype, forward, wherever utilities are equal)."""
+    i, j = np.arange(n)[:, None], np.arange(k)[None, :]
+    return ((i * 2654435761 + j * 40503 + 12345) % 1000003) / 1000003 * scale
+
+
 def ablate(rewards: np.ndarray, done: np.ndarray, mode: str, partner: np.ndarray | None = None):
     """Reward ablations: ``none``; ``shuffle`` (reward and terminal flag of segment ``partner[t]``); ``zero``."""
     if mode == "none":

@@ -52,6 +52,7 @@ class SomQTD(SomQ):
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
+        self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
 
     @property
     def stored(self) -> int:
@@ -130,6 +131,8 @@ class SomQTD(SomQ):
     def _optimism(self, goal) -> np.ndarray:
         c = self.config
         pos = self.weights[:, P] * self._span + self._lo
+        if c.optimism == "constant":  # no goal prior: the same value everywhere, for every goal and ablation
+            return np.full(len(pos), c.optimism_value)
         if c.reward_ablation == "zero":
             return np.zeros(len(pos))
         if c.optimism == "heading":
@@ -252,7 +255,7 @@ class SomQTD(SomQ):
         """Each neuron's 9-weight row: goal g, best tried prototype's action Wa and utility Wq."""
         tried = self.proto_n > 0
         masked = np.where(tried, self.proto_q, -np.inf)
-        best = masked.argmax(axis=1)
+        best = (masked + self._tie).argmax(axis=1)
         rows = np.arange(len(best))
         self.weights[:, G] = (np.asarray(goal) - self._lo) / self._span
         self.weights[:, A] = self.proto_a[rows, best]
@@ -314,7 +317,7 @@ class SomQTD(SomQ):
         j = self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
-        k = int(np.argmax(self._values(j, optimistic=False)))
+        k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
@@ -333,7 +336,7 @@ class SomQTD(SomQ):
         w = np.exp(-(d[near] - d[near[0]]) / c.soft_temp)[:, None] * tried[near]
         total = w.sum(axis=0)
         q = np.where(total > 0, (w * self.proto_q[near]).sum(axis=0) / np.maximum(total, 1e-300), -np.inf)
-        k = int(np.argmax(q))
+        k = int(np.argmax(q + self._tie[near[0]]))
         a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
         return int(near[0]), (float(a[0]), float(a[1]))
 
@@ -374,6 +377,8 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         values = self._values(j, optimistic=True)
+        if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
+            values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:
             k = int(self.rng.integers(len(values)))
         else:

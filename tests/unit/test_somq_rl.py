@@ -237,3 +237,22 @@ def test_heading_optimism_prefers_the_prototype_that_drives_toward_the_goal():
     assert v[0, 0] > v[0, 2] > v[0, 1]  # toward the goal beats an arc, an arc beats turning in place
     behind = somq_rl.heading_optimism(pos, heading, actions, (-0.2, 0.0), 4, 0.008, 0.053, **args)
     assert behind[0, 0] < behind[0, 1]  # with the goal behind, driving on is the worst guess
+
+
+def test_constant_optimism_is_the_same_at_every_neuron_for_every_goal_and_ablation():
+    for config in (SOMQ, CONFIGS["somq-shuffled"], CONFIGS["somq-zero"]):
+        m = SomQ(config, seed=0, bounds=BOUNDS)
+        assert config.optimism == "constant"
+        for goal in ((0.2, 0.0), (-0.2, 0.1)):
+            assert np.all(m._optimism(goal) == config.optimism_value)
+    heading = SomQ(variant(SOMQ, "h", optimism="heading"), seed=0, bounds=BOUNDS)  # control: it knows the goal
+    heading.active[:] = True
+    assert not np.array_equal(heading._optimism((0.2, 0.0)), heading._optimism((-0.2, 0.1)))
+
+
+def test_tie_break_is_tiny_fixed_and_does_not_favour_the_first_prototype():
+    t = somq_rl.tie_break(64, 5)
+    assert t.shape == (64, 5) and np.all((t >= 0) & (t < 1e-6))
+    assert np.array_equal(t, somq_rl.tie_break(64, 5))
+    first = np.bincount(t.argmax(axis=1), minlength=5)
+    assert first.max() < 64 and (first > 0).sum() >= 3  # argmax of equal utilities spreads over the prototypes
