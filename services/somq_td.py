@@ -67,6 +67,7 @@ class SomQTD(SomQ):
         self._steps = 0
         self._prev_xy = None
         self._was_avoiding = False
+        self._test_held = None  # (neuron, action, steps left) of the test_hold option
         self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
 
     # ------------------------------------------------------------------ the map
@@ -312,6 +313,16 @@ class SomQTD(SomQ):
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         if self._values_for != (self._task_goal, False):
             self.replay_for(self._task_goal, optimistic=False)
+        held = self._test_held
+        if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
+            self._test_held = (held[0], held[1], held[2] - 1)
+            return held[0], held[1]
+        j, a = self._select(x, y, theta)
+        self._test_held = (j, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
+        return j, a
+
+    def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
         if self.config.selection == "soft":
             return self.soft_action(x, y, theta)
         j = self.nearest(x, y, theta, tried_only=True)

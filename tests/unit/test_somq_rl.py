@@ -256,3 +256,19 @@ def test_tie_break_is_tiny_fixed_and_does_not_favour_the_first_prototype():
     assert np.array_equal(t, somq_rl.tie_break(64, 5))
     first = np.bincount(t.argmax(axis=1), minlength=5)
     assert first.max() < 64 and (first > 0).sum() >= 3  # argmax of equal utilities spreads over the prototypes
+
+
+def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
+    m = SomQ(variant(SOMQ, "hold", test_hold=3), seed=3, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 300)
+    poses = [(0.0, 0.0, 0.0), (0.0, 0.0, 2.5), (-0.1, 0.1, -2.0), (0.1, -0.1, 1.0)]
+    free = SomQ(SOMQ, seed=3, bounds=BOUNDS)  # control: the same map without the hold
+    _drive(free, (0.2, 0.0), 300)
+    held = [m.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
+    fresh = [free.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
+    assert held[:3] == [fresh[0]] * 3 and held[3] == fresh[3]  # 3 steps held, then selected again
+    assert len(set(fresh[:3])) > 1  # the control changes its action over the same poses
+    m.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test")  # avoidance drives: the hold ends
+    while (res := m.act(*poses[2], 0.2, 0.0, False, 5, 5, "test")).avoiding:
+        pass
+    assert res.action == fresh[2]  # selected anew where avoidance left the robot
