@@ -121,6 +121,7 @@ class SomQConfig:
     epsilon: float = 0.1  # learning: a random prototype with this probability
     action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
     hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
+    avoid_segments: bool = False  # avoidance stretches stored as samples of the nearest prototype (not folded)
     fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
     wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
     buffer: int = 6000  # stored segments (a ring buffer beyond)

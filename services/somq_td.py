@@ -285,7 +285,7 @@ class SomQTD(SomQ):
         else:
             avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
         if phase == "learn":
-            j, a = self._learn_step(x, y, theta, avoiding)
+            j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
         else:
             j, a = self._test_step(x, y, theta)
         if avoiding:
@@ -351,7 +351,7 @@ class SomQTD(SomQ):
         a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
         return int(near[0]), (float(a[0]), float(a[1]))
 
-    def _learn_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+    def _learn_step(self, x, y, theta, avoiding: bool, avoid_action=(0.0, 0.0)) -> tuple[int, tuple[float, float]]:
         c = self.config
         s = self.situation(x, y, theta, *self._pursued)
         j = self._visit(s, x, y, theta)
@@ -362,9 +362,13 @@ class SomQTD(SomQ):
             seg["steps"] += 1
             seg["avoided"] += int(self._was_avoiding)
             reached = math.dist((x, y), self._pursued) <= c.goal_radius
-            if reached or (not avoiding and (j != seg["neuron"] or seg["steps"] >= c.hold_steps)) \
-                    or seg["steps"] >= c.fold_steps:
-                self._close(seg, (x, y, theta))
+            boundary = j != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if c.avoid_segments:  # avoidance stretches are segments of their own
+                close = reached or boundary or avoiding != seg["by_avoidance"]
+            else:  # folded: avoidance steps belong to the segment that led to them
+                close = reached or (not avoiding and boundary) or seg["steps"] >= c.fold_steps
+            if close:
+                self._close(self._as_prototype(seg) if seg["by_avoidance"] else seg, (x, y, theta))
                 seg = self._segment = None
                 if reached:
                     self._switch_goal()
@@ -373,11 +377,28 @@ class SomQTD(SomQ):
         self._steps += 1
         if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
             self.replay_for(self._pursued, optimistic=True)
-        if seg is None and not avoiding and j >= 0:
-            seg = self._segment = self._open(j, x, y, theta)
+        if seg is None and j >= 0 and (not avoiding or c.avoid_segments):
+            seg = self._segment = self._open(j, x, y, theta) if not avoiding else self._open_avoidance(j, x, y, theta)
+        if seg is not None and seg["by_avoidance"]:
+            seg["sum"] += avoid_action
+            seg["n"] += 1
+            return j, (0.0, 0.0)  # the avoidance vehicle drives
         if seg is None:
             return j, (0.0, 0.0)
         return j, seg["action"]
+
+    def _open_avoidance(self, j: int, x, y, theta) -> dict:
+        """A segment driven by the avoidance vehicle (avoid_segments): its actions are summed while it lasts."""
+        return {"start": (x, y, theta), "neuron": j, "steps": 0, "avoided": 0, "travel": self._travel,
+                "trail": [], "by_avoidance": True, "sum": np.zeros(2), "n": 0}
+
+    def _as_prototype(self, seg: dict) -> dict:
+        """An avoidance segment as an experienced sample of the prototype nearest its mean action."""
+        j = seg["neuron"]
+        mean = seg["sum"] / max(seg["n"], 1)
+        k = int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1)))
+        value = float(self._values(j, optimistic=True)[k])
+        return {**seg, "proto": k, "action": (float(mean[0]), float(mean[1])), "value": value}
 
     def _switch_goal(self) -> None:
         """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
@@ -397,7 +418,7 @@ class SomQTD(SomQ):
         a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
         return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
                 "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
-                "trail": []}
+                "trail": [], "by_avoidance": False}
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""

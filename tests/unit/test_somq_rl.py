@@ -272,3 +272,20 @@ def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
     while (res := m.act(*poses[2], 0.2, 0.0, False, 5, 5, "test")).avoiding:
         pass
     assert res.action == fresh[2]  # selected anew where avoidance left the robot
+
+
+@pytest.mark.parametrize("separate", [True, False])
+def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
+    m = SomQ(variant(SOMQ, "av", avoid_segments=separate, avoid_hold=0), seed=1, bounds=BOUNDS)
+    x = 0.0
+    for step in range(30):  # forward, then 10 steps of the vehicle spinning left (-0.4, 0.4), then forward
+        near = 10 <= step < 20
+        m.act(x, 0.0, 0.0, 0.2, 0.0, near, -4 if near else 5, 4 if near else 5, "learn")
+        x += 0.0 if near else 0.004
+    t = m.stored
+    by_vehicle = (m.seg_avoided[:t] == m.seg_steps[:t]) & (m.seg_steps[:t] > 0)
+    if separate:
+        assert by_vehicle.any()
+        assert set(m.seg_cell[:t][by_vehicle, 1].tolist()) == {3}  # proto 3 is the spin (-0.4, 0.4)
+    else:  # control: folded into the segment that led to the wall
+        assert not by_vehicle.any() and m.seg_avoided[:t].max() > 0
