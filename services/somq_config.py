@@ -132,6 +132,7 @@ class SomQConfig:
     model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
+    test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k

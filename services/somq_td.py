@@ -287,7 +287,7 @@ class SomQTD(SomQ):
         if phase == "learn":
             j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
         else:
-            j, a = self._test_step(x, y, theta)
+            j, a = self._test_td_step(x, y, theta, avoiding) if c.test_td else self._test_step(x, y, theta)
         if avoiding:
             a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
         elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
@@ -320,6 +320,31 @@ class SomQTD(SomQ):
         j, a = self._select(x, y, theta)
         self._test_held = (j, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
         return j, a
+
+    def _test_td_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+        """test_td: the test phase keeps the learning phase's segments and its online TD rule (no replay, no
+        exploration): the best tried prototype is held until the winner changes, then its utility is updated."""
+        c = self.config
+        if self._values_for != (self._task_goal, False):
+            self.replay_for(self._task_goal, optimistic=False)
+        seg = self._segment
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            boundary = self.nearest(x, y, theta, tried_only=True) != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if (not avoiding and boundary) or seg["steps"] >= c.fold_steps:
+                self._close(seg, (x, y, theta))
+                seg = self._segment = None
+        if seg is None:
+            j = self.nearest(x, y, theta, tried_only=True)
+            if j < 0:
+                return -1, (0.0, 0.0)
+            k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
+            a = self.proto_a[j, k]
+            seg = self._segment = {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
+                                   "value": float(self.proto_q[j, k]), "steps": 0, "avoided": 0,
+                                   "travel": self._travel, "trail": [], "by_avoidance": False}
+        return seg["neuron"], seg["action"]
 
     def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""

@@ -289,3 +289,17 @@ def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
         assert set(m.seg_cell[:t][by_vehicle, 1].tolist()) == {3}  # proto 3 is the spin (-0.4, 0.4)
     else:  # control: folded into the segment that led to the wall
         assert not by_vehicle.any() and m.seg_avoided[:t].max() > 0
+
+
+@pytest.mark.parametrize("online", [True, False])
+def test_test_td_goes_on_updating_utilities_in_the_test_phase(online):
+    m = SomQ(variant(SOMQ, "ttd", test_td=online), seed=3, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 300)
+    m.reset_episode()
+    m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")  # the test replay for the goal
+    q, stored = m.proto_q.copy(), m.stored
+    _drive(m, (0.2, 0.0), 60, phase="test")
+    if online:
+        assert m.stored > stored and not np.array_equal(m.proto_q, q)
+    else:  # control: the plain test phase only reads the utilities
+        assert m.stored == stored and np.array_equal(m.proto_q, q)
