@@ -39,8 +39,9 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "-step cost 0.5 (0.1)": dict(step_cost=0.1),
     "-avoidance cost": dict(avoid_cost=0.0),
     "-start-goal alternation (task goal only)": dict(learn_goals="task"),
-    "-optimism (untried worth a run at 1 % speed)": dict(optimism_speed=0.01),
-    "-heading optimism (straight line from the neuron)": dict(optimism="straight"),
+    "+goal-seeking optimism (untried: its Wa, then a straight run to the goal)": dict(optimism="heading"),
+    "+straight-line optimism (a straight run from the neuron)": dict(optimism="straight"),
+    "+count bonus 3": dict(count_bonus=3.0),
     "-intra-segment samples": dict(intra_segment=False),
     "-Wa pull and action noise": dict(wa_rate=0.0, action_noise=0.0),
     "-replay (online TD rule only)": dict(replay=False),
@@ -49,6 +50,9 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "+soft selection over 4 neurons": dict(selection="soft"),
     "+Dyna motion model": dict(dyna_model=True),
     "+test noise 0.15": dict(test_noise=0.15),
+    "+test hold 4 steps": dict(test_hold=4),
+    "+avoidance stretches as prototype samples": dict(avoid_segments=True),
+    "+online TD rule in the test phase": dict(test_td=True),
     "+repulsion 0.5": dict(repulsion=0.5),
 }
 
