@@ -32,6 +32,7 @@ CHOICES = {
     "selection": ("nearest", "soft"),
     "potential_at": ("neuron", "pose"),
     "optimism": ("straight", "heading", "constant"),
+    "backup": ("max", "mean"),
 }
 
 
@@ -114,6 +115,7 @@ class SomQConfig:
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
     kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
     replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)
+    backup: str = "max"  # replay: a successor neuron is worth the max (Q-learning) or the mean of its utilities
     replay_every: int = 50  # [steps] learning steps between replays of the stored segments
     replay_sweeps: int = 300  # most sweeps of one replay
     replay_tol: float = 1e-3  # a replay stops when no utility changes more than this

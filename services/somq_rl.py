@@ -122,12 +122,18 @@ def td_update(q: float, target: float, beta: float) -> float:
     return q + beta * (target - q)
 
 
-def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | None) -> np.ndarray:
+def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | None, backup: str = "max") -> np.ndarray:
     """max_k Q(i, k) per neuron over tried prototypes, or the optimistic value for untried ones.
 
     With ``untried_value`` None, untried prototypes do not count (test phase);
     a neuron with nothing tried is worth its optimistic value or 0.
     """
+    if backup == "mean":  # the mean over the candidates (no max over noisy utilities)
+        if untried_value is None:
+            n = tried.sum(axis=1)
+            return np.where(n > 0, np.where(tried, q, 0.0).sum(axis=1) / np.maximum(n, 1), 0.0)
+        untried = untried_value if untried_value.ndim == 2 else untried_value[:, None]
+        return np.broadcast_to(np.where(tried, q, untried), q.shape).mean(axis=1)
     if untried_value is None:
         masked = np.where(tried, q, -np.inf)
         best = masked.max(axis=1)
@@ -138,7 +144,7 @@ def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | No
 
 def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray, done: np.ndarray,
            steps: np.ndarray, gamma: float, untried_value: np.ndarray | None, sweeps: int,
-           tol: float, weight: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+           tol: float, weight: np.ndarray | None = None, backup: str = "max") -> tuple[np.ndarray, int]:
     """Sweep the TD rule over every stored segment until the utilities converge.
 
     ``q`` (N, K) utilities; ``cell`` (T,) flat index neuron * K + prototype of
@@ -159,7 +165,7 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
     inv = 1.0 / np.maximum(total, 1e-300)
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
-        v = best_values(q, tried, untried_value)
+        v = best_values(q, tried, untried_value, backup)
         target = td_target(rewards, done, steps, gamma, v[nxt])
         mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * inv
         new = np.where(tried, mean, q)

@@ -245,7 +245,7 @@ class SomQTD(SomQ):
             self._write_rows(goal)
             return sweeps
         self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
-                                              untried, c.replay_sweeps, c.replay_tol, weight)
+                                              untried, c.replay_sweeps, c.replay_tol, weight, c.backup)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         self.proto_n = counts  # pairs without samples now are untried: their stale utilities are not used
         self._values_for = (tuple(goal), optimistic)

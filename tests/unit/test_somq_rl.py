@@ -303,3 +303,11 @@ def test_test_td_goes_on_updating_utilities_in_the_test_phase(online):
         assert m.stored > stored and not np.array_equal(m.proto_q, q)
     else:  # control: the plain test phase only reads the utilities
         assert m.stored == stored and np.array_equal(m.proto_q, q)
+
+
+def test_mean_backup_values_a_neuron_by_the_mean_of_its_utilities():
+    q = np.array([[1.0, 5.0, 0.0], [2.0, 0.0, 0.0]])
+    tried = np.array([[True, True, False], [False, False, False]])
+    assert somq_rl.best_values(q, tried, None).tolist() == [5.0, 0.0]  # control: the max
+    assert somq_rl.best_values(q, tried, None, "mean").tolist() == [3.0, 0.0]
+    assert somq_rl.best_values(q, tried, np.array([3.0, 6.0]), "mean").tolist() == [3.0, 6.0]
