@@ -31,7 +31,8 @@ CHOICES = {
     "learn_goals": ("task", "task_home"),
     "selection": ("nearest", "soft"),
     "potential_at": ("neuron", "pose"),
-    "optimism": ("straight", "heading"),
+    "optimism": ("straight", "heading", "constant"),
+    "backup": ("max", "mean"),
 }
 
 
@@ -107,11 +108,14 @@ class SomQConfig:
     metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
+    optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
+    count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
     kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
     replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)
+    backup: str = "max"  # replay: a successor neuron is worth the max (Q-learning) or the mean of its utilities
     replay_every: int = 50  # [steps] learning steps between replays of the stored segments
     replay_sweeps: int = 300  # most sweeps of one replay
     replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
@@ -119,6 +123,7 @@ class SomQConfig:
     epsilon: float = 0.1  # learning: a random prototype with this probability
     action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
     hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
+    avoid_segments: bool = False  # avoidance stretches stored as samples of the nearest prototype (not folded)
     fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
     wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
     buffer: int = 6000  # stored segments (a ring buffer beyond)
@@ -129,6 +134,8 @@ class SomQConfig:
     model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
+    test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
+    test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
     soft_k: int = 4  # selection = soft: neurons blended
@@ -177,6 +184,9 @@ SOMQ = replace(
     gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
     # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
     caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # exploration without a goal prior: an untried prototype is worth a constant (in the shaped utility, i.e.
+    # Q initialised to Phi; Wiewiora 2003): only the reward tells where the goal is
+    optimism="constant", optimism_value=0.0,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")

@@ -95,6 +95,13 @@ def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, 
     return v_unshaped
 
 
+def tie_break(n: int, k: int, scale: float = 1e-6) -> np.ndarray:
+    """(n, k) fixed tiny offsets that break exact ties between prototypes in a scrambled, goal-free order
+    (without them ``argmax`` picks the first prototype, forward, wherever utilities are equal)."""
+    i, j = np.arange(n)[:, None], np.arange(k)[None, :]
+    return ((i * 2654435761 + j * 40503 + 12345) % 1000003) / 1000003 * scale
+
+
 def ablate(rewards: np.ndarray, done: np.ndarray, mode: str, partner: np.ndarray | None = None):
     """Reward ablations: ``none``; ``shuffle`` (reward and terminal flag of segment ``partner[t]``); ``zero``."""
     if mode == "none":
@@ -115,12 +122,18 @@ def td_update(q: float, target: float, beta: float) -> float:
     return q + beta * (target - q)
 
 
-def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | None) -> np.ndarray:
+def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | None, backup: str = "max") -> np.ndarray:
     """max_k Q(i, k) per neuron over tried prototypes, or the optimistic value for untried ones.
 
     With ``untried_value`` None, untried prototypes do not count (test phase);
     a neuron with nothing tried is worth its optimistic value or 0.
     """
+    if backup == "mean":  # the mean over the candidates (no max over noisy utilities)
+        if untried_value is None:
+            n = tried.sum(axis=1)
+            return np.where(n > 0, np.where(tried, q, 0.0).sum(axis=1) / np.maximum(n, 1), 0.0)
+        untried = untried_value if untried_value.ndim == 2 else untried_value[:, None]
+        return np.broadcast_to(np.where(tried, q, untried), q.shape).mean(axis=1)
     if untried_value is None:
         masked = np.where(tried, q, -np.inf)
         best = masked.max(axis=1)
@@ -131,7 +144,7 @@ def best_values(q: np.ndarray, tried: np.ndarray, untried_value: np.ndarray | No
 
 def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray, done: np.ndarray,
            steps: np.ndarray, gamma: float, untried_value: np.ndarray | None, sweeps: int,
-           tol: float, weight: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+           tol: float, weight: np.ndarray | None = None, backup: str = "max") -> tuple[np.ndarray, int]:
     """Sweep the TD rule over every stored segment until the utilities converge.
 
     ``q`` (N, K) utilities; ``cell`` (T,) flat index neuron * K + prototype of
@@ -152,7 +165,7 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
     inv = 1.0 / np.maximum(total, 1e-300)
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
-        v = best_values(q, tried, untried_value)
+        v = best_values(q, tried, untried_value, backup)
         target = td_target(rewards, done, steps, gamma, v[nxt])
         mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * inv
         new = np.where(tried, mean, q)

@@ -7,7 +7,7 @@ prototypes (Kohonen-learned wheel-speed weights ``Wa``) with one utility
 prototype's action and utility and the goal they were computed for.
 
 Learning phase: at a neuron the robot picks a prototype (epsilon-greedy on
-the utilities; an untried prototype is worth an optimistic value), performs
+the utilities; an untried prototype is worth a constant, no goal prior), performs
 it with exploration noise and holds it until the winner neuron changes (steps
 under obstacle avoidance are folded into that segment). At the segment's end
 the TD rule updates its utility and, when the TD error is positive, pulls the
@@ -52,6 +52,7 @@ class SomQTD(SomQ):
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
+        self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
 
     @property
     def stored(self) -> int:
@@ -66,6 +67,7 @@ class SomQTD(SomQ):
         self._steps = 0
         self._prev_xy = None
         self._was_avoiding = False
+        self._test_held = None  # (neuron, action, steps left) of the test_hold option
         self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
 
     # ------------------------------------------------------------------ the map
@@ -130,6 +132,8 @@ class SomQTD(SomQ):
     def _optimism(self, goal) -> np.ndarray:
         c = self.config
         pos = self.weights[:, P] * self._span + self._lo
+        if c.optimism == "constant":  # no goal prior: the same value everywhere, for every goal and ablation
+            return np.full(len(pos), c.optimism_value)
         if c.reward_ablation == "zero":
             return np.zeros(len(pos))
         if c.optimism == "heading":
@@ -241,7 +245,7 @@ class SomQTD(SomQ):
             self._write_rows(goal)
             return sweeps
         self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
-                                              untried, c.replay_sweeps, c.replay_tol, weight)
+                                              untried, c.replay_sweeps, c.replay_tol, weight, c.backup)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         self.proto_n = counts  # pairs without samples now are untried: their stale utilities are not used
         self._values_for = (tuple(goal), optimistic)
@@ -252,7 +256,7 @@ class SomQTD(SomQ):
         """Each neuron's 9-weight row: goal g, best tried prototype's action Wa and utility Wq."""
         tried = self.proto_n > 0
         masked = np.where(tried, self.proto_q, -np.inf)
-        best = masked.argmax(axis=1)
+        best = (masked + self._tie).argmax(axis=1)
         rows = np.arange(len(best))
         self.weights[:, G] = (np.asarray(goal) - self._lo) / self._span
         self.weights[:, A] = self.proto_a[rows, best]
@@ -281,9 +285,9 @@ class SomQTD(SomQ):
         else:
             avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
         if phase == "learn":
-            j, a = self._learn_step(x, y, theta, avoiding)
+            j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
         else:
-            j, a = self._test_step(x, y, theta)
+            j, a = self._test_td_step(x, y, theta, avoiding) if c.test_td else self._test_step(x, y, theta)
         if avoiding:
             a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
         elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
@@ -309,12 +313,47 @@ class SomQTD(SomQ):
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         if self._values_for != (self._task_goal, False):
             self.replay_for(self._task_goal, optimistic=False)
+        held = self._test_held
+        if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
+            self._test_held = (held[0], held[1], held[2] - 1)
+            return held[0], held[1]
+        j, a = self._select(x, y, theta)
+        self._test_held = (j, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
+        return j, a
+
+    def _test_td_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+        """test_td: the test phase keeps the learning phase's segments and its online TD rule (no replay, no
+        exploration): the best tried prototype is held until the winner changes, then its utility is updated."""
+        c = self.config
+        if self._values_for != (self._task_goal, False):
+            self.replay_for(self._task_goal, optimistic=False)
+        seg = self._segment
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            boundary = self.nearest(x, y, theta, tried_only=True) != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if (not avoiding and boundary) or seg["steps"] >= c.fold_steps:
+                self._close(seg, (x, y, theta))
+                seg = self._segment = None
+        if seg is None:
+            j = self.nearest(x, y, theta, tried_only=True)
+            if j < 0:
+                return -1, (0.0, 0.0)
+            k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
+            a = self.proto_a[j, k]
+            seg = self._segment = {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
+                                   "value": float(self.proto_q[j, k]), "steps": 0, "avoided": 0,
+                                   "travel": self._travel, "trail": [], "by_avoidance": False}
+        return seg["neuron"], seg["action"]
+
+    def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
         if self.config.selection == "soft":
             return self.soft_action(x, y, theta)
         j = self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
-        k = int(np.argmax(self._values(j, optimistic=False)))
+        k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
@@ -333,11 +372,11 @@ class SomQTD(SomQ):
         w = np.exp(-(d[near] - d[near[0]]) / c.soft_temp)[:, None] * tried[near]
         total = w.sum(axis=0)
         q = np.where(total > 0, (w * self.proto_q[near]).sum(axis=0) / np.maximum(total, 1e-300), -np.inf)
-        k = int(np.argmax(q))
+        k = int(np.argmax(q + self._tie[near[0]]))
         a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
         return int(near[0]), (float(a[0]), float(a[1]))
 
-    def _learn_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+    def _learn_step(self, x, y, theta, avoiding: bool, avoid_action=(0.0, 0.0)) -> tuple[int, tuple[float, float]]:
         c = self.config
         s = self.situation(x, y, theta, *self._pursued)
         j = self._visit(s, x, y, theta)
@@ -348,9 +387,13 @@ class SomQTD(SomQ):
             seg["steps"] += 1
             seg["avoided"] += int(self._was_avoiding)
             reached = math.dist((x, y), self._pursued) <= c.goal_radius
-            if reached or (not avoiding and (j != seg["neuron"] or seg["steps"] >= c.hold_steps)) \
-                    or seg["steps"] >= c.fold_steps:
-                self._close(seg, (x, y, theta))
+            boundary = j != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if c.avoid_segments:  # avoidance stretches are segments of their own
+                close = reached or boundary or avoiding != seg["by_avoidance"]
+            else:  # folded: avoidance steps belong to the segment that led to them
+                close = reached or (not avoiding and boundary) or seg["steps"] >= c.fold_steps
+            if close:
+                self._close(self._as_prototype(seg) if seg["by_avoidance"] else seg, (x, y, theta))
                 seg = self._segment = None
                 if reached:
                     self._switch_goal()
@@ -359,11 +402,28 @@ class SomQTD(SomQ):
         self._steps += 1
         if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
             self.replay_for(self._pursued, optimistic=True)
-        if seg is None and not avoiding and j >= 0:
-            seg = self._segment = self._open(j, x, y, theta)
+        if seg is None and j >= 0 and (not avoiding or c.avoid_segments):
+            seg = self._segment = self._open(j, x, y, theta) if not avoiding else self._open_avoidance(j, x, y, theta)
+        if seg is not None and seg["by_avoidance"]:
+            seg["sum"] += avoid_action
+            seg["n"] += 1
+            return j, (0.0, 0.0)  # the avoidance vehicle drives
         if seg is None:
             return j, (0.0, 0.0)
         return j, seg["action"]
+
+    def _open_avoidance(self, j: int, x, y, theta) -> dict:
+        """A segment driven by the avoidance vehicle (avoid_segments): its actions are summed while it lasts."""
+        return {"start": (x, y, theta), "neuron": j, "steps": 0, "avoided": 0, "travel": self._travel,
+                "trail": [], "by_avoidance": True, "sum": np.zeros(2), "n": 0}
+
+    def _as_prototype(self, seg: dict) -> dict:
+        """An avoidance segment as an experienced sample of the prototype nearest its mean action."""
+        j = seg["neuron"]
+        mean = seg["sum"] / max(seg["n"], 1)
+        k = int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1)))
+        value = float(self._values(j, optimistic=True)[k])
+        return {**seg, "proto": k, "action": (float(mean[0]), float(mean[1])), "value": value}
 
     def _switch_goal(self) -> None:
         """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
@@ -374,6 +434,8 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         values = self._values(j, optimistic=True)
+        if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
+            values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:
             k = int(self.rng.integers(len(values)))
         else:
@@ -381,7 +443,7 @@ class SomQTD(SomQ):
         a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
         return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
                 "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
-                "trail": []}
+                "trail": [], "by_avoidance": False}
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""

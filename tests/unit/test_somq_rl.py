@@ -235,3 +235,77 @@ def test_heading_optimism_prefers_the_prototype_that_drives_toward_the_goal():
     assert v[0, 0] > v[0, 2] > v[0, 1]  # toward the goal beats an arc, an arc beats turning in place
     behind = somq_rl.heading_optimism(pos, heading, actions, (-0.2, 0.0), 4, 0.008, 0.053, **args)
     assert behind[0, 0] < behind[0, 1]  # with the goal behind, driving on is the worst guess
+
+
+def test_constant_optimism_is_the_same_at_every_neuron_for_every_goal_and_ablation():
+    for config in (SOMQ, CONFIGS["somq-shuffled"], CONFIGS["somq-zero"]):
+        m = SomQ(config, seed=0, bounds=BOUNDS)
+        assert config.optimism == "constant"
+        for goal in ((0.2, 0.0), (-0.2, 0.1)):
+            assert np.all(m._optimism(goal) == config.optimism_value)
+    heading = SomQ(variant(SOMQ, "h", optimism="heading"), seed=0, bounds=BOUNDS)  # control: it knows the goal
+    heading.active[:] = True
+    assert not np.array_equal(heading._optimism((0.2, 0.0)), heading._optimism((-0.2, 0.1)))
+
+
+def test_tie_break_is_tiny_fixed_and_does_not_favour_the_first_prototype():
+    t = somq_rl.tie_break(64, 5)
+    assert t.shape == (64, 5) and np.all((t >= 0) & (t < 1e-6))
+    assert np.array_equal(t, somq_rl.tie_break(64, 5))
+    first = np.bincount(t.argmax(axis=1), minlength=5)
+    assert first.max() < 64 and (first > 0).sum() >= 3  # argmax of equal utilities spreads over the prototypes
+
+
+def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
+    m = SomQ(variant(SOMQ, "hold", test_hold=3), seed=3, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 300)
+    poses = [(0.0, 0.0, 0.0), (0.0, 0.0, 2.5), (-0.1, 0.1, -2.0), (0.1, -0.1, 1.0)]
+    free = SomQ(SOMQ, seed=3, bounds=BOUNDS)  # control: the same map without the hold
+    _drive(free, (0.2, 0.0), 300)
+    held = [m.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
+    fresh = [free.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
+    assert held[:3] == [fresh[0]] * 3 and held[3] == fresh[3]  # 3 steps held, then selected again
+    assert len(set(fresh[:3])) > 1  # the control changes its action over the same poses
+    m.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test")  # avoidance drives: the hold ends
+    while (res := m.act(*poses[2], 0.2, 0.0, False, 5, 5, "test")).avoiding:
+        pass
+    assert res.action == fresh[2]  # selected anew where avoidance left the robot
+
+
+@pytest.mark.parametrize("separate", [True, False])
+def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
+    m = SomQ(variant(SOMQ, "av", avoid_segments=separate, avoid_hold=0), seed=1, bounds=BOUNDS)
+    x = 0.0
+    for step in range(30):  # forward, then 10 steps of the vehicle spinning left (-0.4, 0.4), then forward
+        near = 10 <= step < 20
+        m.act(x, 0.0, 0.0, 0.2, 0.0, near, -4 if near else 5, 4 if near else 5, "learn")
+        x += 0.0 if near else 0.004
+    t = m.stored
+    by_vehicle = (m.seg_avoided[:t] == m.seg_steps[:t]) & (m.seg_steps[:t] > 0)
+    if separate:
+        assert by_vehicle.any()
+        assert set(m.seg_cell[:t][by_vehicle, 1].tolist()) == {3}  # proto 3 is the spin (-0.4, 0.4)
+    else:  # control: folded into the segment that led to the wall
+        assert not by_vehicle.any() and m.seg_avoided[:t].max() > 0
+
+
+@pytest.mark.parametrize("online", [True, False])
+def test_test_td_goes_on_updating_utilities_in_the_test_phase(online):
+    m = SomQ(variant(SOMQ, "ttd", test_td=online), seed=3, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 300)
+    m.reset_episode()
+    m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")  # the test replay for the goal
+    q, stored = m.proto_q.copy(), m.stored
+    _drive(m, (0.2, 0.0), 60, phase="test")
+    if online:
+        assert m.stored > stored and not np.array_equal(m.proto_q, q)
+    else:  # control: the plain test phase only reads the utilities
+        assert m.stored == stored and np.array_equal(m.proto_q, q)
+
+
+def test_mean_backup_values_a_neuron_by_the_mean_of_its_utilities():
+    q = np.array([[1.0, 5.0, 0.0], [2.0, 0.0, 0.0]])
+    tried = np.array([[True, True, False], [False, False, False]])
+    assert somq_rl.best_values(q, tried, None).tolist() == [5.0, 0.0]  # control: the max
+    assert somq_rl.best_values(q, tried, None, "mean").tolist() == [3.0, 0.0]
+    assert somq_rl.best_values(q, tried, np.array([3.0, 6.0]), "mean").tolist() == [3.0, 6.0]
