@@ -57,7 +57,8 @@ def test_silent_robot_at_connect_is_mute_then_answers(robot):
     bus = FakeBus(core)
     assert bus.tick(0.0) == []  # the first retry is due at once
     robot.silent = False
-    assert bus.tick(0.25) == [] and core.state == "up"  # the retry after the back-off answered
+    out = bus.tick(0.25)  # the retry after the back-off answered, and the robot is polled at once
+    assert core.state == "up" and sorted(type(m).__name__ for m in out) == ["Encoders", "Proximity"]
     assert core.firmware == "BIOS 5.02, protocol 5.01"
     assert len(bus.tick(0.5)) == 2
 
@@ -106,9 +107,9 @@ def test_readings_carry_the_tick_time(robot):
 def test_stats_report_the_wheels_and_a_rounded_rate(robot):
     core, bus = driving(robot, poll_hz=30.0)
     assert core.stats()["wheels"] == [3, 3] and core.stats()["link"] == "up"
-    for k in range(1, 10):
-        bus.tick(k * 0.03)
-    assert core.stats()["poll_hz"] == 33.33
+    for k in range(1, 10):  # ticks slower than the 30 Hz poll period: one poll a tick, 25 Hz achieved
+        bus.tick(k * 0.04)
+    assert core.stats()["poll_hz"] == 25.0
     assert core.stats()["firmware"] == "BIOS 5.02, protocol 5.01"
 
 
@@ -143,6 +144,7 @@ def test_measure_poll_rate_ticks_at_the_period(robot):
     clock = robot.clock
     clock.t = 100.0
     core.on_tick(clock.t)  # polls before the measurement do not count
+    before = core.polls
     tick, slept = core.on_tick, []
 
     def slow_tick(now):  # each tick takes an eighth of a second
@@ -155,8 +157,10 @@ def test_measure_poll_rate_ticks_at_the_period(robot):
 
     core.on_tick = slow_tick
     hz = measure_poll_rate(core, clock=clock, sleep=sleep)  # 2 s by default
-    assert core.polls == 1 + 8 and hz == 4.0
-    assert slept == [0.125] * 8  # the period less the tick's own time
+    # the driver ticks every 20 ms and polls by time: ticks of 0.125 s poll every other tick (the 0.25 s period),
+    # at 100.25 .. 101.75: 7 polls in the 2 s window after the one at its start
+    assert (core.polls - before, hz) == (7, 3.5), (core.polls - before, hz, slept)
+    assert slept == [0.0] * len(slept) and len(slept) == 16  # each tick outlasts the 20 ms tick period
 
 
 # ---- stopping and giving up ----------------------------------------------------------------

@@ -33,7 +33,9 @@ def observe(bus, stamp, x=0.0, y=0.0):
 
 
 def learner(goal_msg=goal(), **cfg):
-    bus = FakeBus(LearnerCore(LearnerConfig(**cfg)))
+    """A learner on a FakeBus; no learner/map (map_period 0: a viewer's key, tested in test_learner_map.py)
+    unless the test asks for it."""
+    bus = FakeBus(LearnerCore(LearnerConfig(**{"map_period": 0.0, **cfg})))
     if goal_msg is not None:
         bus.send(goal_msg)
     return bus
@@ -238,8 +240,8 @@ def test_save_request_writes_the_map(tmp_path):
     bus = learner(map_path=path)
     observe(bus, 1.0)
     assert bus.call(SaveRequest()) == {"ok": True, "path": path}
-    other = str(tmp_path / "other.npz")
-    assert bus.call(SaveRequest(path=other)) == {"ok": True, "path": other}
+    other = str(tmp_path / "other.npz")  # srv/save names a file inside the map directory (that of --map)
+    assert bus.call(SaveRequest(path="other.npz")) == {"ok": True, "path": other}
     assert (tmp_path / "map.npz").is_file() and (tmp_path / "other.npz").is_file()
     assert bus.core.stats()["saves"] == 2
 
@@ -248,8 +250,9 @@ def test_save_refusals_are_errors_not_crashes(tmp_path):
     bus = learner()
     reply = bus.call(SaveRequest())
     assert reply["ok"] is False and "no map file" in reply["error"]
-    reply = bus.call(SaveRequest(path=str(tmp_path / "no" / "such" / "dir" / "m.npz")))
-    assert reply["ok"] is False and "cannot save the map" in reply["error"]
+    bus = learner(map_dir=str(tmp_path / "no" / "such" / "dir"))
+    reply = bus.call(SaveRequest(path="m.npz"))
+    assert reply["ok"] is False and "cannot save the map" in reply["error"], reply
     assert bus.core.stats()["saves"] == 0
 
 
@@ -359,8 +362,8 @@ def test_outputs_are_the_maps_decisions_and_valid_on_the_wire(config):
         assert seen_nan, "no step without a winner: the q fallback was not exercised"
     else:  # random initial weights: the seed matters
         assert differs, "another seed decides alike: the seed would go untested"
-    assert bus.core.stats() == {"steps": 12, "saves": 0, "unpaired": 0, "clock_restarts": 0, "phase": "learn",
-                                "step": 12, "halted": False}
+    assert bus.core.stats() == {"steps": 12, "saves": 0, "loads": 0, "unpaired": 0, "clock_restarts": 0,
+                                "phase": "learn", "step": 12, "halted": False}
 
 
 def test_stop_commands_carry_the_source():
