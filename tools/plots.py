@@ -180,53 +180,122 @@ def plot_trajectory(path: str, *, arena: Any = None, truth: np.ndarray | None = 
     return _save(fig, path)
 
 
-def plot_proximity(path: str, t: np.ndarray, values: np.ndarray, *, title: str = "IR proximity sensors") -> str:
-    """The 8 IR readings over time [s], one strip per sensor in the robot's order."""
+PHASE_NAMES = {"learn": "learning phase", "test": "test phase"}
+
+
+def step_axis(steps: Sequence[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, phase, cut) of learner steps in recording order: x counts the steps (test follows learning),
+    ``cut[i]`` is true where a line must break before step i (the phase changed or ``step`` is not consecutive)."""
+    x = np.arange(len(steps), dtype=float)
+    phases = np.array([str(_get(s, "phase")) for s in steps], dtype=object)
+    numbers = np.array([_get(s, "step") for s in steps], dtype=float)
+    cut = np.zeros(len(steps), dtype=bool)
+    if len(steps) > 1:
+        cut[1:] = (phases[1:] != phases[:-1]) | (np.diff(numbers) != 1)
+    return x, phases, cut
+
+
+def broken(x: np.ndarray, y: np.ndarray, cut: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``x``, ``y`` with a NaN point before every cut, so no line is drawn across it."""
+    at = np.flatnonzero(np.asarray(cut, dtype=bool))
+    return (np.insert(np.asarray(x, dtype=float), at, np.nan),
+            np.insert(np.asarray(y, dtype=float), at, np.nan, axis=0))
+
+
+def runs_of(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[lo, hi) index ranges where ``flags`` is true."""
+    edges = np.flatnonzero(np.diff(np.r_[0, np.asarray(flags, dtype=bool).astype(int), 0]))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def phase_spans(phases: np.ndarray, cut: np.ndarray) -> list[tuple[str, int, int]]:
+    """(phase, lo, hi) of the stretches of consecutive steps of one phase."""
+    bounds = np.r_[0, np.flatnonzero(cut), len(phases)] if len(phases) else np.array([0])
+    return [(str(phases[lo]), int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:]) if hi > lo]
+
+
+def _shade_phases(ax: Any, x: np.ndarray, phases: np.ndarray, cut: np.ndarray) -> None:
+    seen: set[str] = set()
+    for ph, lo, hi in phase_spans(phases, cut):
+        if not ph:
+            continue
+        label = PHASE_NAMES.get(ph, ph) if ph not in seen else None
+        seen.add(ph)
+        ax.axvspan(x[lo] - 0.5, x[hi - 1] + 0.5, color=PHASE_COLOURS.get(ph, "0.9"), alpha=0.08, lw=0,
+                   label=label, zorder=0)
+
+
+def per_step(sample_t: np.ndarray, step_t: np.ndarray) -> np.ndarray:
+    """Index of the sample each step goes with: the last one received at or before it (the learner reads
+    the proximity, then sends the wheel command, then the step), the first one for a step before any sample."""
+    idx = np.searchsorted(np.asarray(sample_t, dtype=float), np.asarray(step_t, dtype=float), side="right") - 1
+    return np.clip(idx, 0, len(sample_t) - 1)
+
+
+def _pseudo_steps(n: int) -> list[dict[str, Any]]:
+    """Sample numbers standing in for learner steps in a recording without any (one stretch, no phase)."""
+    return [{"phase": "", "step": i, "avoiding": False} for i in range(n)]
+
+
+def plot_proximity(path: str, steps: Sequence[Any], values: np.ndarray, *,
+                   title: str = "IR proximity sensors") -> str:
+    """The 8 IR readings (one row per learner step) against the step, learning and test shaded."""
+    return _save(proximity_figure(steps, values, title=title), path)
+
+
+def proximity_figure(steps: Sequence[Any], values: np.ndarray, *, title: str = "IR proximity sensors") -> Any:
     plt = _plt()
-    values = np.asarray(values).reshape(len(t), -1)
+    values = np.asarray(values, dtype=float).reshape(len(steps), -1)
+    x, phases, cut = step_axis(steps)
     n = values.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(11, 1.0 * n + 1.2), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(11, 1.0 * n + 1.4), sharex=True, squeeze=False)
     colours = plt.get_cmap("tab10").colors
     for i, ax in enumerate(axes[:, 0]):
-        ax.fill_between(t, values[:, i], color=colours[i % 10], alpha=0.35, lw=0)
-        ax.plot(t, values[:, i], lw=0.8, color=colours[i % 10])
+        _shade_phases(ax, x, phases, cut)
+        bx, by = broken(x, values[:, i], cut)
+        ax.fill_between(bx, by, color=colours[i % 10], alpha=0.35, lw=0)
+        ax.plot(bx, by, lw=0.8, color=colours[i % 10])
         ax.set_ylim(0, 1023)
         ax.set_yticks([0, 500, 1000])
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
         name = SENSOR_NAMES[i] if i < len(SENSOR_NAMES) else str(i)
         ax.text(1.005, 0.5, name, transform=ax.transAxes, va="center", fontsize=8)
-    axes[-1, 0].set_xlabel("time [s]")
+    if any(ph for ph in phases):
+        axes[0, 0].legend(fontsize=7, loc="upper right", ncol=2, framealpha=0.85)
+    axes[-1, 0].set_xlabel("step (learning, then test)")
     fig.supylabel("proximity [Khepera IR units]", fontsize=9)
     fig.suptitle(title)
-    return _save(fig, path)
+    return fig
 
 
-def _spans(t: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
-    """(start, end) times of the runs where ``flags`` is true."""
-    flags = np.asarray(flags, dtype=bool)
-    edges = np.flatnonzero(np.diff(np.r_[0, flags.astype(int), 0]))
-    return [(t[a], t[min(b, len(t) - 1)]) for a, b in zip(edges[::2], edges[1::2])]
-
-
-def plot_wheels(path: str, t: np.ndarray, left: np.ndarray, right: np.ndarray, *,
-                avoid_t: np.ndarray | None = None, avoiding: np.ndarray | None = None,
+def plot_wheels(path: str, steps: Sequence[Any], left: np.ndarray, right: np.ndarray, *,
                 title: str = "Wheel commands") -> str:
-    """Left/right wheel commands over time [s]; avoidance takeover shaded."""
+    """Left/right wheel commands (one per learner step) against the step; learning and test shaded,
+    the steps where obstacle avoidance took over (``avoiding``) banded."""
+    return _save(wheels_figure(steps, left, right, title=title), path)
+
+
+def wheels_figure(steps: Sequence[Any], left: np.ndarray, right: np.ndarray, *, title: str = "Wheel commands") -> Any:
     plt = _plt()
+    x, phases, cut = step_axis(steps)
     fig, ax = plt.subplots(figsize=(11, 4))
-    ax.step(t, left, where="post", lw=1.1, label="left", color="tab:blue")
-    ax.step(t, right, where="post", lw=1.1, label="right", color="tab:red", alpha=0.85)
-    if avoid_t is not None and avoiding is not None and len(avoid_t):
-        for i, (a, b) in enumerate(_spans(np.asarray(avoid_t), avoiding)):
-            ax.axvspan(a, b, color="0.6", alpha=0.3, lw=0, label="obstacle avoidance" if i == 0 else None)
+    _shade_phases(ax, x, phases, cut)
+    avoiding = np.array([bool(_get(s, "avoiding")) for s in steps])
+    for i, (lo, hi) in enumerate(runs_of(avoiding)):
+        ax.axvspan(x[lo] - 0.5, x[hi - 1] + 0.5, color="0.45", alpha=0.3, lw=0,
+                   label="obstacle avoidance" if i == 0 else None, zorder=1)
+    for wheel, colour, alpha in ((left, "tab:blue", 1.0), (right, "tab:red", 0.85)):
+        bx, by = broken(x, wheel, cut)
+        ax.step(bx, by, where="mid", lw=1.1, color=colour, alpha=alpha,
+                label="left" if wheel is left else "right", zorder=3)
     ax.axhline(0.0, color="black", lw=0.6, alpha=0.5)
-    ax.set_xlabel("time [s]")
+    ax.set_xlabel("step (learning, then test)")
     ax.set_ylabel("speed [pulses / 10 ms]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right", framealpha=0.85)
-    return _save(fig, path)
+    ax.legend(fontsize=8, loc="upper right", framealpha=0.85, ncol=2)
+    return fig
 
 
 def _by_suffix(messages: dict[str, list[dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
@@ -299,8 +368,6 @@ def plot_recording(path: str, out_dir: str, arena: Any = None, damage: Any = Non
         raise PlotError(f"cannot create the output directory {out_dir}: {exc.strerror or exc}") from None
     by = _by_suffix(load_messages(path, damage=damage))
     arena = _resolve_arena(arena, path, damage)
-    t0 = min((m[0]["_log_time"] for m in by.values() if m), default=0.0)
-    times = {k: np.array([m["_log_time"] - t0 for m in v]) for k, v in by.items()}
     written = []
     steps = by.get("learner/step", [])
     if steps:
@@ -310,13 +377,25 @@ def plot_recording(path: str, out_dir: str, arena: Any = None, damage: Any = Non
         written.append(plot_fig4(learn, test, os.path.join(out_dir, "fig4_reward.png")))
     traj = _trajectory(by, arena, os.path.join(out_dir, "trajectory.png"))
     written += [traj] if traj else []
-    if by.get("sensors/proximity"):
-        values = np.array([m["values"] for m in by["sensors/proximity"]])
-        written.append(plot_proximity(os.path.join(out_dir, "proximity.png"), times["sensors/proximity"], values))
-    if by.get("cmd/wheels"):
-        cmds = by["cmd/wheels"]
-        written.append(plot_wheels(
-            os.path.join(out_dir, "wheels.png"), times["cmd/wheels"], np.array([c["left"] for c in cmds]),
-            np.array([c["right"] for c in cmds]), avoid_t=times.get("learner/step"),
-            avoiding=np.array([s["avoiding"] for s in steps]) if steps else None))
+    for name, png, draw in (("sensors/proximity", "proximity.png", _proximity), ("cmd/wheels", "wheels.png", _wheels)):
+        if by.get(name):
+            written.append(draw(by[name], steps, os.path.join(out_dir, png)))
     return written
+
+
+def _sampled(msgs: list[dict[str, Any]], steps: list[dict[str, Any]]) -> tuple[list[Any], list[dict[str, Any]]]:
+    """(steps, the message of each step); without learner steps every message is its own step."""
+    if not steps:
+        return _pseudo_steps(len(msgs)), msgs
+    at = per_step(np.array([m["_log_time"] for m in msgs]), np.array([s["_log_time"] for s in steps]))
+    return steps, [msgs[i] for i in at]
+
+
+def _proximity(msgs: list[dict[str, Any]], steps: list[dict[str, Any]], out: str) -> str:
+    steps, msgs = _sampled(msgs, steps)
+    return plot_proximity(out, steps, np.array([m["values"] for m in msgs]))
+
+
+def _wheels(msgs: list[dict[str, Any]], steps: list[dict[str, Any]], out: str) -> str:
+    steps, msgs = _sampled(msgs, steps)
+    return plot_wheels(out, steps, np.array([m["left"] for m in msgs]), np.array([m["right"] for m in msgs]))

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from khepera.protocol import LearnerStep
-from khepera.tools.plots import _spans, plot_fig4, plot_recording, plot_trajectory, split_runs, to_arena
+from khepera.tools.plots import (broken, per_step, phase_spans, plot_fig4, plot_recording, plot_trajectory, runs_of,
+                                 split_runs, step_axis, to_arena, wheels_figure)
 
 from .mcap_synth import record, samples
 
@@ -76,9 +77,59 @@ def test_odometry_to_arena_frame():
     np.testing.assert_allclose(got, [[1.0, 2.0], [1.0, 2.1], [0.9, 2.0]], atol=1e-12)
 
 
-def test_spans_of_true_runs():
-    t = np.arange(8.0)
-    assert _spans(t, [0, 1, 1, 0, 0, 1, 0, 1]) == [(1.0, 3.0), (5.0, 6.0), (7.0, 7.0)]
+def test_runs_of_true_flags():
+    assert runs_of([0, 1, 1, 0, 0, 1, 0, 1]) == [(1, 3), (5, 6), (7, 8)]
+    assert runs_of([0, 0]) == []
+
+
+def steps_with_gap():
+    """Learning steps 0..4, a dropped step (6 follows 4), then test steps 0..2; avoidance at learn 1-2 only."""
+    numbers = [0, 1, 2, 3, 4, 6, 0, 1, 2]
+    phases = ["learn"] * 6 + ["test"] * 3
+    return [{"phase": p, "step": n, "avoiding": k in (1, 2)} for k, (p, n) in enumerate(zip(phases, numbers))]
+
+
+def test_step_axis_cuts_at_phase_changes_and_gaps():
+    x, phases, cut = step_axis(steps_with_gap())
+    assert list(x) == list(range(9))
+    assert list(np.flatnonzero(cut)) == [5, 6]  # the gap 4 -> 6, the phase change
+    assert phase_spans(phases, cut) == [("learn", 0, 5), ("learn", 5, 6), ("test", 6, 9)]
+    bx, by = broken(x, np.arange(9.0), cut)
+    assert np.isnan(bx[[5, 7]]).all() and len(bx) == 11 and np.isnan(by[[5, 7]]).all()
+
+
+def test_per_step_takes_the_last_sample_at_or_before_the_step():
+    assert list(per_step(np.array([0.0, 1.0, 2.0, 3.0]), np.array([-1.0, 0.9, 1.0, 1.6, 9.0]))) == [0, 0, 1, 1, 3]
+
+
+def test_wheel_plot_against_the_step_without_ramps_across_gaps():
+    steps = steps_with_gap()
+    fig = wheels_figure(steps, np.arange(9.0), -np.arange(9.0))
+    ax = fig.axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    x = np.asarray(lines["left"].get_xdata(), dtype=float)
+    assert np.isnan(x).sum() == 2  # the line is broken twice, nothing is drawn across the cuts
+    finite = x[np.isfinite(x)]
+    assert finite.min() == 0 and finite.max() == 8  # against the step index, not time
+    patches = {p.get_label(): p for p in ax.patches if not (p.get_label() or "_").startswith("_")}
+    assert set(patches) == {"learning phase", "test phase", "obstacle avoidance"}
+    bands = [span_x(p) for p in ax.patches if p.get_facecolor() == patches["obstacle avoidance"].get_facecolor()]
+    assert bands == [pytest.approx((0.5, 2.5))]  # steps 1-2 only, not the gap nor the phase change
+    shades = sorted(span_x(p) for p in ax.patches if p.get_facecolor() != patches["obstacle avoidance"].get_facecolor())
+    assert shades == [pytest.approx(s) for s in ((-0.5, 4.5), (4.5, 5.5), (5.5, 8.5))]
+
+
+def span_x(patch) -> tuple[float, float]:
+    """The data x range of an axvspan (a Rectangle or a Polygon, by matplotlib version)."""
+    xs = patch.get_patch_transform().transform(patch.get_path().vertices)[:, 0]
+    return float(xs.min()), float(xs.max())
+
+
+def test_a_recording_without_learner_steps_still_plots_ir_and_wheels(tmp_path):
+    rows = [r for r in samples(20, 10) if not r[0].endswith("learner/step")]
+    record(str(tmp_path / "r.mcap"), rows)
+    names = [os.path.basename(p) for p in plot_recording(str(tmp_path / "r.mcap"), str(tmp_path / "p"))]
+    assert names == ["trajectory.png", "proximity.png", "wheels.png"]
 
 
 @pytest.fixture(autouse=True)
