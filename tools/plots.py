@@ -65,23 +65,48 @@ def _as_runs(data: Any) -> dict[str, list[Any]]:
     return {"": list(data)} if data is not None and len(data) else {}
 
 
+ROLL = 50  # [steps] the rolling mean of Fig. 4 (the raw return is a ±1 square wave at 1000 steps)
+
+
+def rolling_mean(y: Sequence[float], window: int) -> np.ndarray:
+    """Trailing mean over the last ``window`` values (fewer at the start), same length as ``y``."""
+    y = np.asarray(y, dtype=float)
+    if not len(y):
+        return y
+    c = np.cumsum(np.r_[0.0, y])
+    i = np.arange(1, len(y) + 1)
+    lo = np.maximum(i - max(1, int(window)), 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
 def plot_fig4(steps_learn: Any, steps_test: Any, path: str, *, title: str = "") -> str:
     """Fig. 4: discounted cumulative reward over steps, (a) learning and (b) test phase.
 
     Each argument is one run (records with ``step`` and ``discounted_return``: dicts or
-    LearnerStep) or ``{label: records}`` for several runs.
+    LearnerStep) or ``{label: records}`` for several runs. In (a) the raw curve is faint and
+    its rolling mean over ROLL steps bold; (b), a short run the mean would only blur, is drawn raw.
     """
+    return _save(fig4_figure(steps_learn, steps_test, title=title), path)
+
+
+def fig4_figure(steps_learn: Any, steps_test: Any, *, title: str = "") -> Any:
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     panels = (("(a) learning phase", steps_learn, "learn"), ("(b) test phase", steps_test, "test"))
     for ax, (name, data, phase) in zip(axes, panels):
         runs = _as_runs(data)
+        colours = plt.get_cmap("tab10").colors
         for i, (label, run) in enumerate(runs.items()):
             x = [_get(s, "step") for s in run]
             y = [_get(s, "discounted_return") for s in run]
-            colour = PHASE_COLOURS[phase] if len(runs) == 1 else None
-            ax.plot(x, y, lw=1.4, color=colour, label=label or None)
-        if len(runs) > 1:
+            colour = PHASE_COLOURS[phase] if len(runs) == 1 else colours[i % 10]
+            if phase == "test":
+                ax.plot(x, y, lw=1.6, color=colour, label=label or None)
+                continue
+            ax.plot(x, y, lw=0.8, color=colour, alpha=0.3, label="raw" if i == 0 else None)
+            ax.plot(x, rolling_mean(y, ROLL), lw=2.2, color=colour,
+                    label=f"{label + ': ' if label else ''}mean of the last {ROLL} steps")
+        if ax.get_legend_handles_labels()[1]:
             ax.legend(fontsize=8, loc="best")
         if not runs:
             ax.text(0.5, 0.5, "no steps recorded", ha="center", va="center", transform=ax.transAxes, color="grey")
@@ -91,7 +116,7 @@ def plot_fig4(steps_learn: Any, steps_test: Any, path: str, *, title: str = "") 
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("discounted cumulative reward")
     fig.suptitle(title or "Discounted cumulative reward over time")
-    return _save(fig, path)
+    return fig
 
 
 def to_arena(odometry: np.ndarray, origin: Sequence[float]) -> np.ndarray:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from khepera.protocol import LearnerStep
-from khepera.tools.plots import (broken, per_step, phase_spans, plot_fig4, plot_recording, plot_trajectory, runs_of,
-                                 split_runs, step_axis, to_arena, wheels_figure)
+from khepera.tools.plots import (broken, fig4_figure, per_step, phase_spans, plot_fig4, plot_recording, plot_trajectory, runs_of,
+                                 rolling_mean, split_runs, step_axis, to_arena, wheels_figure)
 
 from .mcap_synth import record, samples
 
@@ -53,6 +53,24 @@ def test_fig4_from_messages_and_several_runs(tmp_path):
     test = [step("test", i, 1 - 0.95**i) for i in range(100)]
     assert is_png(plot_fig4(learn, test, str(tmp_path / "f.png")))
     assert is_png(plot_fig4([], test, str(tmp_path / "g.png")), 10_000)  # an empty panel says so
+
+
+def test_rolling_mean_is_trailing_with_short_windows_at_the_start():
+    np.testing.assert_allclose(rolling_mean([1, 3, 5, 7], 2), [1, 2, 4, 6])
+    square = rolling_mean([1, -1] * 50, 50)
+    assert abs(square[-1]) < 1e-12 and square[0] == 1.0 and rolling_mean([], 5).size == 0
+
+
+def test_fig4_draws_the_raw_return_faint_and_its_rolling_mean_bold():
+    square = [step("learn", i, 1.0 if (i // 7) % 2 else -1.0) for i in range(1000)]
+    fig = fig4_figure(square, [step("test", i, 1 - 0.95**i) for i in range(130)])
+    raw, mean = fig.axes[0].get_lines()[:2]
+    assert raw.get_alpha() < 0.5 < mean.get_linewidth() / raw.get_linewidth()
+    np.testing.assert_allclose(raw.get_ydata(), [s.discounted_return for s in square])
+    assert np.ptp(mean.get_ydata()[100:]) < 0.2 * np.ptp(raw.get_ydata())  # the square wave is smoothed
+    assert "50 steps" in mean.get_label()
+    test_lines = [ln for ln in fig.axes[1].get_lines() if len(ln.get_xdata()) > 2]  # not the zero line
+    assert len(test_lines) == 1 and test_lines[0].get_linewidth() > raw.get_linewidth()  # (b) raw, not blurred
 
 
 def test_trajectory_from_arrays(tmp_path):
