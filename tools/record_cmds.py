@@ -294,12 +294,20 @@ def recover(src, dst) -> None:
 def plot(path, out_dir, arena) -> None:
     """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files.
 
+    PATH is a recording (``run.mcap``), or a learner's map file (``map.npz``, written by ``learner --map``):
+    then OUT/map.png shows the neurons coloured by utility, their links and the route from the start
+    (arena frame with --arena, else the map's own odometry frame).
+
     A damaged recording is plotted as far as it reads; then one line says what was damaged (exit code 1).
+
+    \b
+    Examples:
+      khepera plot runs/demo-1/run.mcap -o plots
+      khepera plot runs/demo-1/map.npz --arena paper -o plots
     """
     from khepera.tools.mcap_read import Damage
     from khepera.tools.plots import PlotError, plot_recording
 
-    require_mcap(path)
     if arena is not None:
         from khepera.sim.arena import load_arena
 
@@ -307,6 +315,10 @@ def plot(path, out_dir, arena) -> None:
             arena = load_arena(arena)  # named by the user: an unknown one is an error, not a silent omission
         except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
             raise click.BadParameter(f"cannot load the arena: {exc}", param_hint="--arena") from None
+    if is_map_file(path):
+        click.echo(_plot_map(path, out_dir, arena))
+        return
+    require_mcap(path)
     damage = Damage()
     try:
         files = plot_recording(path, out_dir, arena, damage)
@@ -318,3 +330,30 @@ def plot(path, out_dir, arena) -> None:
     if not files:
         raise click.ClickException(f"{path}: nothing to plot (no learner/step, sim/pose, odometry, "
                                    "sensors/proximity or cmd/wheels messages)")
+
+
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def is_map_file(path: str) -> bool:
+    """A learner map (``.npz``: a zip archive) rather than a recording."""
+    try:
+        with open(path, "rb") as f:
+            return path.endswith(".npz") or f.read(len(ZIP_MAGIC)) == ZIP_MAGIC
+    except OSError:
+        return path.endswith(".npz")
+
+
+def _plot_map(path: str, out_dir: str, arena) -> str:
+    import os
+
+    from khepera.services.somq_store import MapFileError
+    from khepera.tools.plot_map import plot_map
+
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        return plot_map(path, os.path.join(out_dir, "map.png"), arena)
+    except MapFileError as exc:
+        raise click.ClickException(f"cannot plot the map: {exc}") from None
+    except OSError as exc:
+        raise click.ClickException(f"cannot write the map plot to {out_dir}: {exc.strerror or exc}") from None

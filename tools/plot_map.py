@@ -1,0 +1,102 @@
+"""``khepera plot map.npz``: a learner's saved map as a PNG.
+
+The neurons at their positions coloured by utility (a colour bar), the learned
+links as thin lines, the route from the start towards the goal where the
+configuration plans one (the live view's ``learner_map.map_message``: its
+route planner, on copies), the arena behind. The map lives in the odometry
+frame of the run's start; with an arena the picture is in the arena frame.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from khepera.protocol import LearnerMap
+
+from .plots import _draw_arena, _plt, _save, to_arena
+
+
+def map_goal(somq: Any) -> tuple[float, float] | None:
+    """The goal the map was learned for [m, odometry frame]: the median goal weight of the active neurons."""
+    from khepera.services.somq import G
+
+    if not somq.active.any():
+        return None
+    g = somq.metres(somq.weights[somq.active][:, G])
+    return float(np.median(g[:, 0])), float(np.median(g[:, 1]))
+
+
+def nearest_neuron(somq: Any, xy: tuple[float, float]) -> int:
+    """The active neuron whose position is nearest ``xy`` [m] (-1 in an empty map)."""
+    from khepera.services.somq import P
+
+    active = np.flatnonzero(somq.active)
+    if not active.size:
+        return -1
+    d = np.hypot(*(somq.metres(somq.weights[active][:, P]) - np.asarray(xy)).T)
+    return int(active[int(np.argmin(d))])
+
+
+def map_view(somq: Any, arena: Any = None) -> tuple[LearnerMap, tuple[float, float] | None]:
+    """(the map message from the start towards the goal, the goal [m, odometry frame]).
+
+    With an arena the goal is the arena's, in the frame of its start; without, the one the map holds."""
+    from khepera.services.learner_map import map_message
+    from khepera.tools.bench_episode import to_frame
+
+    goal = tuple(to_frame(arena.start, arena.goal)) if arena is not None else map_goal(somq)
+    msg = map_message(somq, stamp=0.0, phase="test", step=0, winner=nearest_neuron(somq, (0.0, 0.0)), goal=goal)
+    return msg, goal
+
+
+def map_figure(somq: Any, *, arena: Any = None, title: str = "") -> Any:
+    """The figure of a loaded map (``SomQ.load``); ``arena`` puts it in the arena frame, walls behind."""
+    from matplotlib.collections import LineCollection
+
+    plt = _plt()
+    msg, goal = map_view(somq, arena)
+    frame = (lambda xy: to_arena(np.asarray(xy, dtype=float).reshape(-1, 2), arena.start)) if arena is not None \
+        else (lambda xy: np.asarray(xy, dtype=float).reshape(-1, 2))
+    pos = frame(np.column_stack([msg.x, msg.y]))
+    utility = np.asarray(msg.value if msg.value else msg.q, dtype=float)
+    fig, ax = plt.subplots(figsize=(7.4, 6.6))
+    if arena is not None:
+        _draw_arena(ax, arena)
+    else:
+        xmin, ymin, xmax, ymax = msg.bounds
+        ax.add_patch(plt.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, ls=":", color="0.5",
+                                   label="map bounds"))
+        ax.set_xlim(xmin, xmax)
+        ax.set_ylim(ymin, ymax)
+    if msg.link_from:
+        segs = np.stack([pos[list(msg.link_from)], pos[list(msg.link_to)]], axis=1)
+        ax.add_collection(LineCollection(segs, colors="0.35", linewidths=0.6, alpha=0.6, zorder=3, label="links"))
+    dots = ax.scatter(pos[:, 0], pos[:, 1], c=utility, cmap="viridis", s=36, edgecolors="black", linewidths=0.4,
+                      zorder=4, label=f"neurons ({len(pos)})")
+    fig.colorbar(dots, ax=ax, label="planned utility to the goal" if msg.value else "utility Wq", shrink=0.85)
+    if msg.route:
+        route = pos[list(msg.route)]
+        if goal is not None:
+            route = np.vstack([route, frame(goal)])
+        ax.plot(route[:, 0], route[:, 1], "-", color="tab:red", lw=2.2, zorder=5, label="route from the start")
+    start = frame((0.0, 0.0))[0]
+    ax.plot(*start, "o", ms=9, color="tab:green", mec="black", zorder=6, label="start")
+    if goal is not None:
+        ax.plot(*frame(goal)[0], "*", ms=16, color="gold", mec="black", zorder=6, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]" + ("" if arena is not None else " (odometry frame)"))
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"Learned map — {somq.config.name}"
+                 + (f", arena {arena.name}" if getattr(arena, "name", "") else ""))
+    ax.grid(alpha=0.25)
+    ax.legend(fontsize=8, loc="best", framealpha=0.85)
+    return fig
+
+
+def plot_map(path: str, out: str, arena: Any = None) -> str:
+    """Load the map file ``path`` (``MapFileError`` if it is not one) and write its PNG to ``out``."""
+    from khepera.services.somq import SomQ
+
+    return _save(map_figure(SomQ.load(path), arena=arena), out)
