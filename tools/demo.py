@@ -159,6 +159,20 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
     click.echo(f"wall contacts in test:  {s['test_contacts']}; avoidance took over {s['avoidance_steps_test']} steps")
 
 
+def _map_plot(out: Path, arena) -> list[str]:
+    """The learner's saved map (``map.npz``) as ``map.png`` in the arena frame; none if it was not saved."""
+    from khepera.services.somq_store import MapFileError
+    from khepera.tools.plot_map import plot_map
+
+    if not (out / "map.npz").exists():
+        return []
+    try:
+        return [plot_map(str(out / "map.npz"), str(out / "map.png"), arena)]
+    except MapFileError as exc:
+        click.echo(f"demo: no map plot ({exc})", err=True)
+        return []
+
+
 @click.command("demo")
 @click.option("--arena", default="paper", show_default=True, help="Shipped arena or arena file.")
 @click.option("--config", "somq_config", default="graph", show_default=True,
@@ -210,7 +224,7 @@ def command(arena, somq_config, learn_steps, test_steps, seed, out_dir, router_p
     summary = summarise(watch, a, a.goal_tolerance)
     print_summary(summary, a.name, somq_config)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    for f in plot_recording(str(out / "run.mcap"), str(out), arena):
+    for f in plot_recording(str(out / "run.mcap"), str(out), arena) + _map_plot(out, a):
         click.echo(f"plot:      {f}")
     click.echo(f"recording: {out / 'run.mcap'}  (khepera info / plot / replay)")
     click.echo(f"summary:   {out / 'summary.json'}")
