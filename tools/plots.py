@@ -246,7 +246,7 @@ def _shade_phases(ax: Any, x: np.ndarray, phases: np.ndarray, cut: np.ndarray) -
             continue
         label = PHASE_NAMES.get(ph, ph) if ph not in seen else None
         seen.add(ph)
-        ax.axvspan(x[lo] - 0.5, x[hi - 1] + 0.5, color=PHASE_COLOURS.get(ph, "0.9"), alpha=0.08, lw=0,
+        ax.axvspan(x[lo] - 0.5, x[hi - 1] + 0.5, color=PHASE_COLOURS.get(ph, "0.9"), alpha=0.13, lw=0,
                    label=label, zorder=0)
 
 
