@@ -3,8 +3,10 @@
 The neurons at their positions coloured by utility (a colour bar), the learned
 links as thin lines, the route from the start towards the goal where the
 configuration plans one (the live view's ``learner_map.map_message``: its
-route planner, on copies) or, for the TD learner (``somq``), the greedy route
-along each neuron's best action's stored outcomes, the arena behind. The map lives in the odometry
+route planner, on copies), the arena behind. The TD learner (``somq``) plans
+no route over its map: its neurons are coloured by Wq (its best tried action's
+utility) and no route is drawn (a rollout of its mean-segment motion model
+knows no walls and crossed them). The map lives in the odometry
 frame of the run's start; with an arena the picture is in the arena frame.
 """
 
@@ -40,45 +42,11 @@ def nearest_neuron(somq: Any, xy: tuple[float, float]) -> int:
     return int(active[int(np.argmin(d))])
 
 
-def greedy_route(somq: Any, start: int, goal: tuple[float, float] | None, limit: int = 64) -> list[int]:
-    """The ``somq`` (TD) learner's greedy route: from ``start``, the neuron where the stored segments of each
-    neuron's best tried action most often ended, until the goal, a neuron seen before or a neuron without one."""
-    from khepera.services.somq import P
-
-    t = int(min(somq.seg_count[0], somq.config.buffer))
-    active = np.flatnonzero(somq.active)
-    if start < 0 or not t or not active.size:
-        return []
-    pos = somq.metres(somq.weights[:, P])
-    ends = somq.seg_end[:t, :2]
-    end_neuron = active[np.argmin(np.hypot(ends[:, None, 0] - pos[active, 0], ends[:, None, 1] - pos[active, 1]),
-                                  axis=1)]
-    cells = somq.seg_cell[:t]
-    route = [int(start)]
-    while len(route) < limit:
-        j = route[-1]
-        if goal is not None and np.hypot(*(pos[j] - goal)) <= somq.config.goal_radius:
-            break
-        tried = somq.proto_n[j] > 0
-        if not tried.any():
-            break
-        k = int(np.argmax(np.where(tried, somq.proto_q[j], -np.inf)))
-        nxt = end_neuron[(cells[:, 0] == j) & (cells[:, 1] == k) & (end_neuron != j)]
-        if not nxt.size or int(np.bincount(nxt).argmax()) in route:
-            break
-        route.append(int(np.bincount(nxt).argmax()))
-    return route if len(route) > 1 else []
-
-
-def utility_of(somq: Any, msg: LearnerMap) -> tuple[np.ndarray, str]:
-    """(utility of each listed neuron, its name): planned to the goal, the TD learner's best tried action's,
-    or the stored Wq."""
+def utility_of(msg: LearnerMap) -> tuple[np.ndarray, str]:
+    """(utility of each listed neuron, its name): planned to the goal where the map message has it, else the
+    stored Wq (for the TD learner: its best tried action's utility)."""
     if msg.value:
         return np.asarray(msg.value, dtype=float), "planned utility to the goal"
-    if hasattr(somq, "proto_q"):
-        idx = np.asarray(msg.neuron, dtype=int)
-        q = np.where(somq.proto_n[idx] > 0, somq.proto_q[idx], -np.inf).max(axis=1, initial=-np.inf)
-        return np.where(np.isfinite(q), q, 0.0), "utility of the best tried action"
     return np.asarray(msg.q, dtype=float), "utility Wq"
 
 
@@ -86,21 +54,15 @@ def map_view(somq: Any, arena: Any = None) -> tuple[LearnerMap, tuple[float, flo
     """(the map message from the start towards the goal, the goal [m, odometry frame], the route (K, 2) [m]).
 
     With an arena the goal is the arena's, in the frame of its start; without, the one the map holds. The
-    route is the configuration's planner's (``learner_map``), else the TD learner's greedy one, else empty."""
+    route is the configuration's planner's (``learner_map``), empty for configurations without one."""
     from khepera.services.learner_map import map_message
-    from khepera.services.somq import P
     from khepera.tools.bench_episode import to_frame
 
     goal = tuple(to_frame(arena.start, arena.goal)) if arena is not None else map_goal(somq)
     start = nearest_neuron(somq, (0.0, 0.0))
     msg = map_message(somq, stamp=0.0, phase="test", step=0, winner=start, goal=goal)
-    if msg.route:
-        route = np.column_stack([msg.x, msg.y])[list(msg.route)]
-    elif hasattr(somq, "proto_q"):
-        route = somq.metres(somq.weights[greedy_route(somq, start, goal)][:, P])
-    else:
-        route = np.zeros((0, 2))
-    if len(route) and goal is not None and (msg.route or np.hypot(*(route[-1] - goal)) <= somq.config.goal_radius):
+    route = np.column_stack([msg.x, msg.y])[list(msg.route)] if msg.route else np.zeros((0, 2))
+    if len(route) and goal is not None:
         route = np.vstack([route, goal])
     return msg, goal, route
 
@@ -114,7 +76,7 @@ def map_figure(somq: Any, *, arena: Any = None, title: str = "") -> Any:
     frame = (lambda xy: to_arena(np.asarray(xy, dtype=float).reshape(-1, 2), arena.start)) if arena is not None \
         else (lambda xy: np.asarray(xy, dtype=float).reshape(-1, 2))
     pos = frame(np.column_stack([msg.x, msg.y]))
-    utility, utility_name = utility_of(somq, msg)
+    utility, utility_name = utility_of(msg)
     fig, ax = plt.subplots(figsize=(7.4, 6.6))
     if arena is not None:
         _draw_arena(ax, arena)

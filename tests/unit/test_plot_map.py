@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from khepera.services.somq import G, P, Q, SomQ
 from khepera.services.somq_config import CONFIGS
-from khepera.tools.plot_map import greedy_route, map_figure, map_goal, nearest_neuron, plot_map
+from khepera.tools.plot_map import map_figure, map_goal, nearest_neuron, plot_map
 from khepera.tools.record_cmds import plot
 
 BOUNDS = (-0.1, -0.1, 0.3, 0.3)  # [m] odometry frame
@@ -97,37 +97,16 @@ def test_a_configuration_without_planning_draws_no_route():
     assert route is None and len(links.get_segments()) == len(CHAIN) - 1
 
 
-def td_map(best_along_the_chain: bool = True) -> SomQ:
-    """The chain as a ``somq`` (TD) map: each neuron's prototype 0 led to the next neuron, prototype 1 back
-    to neuron 0; prototype 0 is the better one (or, ``best_along_the_chain`` false, prototype 1)."""
-    somq = chain_map("somq")
-    for i in range(len(CHAIN) - 1):
-        for n, (k, end) in enumerate(((0, CHAIN[i + 1]), (1, CHAIN[0]))):
-            row = 2 * i + n
-            somq.seg_start[row], somq.seg_end[row] = (*CHAIN[i], 0.0), (*end, 0.0)
-            somq.seg_cell[row] = (i, k)
-            somq.proto_n[i, k] = 1
-        somq.proto_q[i, :2] = (0.5 + 0.1 * i, 0.1) if best_along_the_chain else (0.1, 0.5)
-    somq.seg_count[0] = 2 * (len(CHAIN) - 1)
-    return somq
-
-
-def test_somq_greedy_route_follows_the_best_actions():
-    assert greedy_route(td_map(), 0, GOAL) == list(range(len(CHAIN)))  # neuron 5 is within the goal radius
-    assert greedy_route(td_map(False), 1, GOAL) == [1, 0]  # positive control: the best action leads back
-    assert greedy_route(td_map(), 0, None) == list(range(len(CHAIN)))  # no goal: until no action is known
-
-
-def test_somq_map_file_shows_neurons_links_and_greedy_route(tmp_path):
-    td_map().save(tmp_path / "m.npz")
+def test_somq_map_file_shows_neurons_and_links_without_a_route(tmp_path):
+    chain_map("somq").save(tmp_path / "m.npz")
     out = plot_map(str(tmp_path / "m.npz"), str(tmp_path / "m.png"))
     assert open(out, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
     fig = map_figure(SomQ.load(tmp_path / "m.npz"))
     _, dots, links, route = parts(fig)
     assert len(dots.get_offsets()) == len(CHAIN) and len(links.get_segments()) == len(CHAIN) - 1
-    np.testing.assert_allclose(np.column_stack(route.get_data()), np.vstack([CHAIN, GOAL]), atol=1e-9)
-    np.testing.assert_allclose(dots.get_array()[:5], 0.5 + 0.1 * np.arange(5))  # the best tried action's utility
-    assert fig.axes[1].get_ylabel() == "utility of the best tried action"
+    assert route is None
+    np.testing.assert_allclose(dots.get_array(), np.linspace(0.1, 0.9, len(CHAIN)))  # Wq: no planned value
+    assert fig.axes[1].get_ylabel() == "utility Wq"
 
 
 def test_demo_plots_the_map_it_saved(tmp_path):
