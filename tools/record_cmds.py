@@ -290,11 +290,12 @@ def recover(src, dst) -> None:
 @click.command("plot")
 @click.argument("path", type=click.Path(exists=True, dir_okay=False))
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), default="plots", show_default=True)
-@click.option("--arena", default=None, help="Arena to draw [from the recording's metadata].")
+@click.option("--arena", default=None,
+              help="Arena to draw [a recording: from its metadata; a map: none, the map's odometry frame].")
 def plot(path, out_dir, arena) -> None:
     """Fig. 4 (discounted cumulative reward), trajectory, IR traces and wheel commands, as PNG files.
 
-    PATH is a recording (``run.mcap``), or a learner's map file (``map.npz``, written by ``learner --map``):
+    PATH is a recording (run.mcap) or a learner's map file (map.npz, written by learner --map):
     then OUT/map.png shows the neurons coloured by utility, their links and the route from the start
     (arena frame with --arena, else the map's own odometry frame).
 
