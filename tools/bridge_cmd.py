@@ -97,7 +97,7 @@ def command(zopts, ws, arena, max_rate) -> None:
     from khepera.protocol import TOPICS
     from khepera.services.runtime import Bus, install_stop_handlers
     from khepera.tools.foxglove_map import FoxgloveMapper
-    from khepera.tools.view_cmd import load_arena_option
+    from khepera.tools.cli_args import load_arena_option
 
     host, port = ws_address(ws)
     mapper = FoxgloveMapper(load_arena_option(arena))

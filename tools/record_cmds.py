@@ -10,23 +10,10 @@ import time
 
 import click
 
+from khepera.tools.cli_args import load_arena_option, require_mcap
 from khepera.tools.zopts import zenoh_options
 
 log = logging.getLogger("khepera.record")
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def require_mcap(path: str) -> None:
-    """A clear error for a file that is not an MCAP recording (readers would just see no messages)."""
-    try:
-        with open(path, "rb") as f:
-            magic = f.read(len(MCAP_MAGIC))
-    except OSError as exc:
-        raise click.ClickException(f"cannot read {path}: {exc.strerror or exc}") from None
-    if magic != MCAP_MAGIC:
-        raise click.ClickException(f"{path} is not an MCAP recording ({'empty' if not magic else 'bad magic'})")
-
-
 def schema_of(encoding: str) -> str | None:
     """``application/msgpack;khepera.Proximity/1`` -> ``khepera.Proximity/1``."""
     _, sep, schema = encoding.partition(";")
@@ -133,7 +120,6 @@ def record(zopts, out, keys, as_json, foxglove, compression, duration, arena, na
 def foxglove_mapper(arena: str | None):
     """The Foxglove mapping of ``--foxglove`` (the arena's walls and start pose when one is named)."""
     from khepera.tools.foxglove_map import FoxgloveMapper
-    from khepera.tools.view_cmd import load_arena_option
 
     return FoxgloveMapper(load_arena_option(arena))
 

@@ -8,6 +8,7 @@ import time
 
 import click
 
+from khepera.tools.cli_args import load_arena_option, require_mcap
 from khepera.tools.zopts import zenoh_options
 
 log = logging.getLogger("khepera.view")
@@ -23,21 +24,8 @@ def http_address(text: str) -> tuple[str, int]:
         raise click.BadParameter(str(exc), param_hint="--http") from None
 
 
-def load_arena_option(name: str | None, param: str = "--arena"):
-    """The named arena, or None; an unknown one is a usage error."""
-    if not name:
-        return None
-    from khepera.sim.arena import load_arena
-
-    try:
-        return load_arena(name)
-    except (FileNotFoundError, ValueError, KeyError, TypeError) as exc:
-        raise click.BadParameter(f"cannot load the arena: {exc}", param_hint=param) from None
-
-
 def _recording(path: str, arena_name: str | None):
     from khepera.tools.mcap_read import read_metadata
-    from khepera.tools.record_cmds import require_mcap
     from khepera.tools.view_model import recording_entries
 
     require_mcap(path)
