@@ -10,9 +10,6 @@ against learning steps instead. Runs are spread over worker processes
 
 from __future__ import annotations
 
-import json
-import logging
-import multiprocessing
 import sys
 import time
 
@@ -20,8 +17,8 @@ import click
 
 from .bench_episode import BENCH_WHEEL_BIAS, CONTROL_PERIOD
 from .bench_goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
-from .bench_progress import Progress
-from .bench_runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, base_name, run_task
+from .bench_exec import check_configs, run_tasks, split, write_json
+from .bench_runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, run_task
 from .bench_stats import summarise, table
 
 DEFAULT_ARENAS = ("paper", "open", "wall", "maze", *TRAP_ARENAS)
@@ -54,33 +51,6 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
             for policy in policies for seed in range(seeds)]
 
 
-def _quiet_services() -> None:
-    """Workers: the cores' info lines (phase switches) would flood the terminal."""
-    logging.getLogger("khepera.services").setLevel(logging.WARNING)
-
-
-def run_tasks(tasks: list, jobs: int = 2, progress: bool = True, fn=run_task, label: str = "bench") -> list:
-    """``fn(task)`` for every task (in ``jobs`` spawned processes when > 1); the lists they return, joined."""
-    records = []
-    order = sorted(tasks, key=lambda t: -getattr(t, "learn_steps", 0))  # long runs first
-    bar = Progress(len(tasks), label, enabled=progress)
-    _quiet_services()
-    try:
-        if jobs <= 1:
-            for task in order:
-                records.extend(fn(task))
-                bar.update()
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            with ctx.Pool(jobs, initializer=_quiet_services) as pool:
-                for legs in pool.imap_unordered(fn, order, chunksize=2):
-                    records.extend(legs)
-                    bar.update()
-    finally:
-        bar.close()
-    return records
-
-
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
           goal_dependence=True, changing_arenas=None) -> dict:
@@ -106,19 +76,6 @@ def _run_any(task) -> list[dict]:
     return run_task(task) if isinstance(task, Task) else run_goal_dependence(task)
 
 
-def split(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
-
-
-def check_configs(names: list[str]) -> list[str]:
-    from khepera.services.somq import CONFIGS
-    unknown = [c for c in names if base_name(c) not in CONFIGS]
-    if unknown:
-        raise click.BadParameter(f"unknown configuration(s) {unknown}; known: {sorted(CONFIGS)} "
-                                 f"(each also as NAME{UNTRAINED}: tested with no learning)", param_hint="--configs")
-    return names
-
-
 def parse_biases(text: str) -> list[float]:
     try:
         values = [float(v) / 100.0 for v in split(text)]
@@ -128,15 +85,6 @@ def parse_biases(text: str) -> list[float]:
     if not values or any(not 0.0 <= v < 0.5 for v in values):
         raise click.BadParameter("each bias is a percentage in [0, 50)", param_hint="--wheel-bias")
     return values
-
-
-def write_json(result: dict, json_out: str) -> None:
-    text = json.dumps(result, indent=1)
-    if json_out == "-":
-        click.echo(text)
-    else:
-        with open(json_out, "w") as f:
-            f.write(text)
 
 
 @click.command("bench")

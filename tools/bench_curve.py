@@ -127,7 +127,7 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
 def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS) -> dict:
     import time
 
-    from .bench import run_tasks
+    from .bench_exec import run_tasks
     t0 = time.monotonic()
     records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets), jobs, progress,
                         fn=run_curve_task, label="curve")
@@ -139,7 +139,7 @@ def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True
 def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick) -> None:
     from khepera.services.somq import CONFIGS
 
-    from .bench import check_configs, split, write_json
+    from .bench_exec import check_configs, split, write_json
     if configs:
         policies = split(configs)
         check_configs([p for p in policies if p not in BASELINES])  # baselines (tabq) are welcome too
