@@ -8,6 +8,7 @@ import serial
 from khepera.sim.arena import load_arena
 from khepera.sim.pty_server import Faults, PtyServer, SocketServer
 from khepera.sim.world import World
+from tests.integration.conftest import wait_until
 
 
 def open_port(path):
@@ -32,10 +33,9 @@ def test_commands_over_the_pty(server):
         assert ask(port, b"B\r") == b"b,5.02,5.01\r\n"
         assert ask(port, b"D,5,5\n") == b"d\r\n"
         assert ask(port, b"E\n") == b"e,5,5\r\n"
-        first = ask(port, b"H\n")
-        time.sleep(0.3)
-        second = ask(port, b"H\n")
-        assert int(second.split(b",")[1]) > int(first.split(b",")[1])  # it moves in real time
+        first = int(ask(port, b"H\n").split(b",")[1])
+        # it moves in real time: a later poll reads a larger left count
+        assert wait_until(lambda: int(ask(port, b"H\n").split(b",")[1]) > first, 10.0)
         reply = ask(port, b"N\n")
         assert reply.startswith(b"n,") and len(reply.split(b",")) == 9
         assert ask(port, b"Q\n") == b"Command not found\r\n"
@@ -86,9 +86,11 @@ def test_faults_drop_garble_truncate(server):
         assert not reply.endswith(b"\r\n") and b"b,5.02,5.01\r\n".startswith(reply)
         server.faults.truncate = 0.0
         server.faults.garble = 1.0
+        clean = b"b,5.02,5.01\r\n"
         port.write(b"B\n")
-        time.sleep(0.2)
-        assert port.read(port.in_waiting or 1) != b"b,5.02,5.01\r\n"
+        # a garbled reply has the clean reply's length: wait for all of it, then it must differ
+        assert wait_until(lambda: port.in_waiting >= len(clean), 10.0), "no garbled reply came"
+        assert port.read(len(clean)) != clean
         server.faults.garble = 0.0
         port.reset_input_buffer()
         assert ask(port, b"B\n") == b"b,5.02,5.01\r\n"

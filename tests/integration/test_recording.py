@@ -40,7 +40,10 @@ def test_record_recover_replay_plot(tmp_path, spawn, router):
             time.sleep(0.05)
         killed.proc.send_signal(signal.SIGKILL)
         kill_ns = time.time_ns()
-        time.sleep(1.0)
+        # the stack goes on after the kill: wait for 25 more encoders (0.5 s at 50 Hz), which the others record
+        later = []
+        bus.subscribe(P.Encoders, lambda m, _k: later.append(m.seq))
+        assert wait_until(lambda: len(later) >= 25, 20.0), f"{len(later)} encoders after the kill"
     outs = [r.stop(signal.SIGINT) for r in recorders]
     for path, out in zip((a, b), outs):
         summary = _summary(path)
