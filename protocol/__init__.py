@@ -1,7 +1,7 @@
 """The wire contract of ``PROTOCOL.md`` in code: messages, requests, keys, codec."""
 
 from .codec import decode, decode_reply, encode, from_dict, pack, reply_error, reply_ok, to_dict, unpack, validate
-from .errors import ProtocolError
+from .errors import ConfigError, KheperaError, ProtocolError
 from .keys import DEFAULT_ROBOT, alive_key, alive_pattern, key, message_type, ns, request_type, resolve, stats_key
 from .messages import (
     BY_SCHEMA, TOPICS, Encoders, Episode, Goal, LearnerMap, LearnerStep, Message, Obstacle, Odometry, Proximity,
@@ -15,7 +15,7 @@ MSGPACK = "application/msgpack"
 
 __all__ = [
     "BY_SCHEMA", "DEFAULT_ROBOT", "MSGPACK", "REQUESTS", "TOPICS", "Encoders", "Episode", "Goal", "GoalRequest",
-    "LearnerMap", "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "ParamsRequest", "PhaseRequest", "ProtocolError", "Proximity",
+    "LearnerMap", "LearnerStep", "LoadRequest", "Message", "Obstacle", "Odometry", "ParamsRequest", "PhaseRequest", "ProtocolError", "KheperaError", "ConfigError", "Proximity",
     "Request", "ResetRequest", "SaveRequest", "SimPose", "Stats", "WheelCommand", "alive_key", "alive_pattern",
     "decode", "decode_reply", "encode", "from_dict", "key", "message_type", "ns", "pack", "reply_error", "reply_ok",
     "request_type", "resolve", "stats_key", "to_dict", "unpack", "validate",

@@ -16,10 +16,10 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
-from khepera.protocol import Message, Request
+from khepera.protocol import KheperaError, Message, Request
 
 
-class ServiceError(Exception):
+class ServiceError(KheperaError):
     """Raised by a request handler: the reply is ``{"ok": false, "error": str(exc)}``."""
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import serial
+from khepera.protocol.errors import ConfigError, KheperaError
 
 from .khepera_wire import SPEED, CounterCheck, LineBuffer, WireError, encode_command, parse_reply
 
@@ -63,10 +64,10 @@ class DriverConfig:
         )
         for ok, why in checks:
             if not ok:
-                raise ValueError(f"DriverConfig: {why}")
+                raise ConfigError(f"DriverConfig: {why}")
 
 
-class LinkError(Exception):
+class LinkError(KheperaError):
     """The robot did not answer a command validly, ``retries`` times in a row."""
 
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import re
 
+from khepera.protocol.errors import KheperaError
+
 EOL = b"\n"  # command terminator (see the module docstring)
 REPLY_EOL = b"\r\n"  # every reply ends in CR LF
 MAX_LINE = 128  # [bytes] longest reply accepted; the longest real one (n or o, 8 x 4 digits) is 42
@@ -67,7 +69,7 @@ _INT = re.compile(rb"^\s*[+-]?\d{1,11}\s*$")
 _VERSION = re.compile(r"^[0-9A-Za-z._-]{1,16}$")
 
 
-class WireError(ValueError):
+class WireError(KheperaError, ValueError):
     """A command that cannot be built, or a reply that does not answer its command."""
 
     def __init__(self, message: str, line: bytes = b""):

@@ -22,8 +22,17 @@ import os
 from dataclasses import dataclass, field
 
 from khepera.protocol import (
-    Goal, LearnerStep, LoadRequest, Message, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
+    Goal,
+    LearnerStep,
+    LoadRequest,
+    Message,
+    Obstacle,
+    Odometry,
+    PhaseRequest,
+    SaveRequest,
+    WheelCommand,
 )
+from khepera.protocol.errors import ConfigError
 
 from .core import Core, ServiceError
 from .learner_map import MapThrottle, map_message
@@ -37,7 +46,7 @@ CLOCK_RESTART = 1.0  # [s] a stamp this far behind the last one means a restarte
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    config: str = "graph"  # SomQ configuration (services/somq_config.py)
+    algorithm: str = "graph"  # the SomQ configuration it runs, by name (services/somq_config.py)
     seed: int = 0
     map_path: str = ""  # load at start if it exists; save here
     map_dir: str = ""  # srv/save and srv/load use file names in here ('' = the directory of map_path)
@@ -55,9 +64,9 @@ class LearnerConfig:
 
 def somq_config_of(config: LearnerConfig) -> SomQConfig:
     """The named configuration, or a variant of it with the ``somq`` options (its fingerprint differs)."""
-    if config.config not in CONFIGS:
-        raise ValueError(f"unknown learner configuration {config.config!r}; known: {', '.join(CONFIGS)}")
-    base = CONFIGS[config.config]
+    if config.algorithm not in CONFIGS:
+        raise ConfigError(f"unknown learner configuration {config.algorithm!r}; known: {', '.join(CONFIGS)}")
+    base = CONFIGS[config.algorithm]
     changes = dict(config.somq)
     if not changes:
         return base
@@ -76,7 +85,7 @@ class LearnerCore(Core):
             raise ValueError(f"phase must be learn or test, not {config.phase!r}")
         self.config = config
         log.info("SOM-Q configuration %s (fingerprint %s)%s", self.somq_config.name, self.somq_config.fingerprint(),
-                 f", a variant of {config.config}: {dict(config.somq)}" if config.somq else "")
+                 f", a variant of {config.algorithm}: {dict(config.somq)}" if config.somq else "")
         self.tick_period = config.autosave_period if config.map_path else None
         self.somq = self._initial_map() if policy is None else policy
         self.phase = config.phase

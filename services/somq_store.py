@@ -19,6 +19,7 @@ import tempfile
 import zipfile
 
 import numpy as np
+from khepera.protocol.errors import KheperaError
 
 from .somq_config import SomQConfig
 
@@ -32,7 +33,7 @@ def _extra(learner_or_cls) -> tuple[str, ...]:
     return tuple(getattr(learner_or_cls, "EXTRA_ARRAYS", ()))
 
 
-class MapFileError(Exception):
+class MapFileError(KheperaError):
     """A map file that cannot be used: unreadable, corrupt, or from another configuration."""
 
 

@@ -19,6 +19,7 @@ import socket
 from dataclasses import dataclass, field
 
 from khepera.protocol import DEFAULT_ROBOT
+from khepera.protocol.errors import ConfigError
 from khepera.protocol.keys import check_name
 
 DEFAULT_PORT = 7447
@@ -84,7 +85,7 @@ class ZenohOptions:
         return out
 
 
-class ZenohConfigError(ValueError):
+class ZenohConfigError(ConfigError):
     """A zenoh configuration that zenoh refuses: a broken JSON5 file, an unknown key, a mistyped value."""
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from khepera.protocol.errors import ConfigError
 
 from . import geometry as geo
 from . import movingai
@@ -129,7 +130,7 @@ def _read_spec(path: Path) -> dict:
         return tomllib.loads(path.read_text())
     if path.suffix == ".json":
         return json.loads(path.read_text())
-    raise ValueError(f"unknown arena file type {path.suffix!r} (use .toml, .json or .map)")
+    raise ConfigError(f"unknown arena file type {path.suffix!r} (use .toml, .json or .map)")
 
 
 def arena_from_spec(spec: dict, base: Path = ARENA_DIR, default_name: str = "arena") -> Arena:

@@ -17,7 +17,7 @@ from khepera.services.zconfig import ZenohOptions
 from .arena import load_arena
 from .khepera_protocol import KheperaProtocol
 from .pty_server import PtyServer
-from .service import SimConfig, SimCore, observation_messages
+from .service import SimConfig, observation_messages, reset_world
 from .world import World
 
 log = logging.getLogger(__name__)
@@ -31,7 +31,6 @@ class PtySimCore(Core):
     def __init__(self, config: SimConfig, protocol: KheperaProtocol):
         self.config, self.protocol, self.world = config, protocol, protocol.world
         self.tick_period = 1.0 / config.rate
-        self._reset = SimCore(config, world=self.world)._reset  # the same srv/reset as the zenoh sim
 
     def on_tick(self, now: float) -> list[Message]:
         with self.protocol.lock:  # the pty thread steps the same world
@@ -43,8 +42,8 @@ class PtySimCore(Core):
         return {ResetRequest: self._locked_reset}
 
     def _locked_reset(self, req: ResetRequest) -> dict:
-        with self.protocol.lock:
-            return self._reset(req)
+        with self.protocol.lock:  # the same srv/reset as the zenoh sim
+            return reset_world(self.world, req)[0]
 
     def stats(self) -> dict:
         return {"sim_time": self.world.time, "collisions": self.world.collisions, "leds": list(self.protocol.leds)}

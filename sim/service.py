@@ -122,19 +122,28 @@ class SimCore(Core):
         return {ResetRequest: self._reset}
 
     def _reset(self, req: ResetRequest) -> dict:
-        pose = (req.x, req.y, req.theta) if req.use_pose else None
-        if req.check:  # the first phase of an all-or-nothing reset: would it work?
-            if pose is not None and not self.world.arena.is_free(req.x, req.y, self.world.radius - 1e-9):
-                raise ServiceError(f"pose ({req.x:.3f}, {req.y:.3f}) overlaps a wall or lies outside the arena")
-            return {"server": "sim", "checked": True}
-        try:
-            self.last = self.world.reset(pose, keep_counters=True)
-        except ValueError as exc:
-            raise ServiceError(str(exc)) from None
-        self.world.collisions = 0
-        x, y, th = self.world.pose
-        return {"server": "sim", "x": x, "y": y, "theta": th}
+        reply, obs = reset_world(self.world, req)
+        if obs is not None:
+            self.last = obs
+        return reply
 
     def stats(self) -> dict:
         return {**self.counts, "sim_time": self.world.time, "collisions": self.world.collisions,
                 "arena": self.world.arena.name}
+
+
+def reset_world(world: World, req: ResetRequest) -> tuple[dict, object | None]:
+    """srv/reset on ``world`` (the zenoh sim's and the pty sim's): the reply, and the new observation (None for a
+    check, the first phase of an all-or-nothing reset that only says whether it would work)."""
+    pose = (req.x, req.y, req.theta) if req.use_pose else None
+    if req.check:
+        if pose is not None and not world.arena.is_free(req.x, req.y, world.radius - 1e-9):
+            raise ServiceError(f"pose ({req.x:.3f}, {req.y:.3f}) overlaps a wall or lies outside the arena")
+        return {"server": "sim", "checked": True}, None
+    try:
+        obs = world.reset(pose, keep_counters=True)
+    except ValueError as exc:
+        raise ServiceError(str(exc)) from None
+    world.collisions = 0
+    x, y, th = world.pose
+    return {"server": "sim", "x": x, "y": y, "theta": th}, obs

@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from khepera.services.zconfig import ZenohConfigError
+from khepera.protocol.errors import ConfigError, KheperaError
 
 # name -> (module, attribute, one-line help); modules are imported only when the command runs
 COMMANDS = {
@@ -65,41 +65,38 @@ class LazyGroup(click.Group):
               show_default=True)
 @click.option("--debug", is_flag=True, help="Show tracebacks of runtime errors.")
 @click.version_option(package_name="khepera-somq")
-@click.pass_context
-def cli(ctx: click.Context, log_level: str, debug: bool) -> None:
+def cli(log_level: str, debug: bool) -> None:
     """Self-organizing-map Q-learning for the Khepera I robot, as a distributed zenoh stack."""
     logging.basicConfig(level=log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname).1s %(name)s: %(message)s", datefmt="%H:%M:%S")
-    ctx.obj = {"debug": debug}
-
-
-class UserError(click.ClickException):
-    """A runtime failure the user can act on: one line, exit 1."""
 
 
 def main(argv: list[str] | None = None) -> None:
-    debug = "--debug" in (argv if argv is not None else sys.argv[1:])
+    """Run ``khepera``: usage errors and unusable configurations exit 2, runtime errors exit 1 with one line
+    (``--debug`` shows their traceback), Ctrl-C exits 130."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    ctx = None
     try:
-        rv = cli.main(args=argv, prog_name="khepera", standalone_mode=False)
+        ctx = cli.make_context("khepera", args)
+        with ctx:
+            rv = cli.invoke(ctx)
         if isinstance(rv, int):
             sys.exit(rv)
-    except click.exceptions.Abort:
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except (click.exceptions.Abort, KeyboardInterrupt):
         sys.exit(130)
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        sys.exit(130)
-    except ZenohConfigError as exc:
+    except ConfigError as exc:  # zenoh configuration files included
         click.echo(f"Error: {exc}", err=True)
         sys.exit(2)
-    except (ConnectionError, OSError) as exc:
-        if debug:
+    except (KheperaError, ConnectionError, OSError) as exc:
+        if ctx is not None and ctx.params.get("debug"):
             raise
         click.echo(f"Error: {exc}", err=True)
         sys.exit(1)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

@@ -10,12 +10,13 @@ from __future__ import annotations
 import os
 
 from khepera.protocol import ProtocolError
+from khepera.protocol.errors import KheperaError
 
 from .mcap_read import iter_messages, read_metadata, to_msgpack
 from .mcap_writer import Recorder, RecordError
 
 
-class ConvertError(Exception):
+class ConvertError(KheperaError):
     """The input cannot be read or the output cannot be written."""
 
 

@@ -10,13 +10,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from khepera.protocol.errors import KheperaError
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from .mcap_read import Damage, Scan
 
 
-class RecoverError(Exception):
+class RecoverError(KheperaError):
     """The input is not an MCAP file, or the output cannot be written."""
 
 

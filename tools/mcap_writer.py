@@ -23,10 +23,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
-
 from khepera.protocol import BY_SCHEMA, Message, ProtocolError, from_dict, message_type, to_dict, unpack
+from khepera.protocol.errors import KheperaError
 from khepera.protocol.jsonschema import json_schema
+from mcap.writer import CompressionType, Writer
 
 from .mcap_meta import standard_metadata, strings  # noqa: F401 (standard_metadata: re-exported)
 from .mcap_read import JSON, MSGPACK, SeqGaps
@@ -37,7 +37,7 @@ COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none":
 U64 = (1 << 64) - 1
 
 
-class RecordError(Exception):
+class RecordError(KheperaError):
     """The recording cannot go on (unwritable path, disk full); says what was saved."""
 
     def __init__(self, message: str, summary: RecordSummary | None = None):

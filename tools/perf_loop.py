@@ -33,7 +33,7 @@ def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "grap
     a = load_arena(arena)
     sim = SimCore(SimConfig(arena=arena))
     goals = GoalCore(GoalConfig(at_goal="continue"), source=goal_list([to_start_frame(a.goal, a.start)]))
-    learner = LearnerCore(LearnerConfig(config=config, bounds=odom_bounds(a, a.start)))
+    learner = LearnerCore(LearnerConfig(algorithm=config, bounds=odom_bounds(a, a.start)))
     bus = InProcessBus([goals, sim, OdometryCore(), ObstacleCore(), learner], guard=False)
     bus.advance(sim.config.idle_period + 0.1)  # the goal, then the sim's first observation
     t0 = time.perf_counter()

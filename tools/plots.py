@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-
+from khepera.protocol.errors import KheperaError
 from khepera.protocol.keys import split
 
 from .mcap_read import load_messages, read_metadata
@@ -24,7 +24,7 @@ SENSOR_NAMES = ("0 left 90°", "1 left 45°", "2 front-left", "3 front-right", "
                 "6 back-right", "7 back-left")
 
 
-class PlotError(Exception):
+class PlotError(KheperaError):
     """The plots cannot be written (e.g. the output directory is a file)."""
 
 

@@ -177,7 +177,7 @@ def learner(zopts, params, somq_config, map_path, map_dir, phase, learn_steps, t
     from khepera.services.learner import LearnerConfig, LearnerCore, somq_config_of
     from khepera.services.somq_store import MapFileError
 
-    given = {"config": somq_config, "map_path": map_path, "map_dir": map_dir, "phase": phase, "learn_steps": learn_steps,
+    given = {"algorithm": somq_config, "map_path": map_path, "map_dir": map_dir, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
     config = effective(LearnerConfig, params, check=somq_config_of, **given)

@@ -63,4 +63,4 @@ def test_srv_params_returns_each_running_services_effective_parameters(spawn, tm
     replies = {line.split(" ", 1)[0]: json.loads(line.split(": ", 1)[1]) for line in out.splitlines() if ": {" in line}
     assert replies["obstacles"]["params"]["front_threshold"] == 2800  # the flag beat the file
     assert replies["obstacles"]["params"]["cruise"] == 4.0
-    assert replies["learner"]["params"]["config"] == "paper" and replies["learner"]["params"]["somq"] == {"beta": 0.5}
+    assert replies["learner"]["params"]["algorithm"] == "paper" and replies["learner"]["params"]["somq"] == {"beta": 0.5}

@@ -222,7 +222,7 @@ def test_clock_restart_follows_the_new_clock_and_starts_a_new_episode():
 
 def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="unknown learner configuration"):
-        LearnerCore(LearnerConfig(config="nope"))
+        LearnerCore(LearnerConfig(algorithm="nope"))
     with pytest.raises(ValueError, match="phase must be learn or test"):
         LearnerCore(LearnerConfig(phase="play"))
 
@@ -273,7 +273,7 @@ def test_load_request_replaces_the_map_and_refusals_are_errors(tmp_path):
     junk.write_bytes(b"not a map")
     reply = bus.call(LoadRequest(path=str(junk)))
     assert reply["ok"] is False and reply["error"]
-    paper = learner(config="paper")
+    paper = learner(algorithm="paper")
     reply = paper.call(LoadRequest(path=str(path)))  # a map of another configuration
     assert reply["ok"] is False and reply["error"]
 
@@ -336,7 +336,7 @@ def test_stop_saves_a_dirty_map_and_stops_the_wheels(tmp_path):
 def test_outputs_are_the_maps_decisions_and_valid_on_the_wire(config):
     """Each step and command equals what a SomQ of the same seed and bounds decides on the same inputs."""
     bounds = (-0.7, -0.6, 0.9, 0.8)  # not the default: the learner must pass its own
-    bus = learner(goal_msg=goal(x=0.4, y=-0.2), config=config, seed=7, bounds=bounds, source="L")
+    bus = learner(goal_msg=goal(x=0.4, y=-0.2), algorithm=config, seed=7, bounds=bounds, source="L")
     ref = SomQ(CONFIGS[config], seed=7, bounds=bounds)
     other = SomQ(CONFIGS[config], seed=8, bounds=bounds)
     ref.reset_episode()  # as the learner did when the goal arrived
@@ -390,7 +390,7 @@ def test_clock_restarts_are_counted_each_time():
 def test_error_texts_name_the_cause(tmp_path):
     known = ", ".join(CONFIGS)
     with pytest.raises(ValueError, match=f"known: {known}$"):
-        LearnerCore(LearnerConfig(config="nope"))
+        LearnerCore(LearnerConfig(algorithm="nope"))
     bus = learner()
     hint = "no map file: give a path or start the learner with --map FILE"
     assert bus.call(SaveRequest()) == {"ok": False, "error": hint}
@@ -405,4 +405,4 @@ def test_a_map_of_another_configuration_is_refused_at_start(tmp_path):
     observe(bus, 1.0)
     bus.call(SaveRequest())
     with pytest.raises(MapFileError):
-        LearnerCore(LearnerConfig(config="paper", map_path=path))
+        LearnerCore(LearnerConfig(algorithm="paper", map_path=path))

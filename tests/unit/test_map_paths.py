@@ -55,7 +55,7 @@ def test_the_map_directory_defaults_to_the_map_files_and_is_required(tmp_path):
 
 
 def _learner(tmp_path, **kw) -> FakeBus:
-    return FakeBus(LearnerCore(LearnerConfig(config="paper", map_path=str(tmp_path / "maps" / "map.npz"), **kw)))
+    return FakeBus(LearnerCore(LearnerConfig(algorithm="paper", map_path=str(tmp_path / "maps" / "map.npz"), **kw)))
 
 
 def test_the_learner_refuses_a_save_outside_and_writes_nothing(tmp_path):
@@ -86,7 +86,7 @@ def test_an_explicit_map_dir_replaces_the_default(tmp_path):
 
 
 def test_without_a_map_file_or_directory_names_are_refused(tmp_path):
-    bus = FakeBus(LearnerCore(LearnerConfig(config="paper")))
+    bus = FakeBus(LearnerCore(LearnerConfig(algorithm="paper")))
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:

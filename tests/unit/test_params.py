@@ -56,15 +56,15 @@ def test_dump_params_reads_back_to_the_same_parameters(tmp_path, command):
 
 def test_somq_options_from_a_table_and_from_set_make_a_variant(tmp_path):
     f = tmp_path / "p.toml"
-    f.write_text('config = "paper"\n\n[somq]\nbeta = 0.5\ngamma = 0.3\n')
+    f.write_text('algorithm = "paper"\n\n[somq]\nbeta = 0.5\ngamma = 0.3\n')
     params = dump("learner", "--params", str(f), "--set", "somq.gamma=0.2")
-    assert params["config"] == "paper" and params["somq"] == {"beta": 0.5, "gamma": 0.2}
+    assert params["algorithm"] == "paper" and params["somq"] == {"beta": 0.5, "gamma": 0.2}
     f.write_text(dumps(params))
     assert dump("learner", "--params", str(f)) == params  # the table survives the round trip
-    somq = somq_config_of(LearnerConfig(config="paper", somq=(("beta", 0.5), ("gamma", 0.2))))
+    somq = somq_config_of(LearnerConfig(algorithm="paper", somq=(("beta", 0.5), ("gamma", 0.2))))
     assert (somq.beta, somq.gamma, somq.eta_winner) == (0.5, 0.2, CONFIGS["paper"].eta_winner)
     assert somq.name.startswith("paper+") and somq.fingerprint() != CONFIGS["paper"].fingerprint()
-    assert somq_config_of(LearnerConfig(config="paper")) is CONFIGS["paper"]  # control: no options, no variant
+    assert somq_config_of(LearnerConfig(algorithm="paper")) is CONFIGS["paper"]  # control: no options, no variant
 
 
 @pytest.mark.parametrize("argv, needle", [
