@@ -37,6 +37,9 @@ def test_odometry_obstacles_and_goals_on_the_sim():
                 assert stepped.wait(5.0), "no odometry after a wheel command"
             wait_until(lambda: any(e.success for e in seen["ep"]) and seen["goal"] and seen["goal"][-1].status == "reached",
                        5.0, 0.05)  # the goal manager's verdict on the last step
+            # on a loaded machine the obstacle detector may lag the odometry: wait until it has seen the last step
+            assert wait_until(lambda: seen["obst"] and seen["obst"][-1].stamp >= seen["odo"][-1].stamp, 30.0), \
+                f"obstacles stopped at t={seen['obst'][-1].stamp if seen['obst'] else None}, odometry at {seen['odo'][-1].stamp}"
     finally:
         up.stop()
     arena = load_arena("open")

@@ -19,4 +19,8 @@ def test_perf_bus_and_loop_report_rows(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     rows = json.loads(out.read_text())
     assert {r["section"] for r in rows} == {"bus", "loop"}
-    assert all(math.isfinite(r["value"]) and r["value"] > 0 for r in rows), rows
+    assert all(math.isfinite(r["value"]) for r in rows), rows
+    # every measured figure is positive; the per-step overhead is a difference of two loop rates measured one
+    # after the other, so on a loaded machine it can come out at or below 0 (it is reported as measured)
+    measured = [r for r in rows if r["figure"] != "per-step overhead / serial cycle"]
+    assert len(measured) == len(rows) - 1 and all(r["value"] > 0 for r in measured), rows
