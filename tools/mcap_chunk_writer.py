@@ -12,6 +12,7 @@ from the message indexes when a chunk ends. Every other record is built with
 
 from __future__ import annotations
 
+import itertools
 import struct
 import zlib
 from collections import defaultdict
@@ -26,7 +27,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
@@ -37,6 +37,13 @@ from mcap.writer import MCAP0_MAGIC, CompressionType
 
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+
+
+def _message_index(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
+    """A Message Index record (what ``mcap.records.MessageIndex.write`` makes, in one ``struct.pack``)."""
+    n = 2 * len(entries)
+    return struct.pack(f"<BQHI{n}Q", Opcode.MESSAGE_INDEX, 2 + 4 + 8 * n, channel_id, 8 * n,
+                       *itertools.chain.from_iterable(entries))
 
 
 def _compress(kind: CompressionType, data: bytes) -> tuple[str, bytes]:
@@ -170,7 +177,9 @@ class ChunkWriter:
             self._end_chunk()
 
     def _write(self) -> None:
-        data = self._records.end()
+        self._write_data(self._records.end())
+
+    def _write_data(self, data: bytes) -> None:
         if self._data_crcs:
             self._crc = zlib.crc32(data, self._crc)
         self._stream.write(data)
@@ -191,11 +200,13 @@ class ChunkWriter:
                            compression=compression, compressed_size=len(data), uncompressed_size=len(raw))
         self._write()
         index_offset = self._stream.tell()
+        indexes = bytearray()
         for channel_id, entries in self._index.items():
-            index.message_index_offsets[channel_id] = index_offset + self._records.count
-            MessageIndex(channel_id=channel_id, records=entries).write(self._records)
-        index.message_index_length = self._records.count
+            index.message_index_offsets[channel_id] = index_offset + len(indexes)
+            indexes += _message_index(channel_id, entries)
+        index.message_index_length = len(indexes)
         self._write()
+        self._write_data(bytes(indexes))
         self._chunk_indexes.append(index)
         self._chunks += 1
         self._index = {}

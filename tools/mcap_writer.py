@@ -21,13 +21,17 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
-from mcap.writer import CompressionType, Writer
+import orjson
+from mcap.writer import CompressionType
 
-from khepera.protocol import BY_SCHEMA, Message, ProtocolError, from_dict, message_type, to_dict, unpack
+from khepera.protocol import BY_SCHEMA, Message, ProtocolError, message_type, to_dict, unpack
+from khepera.protocol.compiled import compiled
+from khepera.protocol.fields import specs
 from khepera.protocol.jsonschema import json_schema
 
+from .mcap_chunk_writer import ChunkWriter
 from .mcap_meta import standard_metadata, strings  # noqa: F401 (standard_metadata: re-exported)
 from .mcap_read import JSON, MSGPACK, SeqGaps
 
@@ -82,6 +86,16 @@ class _Counts:
     per_key: dict[str, int] = field(default_factory=lambda: defaultdict(int))
 
 
+class _Route(NamedTuple):
+    """How the samples of one (key, schema name) are recorded."""
+
+    schema: str
+    build: Callable[[dict[str, Any]], Message] | None  # None: no known schema, kept raw
+    values: Callable[[Any], dict[str, Any]] | None  # the compiled validator
+    channel: int  # of the valid samples
+    by_source: bool  # seq runs per (key, source) (cmd/wheels)
+
+
 class Recorder:
     """Writes samples to ``out`` (a path or a binary stream); see the module docstring."""
 
@@ -94,20 +108,20 @@ class Recorder:
         self.path = out if isinstance(out, str) else getattr(out, "name", "<stream>")
         self.json = json
         self.foxglove = foxglove
-        self._valid: Message | None = None
         self._flush_ns = int(flush_period * 1e9)
         self._clock = clock
         self._lock = threading.Lock()
         self._counts = _Counts()
         self._gaps = SeqGaps()
         self._types: dict[tuple[str, str | None], type[Message] | None] = {}
+        self._routes: dict[tuple[str, str | None], _Route] = {}
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str, str], int] = {}
         self._error = ""
         self._summary: RecordSummary | None = None
         self._stream, self._owned = self._open(out)
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression],
-                              enable_data_crcs=True)  # so readers can tell a damaged data section
+        self._writer = ChunkWriter(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression],
+                                   enable_data_crcs=True)  # so readers can tell a damaged data section
         try:
             with self._guard("starting"):
                 self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -129,35 +143,52 @@ class Recorder:
     def on_sample(self, key: str, payload: bytes, schema_name: str | None, recv_ns: int | None = None) -> None:
         """Record one sample; ``recv_ns`` [ns] defaults to the clock. Raises RecordError once writing failed."""
         recv_ns = self._clock() if recv_ns is None else recv_ns
+        if type(payload) is not bytes:
+            payload = bytes(payload)
         with self._lock:
             if self._error:
                 raise RecordError(self._error, self._summarise())
-            cls = self._type(key, schema_name)
-            with self._guard("writing"):
-                channel, body, publish_ns, seq = self._prepare(key, bytes(payload), schema_name, cls, recv_ns)
-                self._writer.add_message(channel, recv_ns, body, publish_ns, seq & 0xFFFFFFFF)
+            route = self._routes.get((key, schema_name)) or self._route(key, schema_name)
+            try:  # not self._guard: a context manager costs as much as the rest of the message
+                self._record(route, key, payload, recv_ns)
                 self._count(key, recv_ns)
-                if self.foxglove is not None and self._valid is not None:
-                    self._write_foxglove(key, self._valid, recv_ns, publish_ns)
                 self._maybe_flush()
+            except OSError as exc:
+                self._failed("writing", exc)
 
-    def _prepare(self, key: str, payload: bytes, schema_name: str | None, cls: type[Message] | None,
-                 recv_ns: int) -> tuple[int, bytes, int, int]:
-        self._valid = None  # the decoded message, for the Foxglove channels
-        if cls is None:
+    def _record(self, route: _Route, key: str, payload: bytes, recv_ns: int) -> None:
+        """Validate and write one sample: valid ones on the route's channel, the rest raw (counted)."""
+        if route.values is None:
             self._counts.unknown += 1
-            return self._channel(key, schema_name or "", MSGPACK), payload, recv_ns, 0
+            self._writer.add_message(self._channel(key, route.schema, MSGPACK), recv_ns, payload, recv_ns, 0)
+            return
         try:
             data = unpack(payload)
-            msg = from_dict(cls, data)
+            values = route.values(data)
         except ProtocolError:
             self._counts.invalid += 1
-            raw = self._channel(key, cls.SCHEMA, MSGPACK, invalid=self.json)
-            return raw, payload, recv_ns, 0
-        self._gaps.observe((key, msg.source) if hasattr(msg, "source") else key, msg.seq)
-        self._valid = msg
-        body = _json_bytes(data, msg) if self.json else payload
-        return self._channel(key, cls.SCHEMA, JSON if self.json else MSGPACK), body, _ns(msg.stamp), msg.seq
+            raw = self._channel(key, route.schema, MSGPACK, invalid=self.json)
+            self._writer.add_message(raw, recv_ns, payload, recv_ns, 0)
+            return
+        seq = values["seq"]
+        self._gaps.observe((key, values["source"]) if route.by_source else key, seq)
+        body = _json_bytes(data, values) if self.json else payload
+        publish_ns = _ns(values["stamp"])
+        self._writer.add_message(route.channel, recv_ns, body, publish_ns, seq & 0xFFFFFFFF)
+        if self.foxglove is not None:
+            self._write_foxglove(key, route.build(values), recv_ns, publish_ns)
+
+    def _route(self, key: str, schema_name: str | None) -> _Route:
+        """How samples of ``key`` with ``schema_name`` are recorded (cached)."""
+        cls = self._type(key, schema_name)
+        if cls is None:
+            route = _Route(schema_name or "", None, None, 0, False)
+        else:
+            c = compiled(cls)
+            channel = self._channel(key, cls.SCHEMA, JSON if self.json else MSGPACK)
+            route = _Route(cls.SCHEMA, c.build, c.values, channel, any(n == "source" for n, _ in specs(cls)))
+        self._routes[(key, schema_name)] = route
+        return route
 
     def _write_foxglove(self, key: str, msg: Message, recv_ns: int, publish_ns: int) -> None:
         """The standard Foxglove messages of ``msg`` (``tools/foxglove_map.py``), protobuf, on their own channels."""
@@ -205,8 +236,10 @@ class Recorder:
         c = self._counts
         c.messages += 1
         c.per_key[key] += 1
-        c.first_ns = recv_ns if c.first_ns is None else min(c.first_ns, recv_ns)
-        c.last_ns = max(c.last_ns, recv_ns)
+        if c.first_ns is None or recv_ns < c.first_ns:
+            c.first_ns = recv_ns
+        if recv_ns > c.last_ns:
+            c.last_ns = recv_ns
 
     def _maybe_flush(self) -> bool:
         if 0 <= self._clock() - self._last_flush < self._flush_ns:  # a clock that jumped back flushes too
@@ -294,23 +327,29 @@ class Recorder:
         try:
             yield
         except OSError as exc:
-            why = exc.strerror or str(exc)
-            if doing == "starting":
-                self._error = f"cannot write {self.path}: {why}"
-                raise RecordError(self._error) from None
-            self._error = (f"{doing} {self.path} failed: {why}. Recording stopped; {self._counts.saved} messages "
-                           f"up to the last flush are in the file (run `khepera recover {self.path} OUT.mcap`).")
-            raise RecordError(self._error, self._summarise()) from None
+            self._failed(doing, exc)
+
+    def _failed(self, doing: str, exc: OSError) -> None:
+        """Stop recording on an OSError: raise the RecordError that says what was saved."""
+        why = exc.strerror or str(exc)
+        if doing == "starting":
+            self._error = f"cannot write {self.path}: {why}"
+            raise RecordError(self._error) from None
+        self._error = (f"{doing} {self.path} failed: {why}. Recording stopped; {self._counts.saved} messages "
+                       f"up to the last flush are in the file (run `khepera recover {self.path} OUT.mcap`).")
+        raise RecordError(self._error, self._summarise()) from None
 
 
 def _ns(stamp: float) -> int:
     """A stamp [s] as MCAP nanoseconds, clamped into uint64."""
-    return min(max(int(stamp * 1e9), 0), U64)
+    ns = int(stamp * 1e9)
+    return ns if 0 <= ns <= U64 else min(max(ns, 0), U64)
 
 
-def _json_bytes(data: Any, msg: Message) -> bytes:
-    """The received map as json (extra fields kept); the validated fields if the rest is not json."""
+def _json_bytes(data: Any, values: dict[str, Any]) -> bytes:
+    """The received map as json (extra fields kept, a non-finite float in them as null); the validated
+    fields if the rest is not json (bytes, nesting deeper than orjson's 254 levels)."""
     try:
-        return jsonlib.dumps(data, separators=(",", ":"), allow_nan=False).encode()
-    except (TypeError, ValueError):
-        return jsonlib.dumps(to_dict(msg), separators=(",", ":")).encode()
+        return orjson.dumps(data, option=orjson.OPT_NON_STR_KEYS)
+    except (TypeError, ValueError, RecursionError):  # orjson.JSONEncodeError is a TypeError
+        return orjson.dumps(values)

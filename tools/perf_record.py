@@ -1,4 +1,13 @@
-"""``khepera perf`` figure for the recorder: messages per second through :class:`Recorder`, in process."""
+"""``khepera perf`` figure for the recorder: messages per second through :class:`Recorder`, in process.
+
+The baseline is the bare mcap ``Writer`` writing the same file: the same message bytes
+(the wire msgpack, or the json the recorder transcodes it to, made before the clock
+starts), the same chunk size, compression and data CRCs, ``add_message`` once a message
+with the receive time as ``log_time``, then ``finish``. So the ratio is what the
+recorder's validation, gap counting, transcoding, bookkeeping and flushes cost on top
+of just writing that file with mcap. The two are timed in turns (best of ``repeat``),
+so a load that comes and goes hits both alike.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +16,15 @@ import tempfile
 import time
 
 import numpy as np
+import orjson
+from mcap.writer import Writer
 
-from khepera.protocol import Proximity, encode, key
+from khepera.protocol import Proximity, encode, key, unpack
+from khepera.protocol.jsonschema import json_schema
 
-from .mcap_writer import Recorder
+from .mcap_writer import COMPRESSION, Recorder
+
+CHUNK_SIZE = 1 << 20  # [bytes] the recorder's default
 
 
 def synthetic_proximity(n: int, seed: int = 0) -> list[bytes]:
@@ -20,51 +34,66 @@ def synthetic_proximity(n: int, seed: int = 0) -> list[bytes]:
             for i in range(n)]
 
 
-def recorder_throughput(n: int = 20000, *, json: bool = False, compression: str = "zstd") -> float:
+def recorder_throughput(n: int = 20000, *, json: bool = False, compression: str = "zstd",
+                        payloads: list[bytes] | None = None) -> float:
     """Messages per second sustained by ``on_sample`` + ``close`` into a temp file; checks zero gaps."""
-    payloads = synthetic_proximity(n)
+    payloads = payloads or synthetic_proximity(n)
     topic, schema = key(Proximity), Proximity.SCHEMA
     with tempfile.TemporaryDirectory() as tmp:
-        rec = Recorder(os.path.join(tmp, "perf.mcap"), json=json, compression=compression, metadata={})
+        rec = Recorder(os.path.join(tmp, "perf.mcap"), json=json, compression=compression, metadata={},
+                       chunk_size=CHUNK_SIZE)
         t0 = time.perf_counter()
         for p in payloads:
             rec.on_sample(topic, p, schema, time.time_ns())
         summary = rec.close()
         elapsed = time.perf_counter() - t0  # [s]
-    if summary.messages != n or summary.total_gaps or summary.invalid:
+    if summary.messages != len(payloads) or summary.total_gaps or summary.invalid:
         raise RuntimeError(f"recorder lost data: {summary.format()}")
-    return n / elapsed
+    return len(payloads) / elapsed
+
+
+def raw_writer_throughput(n: int = 20000, *, json: bool = False, compression: str = "zstd",
+                          payloads: list[bytes] | None = None) -> float:
+    """The baseline: the bare mcap Writer writing the bytes the recorder writes (see the module docstring)."""
+    payloads = payloads or synthetic_proximity(n)
+    bodies = [orjson.dumps(unpack(p), option=orjson.OPT_NON_STR_KEYS) for p in payloads] if json else payloads
+    schema = orjson.dumps(json_schema(Proximity))
+    with tempfile.TemporaryDirectory() as tmp, open(os.path.join(tmp, "raw.mcap"), "wb") as f:
+        w = Writer(f, chunk_size=CHUNK_SIZE, compression=COMPRESSION[compression], enable_data_crcs=True)
+        w.start()
+        ch = w.register_channel(key(Proximity), "json" if json else "msgpack",
+                                w.register_schema(Proximity.SCHEMA, "jsonschema", schema))
+        t0 = time.perf_counter()
+        for i, body in enumerate(bodies):
+            now = time.time_ns()
+            w.add_message(ch, now, body, now, sequence=i)
+        w.finish()
+        return len(bodies) / (time.perf_counter() - t0)
+
+
+def paired(n: int, json: bool, repeat: int = 5) -> tuple[float, float]:
+    """(recorder, bare Writer) [msg/s], each the best of ``repeat`` runs taken in turns."""
+    payloads = synthetic_proximity(n)
+    ours, raw = [], []
+    for _ in range(repeat):
+        raw.append(raw_writer_throughput(json=json, payloads=payloads))
+        ours.append(recorder_throughput(json=json, payloads=payloads))
+    return max(ours), max(raw)
+
+
+def measure(quick: bool = False) -> list[dict]:
+    """``khepera perf`` rows: our recorder (decode, gap check, schemas, flushes) vs the bare mcap Writer."""
+    n, repeat = (5000, 2) if quick else (20000, 5)
+    rows = []
+    for json in (False, True):
+        ours, raw = paired(n, json, repeat)
+        rows.append({"figure": f"recorder, {'--json' if json else 'msgpack'}, zero gaps", "value": ours,
+                     "baseline": raw, "unit": "msg/s",
+                     "note": f"{n} Proximity in-process, best of {repeat}; baseline: bare mcap Writer, "
+                             f"same {'json' if json else 'msgpack'} bytes, chunk size, zstd, CRCs"})
+    return rows
 
 
 if __name__ == "__main__":
     for as_json in (False, True):
         print(f"recorder ({'json' if as_json else 'msgpack'}): {recorder_throughput(json=as_json):,.0f} msg/s")
-
-
-def raw_writer_throughput(n: int = 20000) -> float:
-    """The baseline: the bare mcap Writer on the same payloads (no decode, no gap check)."""
-    from mcap.writer import CompressionType, Writer
-
-    payloads = synthetic_proximity(n)
-    with tempfile.TemporaryDirectory() as tmp, open(os.path.join(tmp, "raw.mcap"), "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start()
-        ch = w.register_channel(key(Proximity), "msgpack", w.register_schema(Proximity.SCHEMA, "jsonschema", b"{}"))
-        t0 = time.perf_counter()
-        for i, p in enumerate(payloads):
-            now = time.time_ns()
-            w.add_message(ch, now, p, now, sequence=i)
-        w.finish()
-        return n / (time.perf_counter() - t0)
-
-
-def measure(quick: bool = False) -> list[dict]:
-    """``khepera perf`` rows: our recorder (decode, gap check, schemas, flushes) vs the bare mcap Writer."""
-    n = 5000 if quick else 20000
-    raw = raw_writer_throughput(n)
-    return [
-        {"figure": "recorder, msgpack, zero gaps", "value": recorder_throughput(n), "baseline": raw,
-         "unit": "msg/s", "note": f"{n} Proximity payloads in-process; baseline: bare mcap Writer"},
-        {"figure": "recorder, --json, zero gaps", "value": recorder_throughput(n, json=True), "baseline": raw,
-         "unit": "msg/s", "note": "transcoded to json + jsonschema"},
-    ]
