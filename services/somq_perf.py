@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from .somq import PAPER, SomQ
+from .somq_config import SomQConfig
 
 
 def _per_call(fn, n: int, repeats: int = 3) -> float:
@@ -26,30 +27,54 @@ def _per_call(fn, n: int, repeats: int = 3) -> float:
     return best * 1e6
 
 
-def learner_step_benchmark(steps: int = 2000, seed: int = 0) -> dict:
-    """{ours_act_us, ours_core_us, minisom_us, ratio_core_vs_minisom, ...}; core = winner + Kohonen + Q rule."""
+def _in_turns(fns: dict, n: int, rounds: int = 5) -> dict[str, float]:
+    """{name: best mean time of n calls [us]}, the functions timed in turns so a load that comes and goes
+    hits each alike."""
+    best = {name: float("inf") for name in fns}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            best[name] = min(best[name], _per_call(fn, n, repeats=1))
+    return best
+
+
+def learner_step_benchmark(steps: int = 2000, seed: int = 0, config: SomQConfig = PAPER) -> dict:
+    """{ours_act_us, ours_core_us, minisom_us, ratio_core_vs_minisom, ...} for the learner of ``config``.
+
+    core: the map's winner and update of one step: for the paper's rule winner + Kohonen + Q rule, for the
+    td rule (``somq``) the visit of the neuron nearest in (p, d) (winner, recruit or running-mean move).
+    act: the whole learning step. A growing map (``graph``, ``somq``) is first grown over the same poses.
+    """
     rng = np.random.default_rng(seed)
     poses = rng.uniform(0.02, 0.28, (steps, 3))
-    m = SomQ(PAPER, seed=seed, bounds=(0.0, 0.0, 0.3, 0.3))
+    m = SomQ(config, seed=seed, bounds=(0.0, 0.0, 0.3, 0.3))
 
     def act(i):
         x, y, th = poses[i]
         m.act(x, y, th, 0.25, 0.25, False, 5, 5, "learn")
 
+    if config.growth != "none":
+        for i in range(steps):  # grow the map first: a step on an empty map is not a step
+            act(i)
     probes = [m.situation(x, y, th, 0.25, 0.25) for x, y, th in poses]
 
-    def core(i):
+    def paper_core(i):
         j = m.winner(probes[i])
         x = probes[i].copy()
         x[6:8] = 0.2
         m._kohonen(j, x)
         m._q_update(j, 1.0, float(m.weights[m.winner(probes[i - 1]), 8]))
 
-    out = {"steps": steps, "ours_act_us": _per_call(act, steps), "ours_core_us": _per_call(core, steps),
-           "minisom_us": None, "ratio_core_vs_minisom": None, "minisom_version": None}
+    def td_core(i):  # the td learner's own map step
+        m._visit(probes[i], *poses[i])
+
+    core = td_core if config.rule == "td" else paper_core
+    out = {"steps": steps, "config": config.name, "active": int(m.active.sum()), "minisom_us": None,
+           "ratio_core_vs_minisom": None, "minisom_version": None}
+    timed = {"ours_act_us": act, "ours_core_us": core}
     try:
         import minisom
     except ImportError:
+        out.update(_in_turns(timed, steps))
         return out
     som = minisom.MiniSom(16, 16, 9, sigma=1.0, learning_rate=0.34, neighborhood_function="bubble",
                           random_seed=seed)
@@ -59,7 +84,7 @@ def learner_step_benchmark(steps: int = 2000, seed: int = 0) -> dict:
         win = som.winner(probes[i])
         som.update(probes[i], win, i, steps)
 
-    out["minisom_us"] = _per_call(mini, steps)
+    out.update(_in_turns({**timed, "minisom_us": mini}, steps))
     out["ratio_core_vs_minisom"] = out["ours_core_us"] / out["minisom_us"]
     from importlib.metadata import PackageNotFoundError, version
 

@@ -18,7 +18,9 @@ def well_formed(rows, n):
 
 
 def test_learner_section_rows():
-    well_formed(perf_learner.measure(quick=True), 2)
+    rows = perf_learner.measure(quick=True)
+    well_formed(rows, 2 * len(perf_learner.MEASURED))
+    assert [r["figure"].split(":")[0] for r in rows[::2]] == [f"learner {n}" for n in ("paper", "graph", "somq")]
 
 
 def test_sim_section_rows():
@@ -44,9 +46,9 @@ def test_perf_command_prints_the_table_and_the_json():
     result = CliRunner().invoke(perf.command, ["--quick", "--only", "learner", "--json", "-"])
     assert result.exit_code == 0, result.output
     head, _, rest = result.output.partition("\n[")
-    assert "learner core step" in head
+    assert "learner paper: winner + update" in head
     rows = json.loads("[" + rest)
-    assert [r["section"] for r in rows] == ["learner", "learner"]
+    assert [r["section"] for r in rows] == ["learner"] * 2 * len(perf_learner.MEASURED)
 
 
 def test_odometry_drift_reports_each_plan_with_and_without_noise(capsys):
