@@ -1,4 +1,5 @@
-"""``khepera perf`` figure for the recorder: messages per second through :class:`Recorder`, in process.
+"""``khepera perf`` figure for the recorder: messages per second through ``khepera record``'s path, in process
+(the subscriber callback's hand-over, the drain and :class:`Recorder`; zenoh itself is the bus section's).
 
 The baseline is the bare mcap ``Writer`` writing the same file: the same message bytes
 (the wire msgpack, or the json the recorder transcodes it to, made before the clock
@@ -34,17 +35,38 @@ def synthetic_proximity(n: int, seed: int = 0) -> list[bytes]:
             for i in range(n)]
 
 
+class _Wire:
+    """A stand-in for the Bus: keeps the sample callback that ``RecordSession`` subscribes."""
+
+    def subscribe_raw(self, key_expr: str, callback) -> None:
+        self.deliver = callback
+
+    def watch_alive(self, callback) -> None:
+        pass
+
+    def alive(self, name: str) -> None:
+        pass
+
+
 def recorder_throughput(n: int = 20000, *, json: bool = False, compression: str = "zstd",
                         payloads: list[bytes] | None = None) -> float:
-    """Messages per second sustained by ``on_sample`` + ``close`` into a temp file; checks zero gaps."""
+    """Messages per second through ``khepera record``'s path without zenoh: the subscriber callback's
+    hand-over into the inbox, the drain (validation, gap count, transcoding, writing, flushes) and
+    ``close``, into a temp file; checks zero gaps."""
+    from .record_cmds import RecordSession
+
     payloads = payloads or synthetic_proximity(n)
-    topic, schema = key(Proximity), Proximity.SCHEMA
+    topic, encoding = key(Proximity), f"application/msgpack;{Proximity.SCHEMA}"
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recorder(os.path.join(tmp, "perf.mcap"), json=json, compression=compression, metadata={},
                        chunk_size=CHUNK_SIZE)
+        wire = _Wire()
+        session = RecordSession(wire, rec, ("khepera/**",))
         t0 = time.perf_counter()
         for p in payloads:
-            rec.on_sample(topic, p, schema, time.time_ns())
+            wire.deliver(topic, p, encoding, time.time_ns())
+        while session.drain(0.0):
+            pass
         summary = rec.close()
         elapsed = time.perf_counter() - t0  # [s]
     if summary.messages != len(payloads) or summary.total_gaps or summary.invalid:
