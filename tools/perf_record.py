@@ -6,13 +6,14 @@ The baseline is the bare mcap ``Writer`` writing the same file: the same message
 starts), the same chunk size, compression and data CRCs, ``add_message`` once a message
 with the receive time as ``log_time``, then ``finish``. So the ratio is what the
 recorder's validation, gap counting, transcoding, bookkeeping and flushes cost on top
-of just writing that file with mcap. The two are timed in turns (best of ``repeat``),
-so a load that comes and goes hits both alike.
+of just writing that file with mcap. The two are timed in turns (``repeat`` times),
+so a load that comes and goes hits both alike (medians).
 """
 
 from __future__ import annotations
 
 import os
+import statistics
 import tempfile
 import time
 
@@ -93,25 +94,26 @@ def raw_writer_throughput(n: int = 20000, *, json: bool = False, compression: st
         return len(bodies) / (time.perf_counter() - t0)
 
 
-def paired(n: int, json: bool, repeat: int = 5) -> tuple[float, float]:
-    """(recorder, bare Writer) [msg/s], each the best of ``repeat`` runs taken in turns."""
+def paired(n: int, json: bool, repeat: int = 7) -> tuple[float, float]:
+    """(recorder, bare Writer) [msg/s], each the median of ``repeat`` runs taken in turns (a median: on a
+    shared machine the best of a few runs is whichever hit a quiet moment)."""
     payloads = synthetic_proximity(n)
     ours, raw = [], []
     for _ in range(repeat):
         raw.append(raw_writer_throughput(json=json, payloads=payloads))
         ours.append(recorder_throughput(json=json, payloads=payloads))
-    return max(ours), max(raw)
+    return statistics.median(ours), statistics.median(raw)
 
 
 def measure(quick: bool = False) -> list[dict]:
     """``khepera perf`` rows: our recorder (decode, gap check, schemas, flushes) vs the bare mcap Writer."""
-    n, repeat = (5000, 2) if quick else (20000, 5)
+    n, repeat = (5000, 2) if quick else (20000, 7)
     rows = []
     for json in (False, True):
         ours, raw = paired(n, json, repeat)
         rows.append({"figure": f"recorder, {'--json' if json else 'msgpack'}, zero gaps", "value": ours,
                      "baseline": raw, "unit": "msg/s",
-                     "note": f"{n} Proximity in-process, best of {repeat}; baseline: bare mcap Writer, "
+                     "note": f"{n} Proximity in-process, median of {repeat}; baseline: bare mcap Writer, "
                              f"same {'json' if json else 'msgpack'} bytes, chunk size, zstd, CRCs"})
     return rows
 
