@@ -91,6 +91,24 @@ def test_json_recording_transcodes_and_decodes_like_msgpack(tmp_path):
     assert load_messages(str(tmp_path / "j.mcap")) == load_messages(str(tmp_path / "m.mcap"))
 
 
+def test_json_keeps_extra_fields_and_falls_back_to_the_validated_ones(tmp_path):
+    """Unknown fields go into the json as received (int keys as strings, a non-finite float as null); a value
+    json cannot hold (bytes) makes the recorder write the validated fields alone, never drop the message."""
+    from khepera.protocol import pack
+
+    base = to_dict(Proximity(stamp=1.5, seq=0, values=(1,) * 8))
+    sent = [{**base, "seq": 0, "note": "x", "n": {1: 2}}, {**base, "seq": 1, "inf": float("inf")},
+            {**base, "seq": 2, "blob": b"\x00"}]
+    rec = Recorder(str(tmp_path / "x.mcap"), json=True, metadata={})
+    for i, data in enumerate(sent):
+        rec.on_sample(PROX, pack(data), Proximity.SCHEMA, T0 + i)
+    summary = rec.close()
+    assert summary.messages == 3 and summary.invalid == 0 and summary.total_gaps == 0
+    got = [json.loads(m.data) for _, _, m in read_all(tmp_path / "x.mcap")[1]]
+    assert got == [{**base, "seq": 0, "note": "x", "n": {"1": 2}}, {**base, "seq": 1, "inf": None},
+                   {**base, "seq": 2}]
+
+
 def test_gaps_are_counted_per_key_and_per_source(tmp_path):
     rec = Recorder(str(tmp_path / "g.mcap"), metadata={})
     for seq in (0, 1, 2, 5, 6, 0, 1):  # 3 and 4 lost, then a publisher restart (not a loss)
@@ -240,3 +258,33 @@ def test_close_is_idempotent_and_callers_may_use_threads(tmp_path):
 def test_recorder_throughput_reports_a_rate():
     assert recorder_throughput(300) > 0
     assert recorder_throughput(300, json=True) > 0
+
+
+class _Wire:
+    def subscribe_raw(self, key_expr, callback):
+        self.deliver = callback
+
+    def watch_alive(self, callback):
+        pass
+
+    def alive(self, name):
+        pass
+
+
+def test_record_session_hands_samples_over_and_bounds_its_encoding_cache(tmp_path):
+    """What the zenoh callback hands over is recorded in order, with the schema its encoding names; a publisher
+    of ever-new encodings does not grow the session's cache past its bound."""
+    from khepera.tools.record_cmds import RecordSession
+
+    rec = Recorder(str(tmp_path / "s.mcap"), metadata={})
+    wire = _Wire()
+    session = RecordSession(wire, rec, ("khepera/**",))
+    for seq in range(3):
+        wire.deliver(PROX, prox(seq), f"application/msgpack;{Proximity.SCHEMA}", T0 + seq)
+    for i in range(1000):
+        wire.deliver(f"khepera/k1/x{i}", b"\x80", f"application/msgpack;user.T{i}/1", T0 + 10 + i)
+    assert session.drain(0.0) == 1003
+    assert len(session._schemas) <= 256
+    summary = rec.close()
+    assert summary.per_key[PROX] == 3 and summary.total_gaps == 0 and summary.unknown == 1000
+    assert [m.sequence for _, c, m in read_all(tmp_path / "s.mcap")[1] if c.topic == PROX] == [0, 1, 2]
