@@ -21,7 +21,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import IO, Any, NamedTuple
+from typing import IO, Any
 
 import orjson
 from mcap.writer import CompressionType
@@ -86,14 +86,18 @@ class _Counts:
     per_key: dict[str, int] = field(default_factory=lambda: defaultdict(int))
 
 
-class _Route(NamedTuple):
+class _Route:
     """How the samples of one (key, schema name) are recorded."""
 
-    schema: str
-    build: Callable[[dict[str, Any]], Message] | None  # None: no known schema, kept raw
-    values: Callable[[Any], dict[str, Any]] | None  # the compiled validator
-    channel: int  # of the valid samples
-    by_source: bool  # seq runs per (key, source) (cmd/wheels)
+    __slots__ = ("schema", "build", "values", "channel", "by_source")
+
+    def __init__(self, schema: str, build: Callable[[dict[str, Any]], Message] | None,
+                 values: Callable[[Any], dict[str, Any]] | None, by_source: bool):
+        self.schema = schema
+        self.build = build  # None: no known schema, kept raw
+        self.values = values  # the compiled validator
+        self.channel = 0  # of the valid samples, registered with the first one
+        self.by_source = by_source  # seq runs per (key, source) (cmd/wheels)
 
 
 class Recorder:
@@ -174,6 +178,8 @@ class Recorder:
         self._gaps.observe((key, values["source"]) if route.by_source else key, seq)
         body = _json_bytes(data, values) if self.json else payload
         publish_ns = _ns(values["stamp"])
+        if not route.channel:
+            route.channel = self._channel(key, route.schema, JSON if self.json else MSGPACK)
         self._writer.add_message(route.channel, recv_ns, body, publish_ns, seq & 0xFFFFFFFF)
         if self.foxglove is not None:
             self._write_foxglove(key, route.build(values), recv_ns, publish_ns)
@@ -182,11 +188,10 @@ class Recorder:
         """How samples of ``key`` with ``schema_name`` are recorded (cached)."""
         cls = self._type(key, schema_name)
         if cls is None:
-            route = _Route(schema_name or "", None, None, 0, False)
+            route = _Route(schema_name or "", None, None, False)
         else:
             c = compiled(cls)
-            channel = self._channel(key, cls.SCHEMA, JSON if self.json else MSGPACK)
-            route = _Route(cls.SCHEMA, c.build, c.values, channel, any(n == "source" for n, _ in specs(cls)))
+            route = _Route(cls.SCHEMA, c.build, c.values, any(n == "source" for n, _ in specs(cls)))
         self._routes[(key, schema_name)] = route
         return route
 

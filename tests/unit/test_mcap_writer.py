@@ -288,3 +288,11 @@ def test_record_session_hands_samples_over_and_bounds_its_encoding_cache(tmp_pat
     summary = rec.close()
     assert summary.per_key[PROX] == 3 and summary.total_gaps == 0 and summary.unknown == 1000
     assert [m.sequence for _, c, m in read_all(tmp_path / "s.mcap")[1] if c.topic == PROX] == [0, 1, 2]
+
+
+def test_a_key_with_only_invalid_payloads_gets_no_json_channel(tmp_path):
+    rec = Recorder(str(tmp_path / "b.mcap"), json=True, metadata={})
+    rec.on_sample(PROX, b"\xc1", Proximity.SCHEMA, T0)
+    assert rec.close().invalid == 1
+    summary, _, _ = read_all(tmp_path / "b.mcap")
+    assert [c.message_encoding for c in summary.channels.values()] == ["msgpack"]
