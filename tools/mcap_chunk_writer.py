@@ -16,6 +16,7 @@ import itertools
 import struct
 import zlib
 from collections import defaultdict
+from io import BufferedWriter, RawIOBase
 from typing import IO
 
 from mcap.data_stream import RecordBuilder
@@ -63,7 +64,7 @@ class ChunkWriter:
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 1 << 20,  # [bytes]
                  compression: CompressionType = CompressionType.ZSTD, enable_data_crcs: bool = False):
-        self._stream = stream
+        self._stream = BufferedWriter(stream) if isinstance(stream, RawIOBase) else stream  # as mcap does
         self._chunk_size = chunk_size
         self._compression = compression
         self._data_crcs = enable_data_crcs
