@@ -18,7 +18,7 @@ import json as jsonlib
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import IO, Any
@@ -146,16 +146,21 @@ class Recorder:
 
     def on_sample(self, key: str, payload: bytes, schema_name: str | None, recv_ns: int | None = None) -> None:
         """Record one sample; ``recv_ns`` [ns] defaults to the clock. Raises RecordError once writing failed."""
-        recv_ns = self._clock() if recv_ns is None else recv_ns
-        if type(payload) is not bytes:
-            payload = bytes(payload)
+        self.on_samples(((key, payload, schema_name, self._clock() if recv_ns is None else recv_ns),))
+
+    def on_samples(self, samples: Iterable[tuple[str, bytes, str | None, int]]) -> None:
+        """Record ``(key, payload, schema name, recv_ns)`` samples in order, under one lock and one flush check
+        (a batch of what a drain found waiting). Raises RecordError once writing failed."""
         with self._lock:
             if self._error:
                 raise RecordError(self._error, self._summarise())
-            route = self._routes.get((key, schema_name)) or self._route(key, schema_name)
-            try:  # not self._guard: a context manager costs as much as the rest of the message
-                self._record(route, key, payload, recv_ns)
-                self._count(key, recv_ns)
+            routes, record, count = self._routes, self._record, self._count
+            try:  # not self._guard: a context manager costs as much as the rest of a message
+                for key, payload, schema_name, recv_ns in samples:
+                    if type(payload) is not bytes:
+                        payload = bytes(payload)
+                    record(routes.get((key, schema_name)) or self._route(key, schema_name), key, payload, recv_ns)
+                    count(key, recv_ns)
                 self._maybe_flush()
             except OSError as exc:
                 self._failed("writing", exc)

@@ -20,6 +20,9 @@ def schema_of(encoding: str) -> str | None:
     return schema or None if sep else None
 
 
+BATCH = 256  # samples a drain hands the recorder at once (about 2 ms of them at 100k msg/s)
+
+
 class RecordSession:
     """Subscribes to ``keys`` and feeds one Recorder from one thread (nothing dropped: unbounded queue).
 
@@ -38,25 +41,41 @@ class RecordSession:
         bus.alive(name)
 
     def drain(self, timeout: float) -> int:
-        """Write what arrived (waiting up to ``timeout`` for the first); flush when due."""
+        """Write what arrived (waiting up to ``timeout`` for the first), in batches; flush when due."""
         n = 0
-        schemas, on_sample, get = self._schemas, self.recorder.on_sample, self.inbox.get_nowait
         try:
-            item = self.inbox.get(timeout=timeout)
-            while True:
-                key, payload, enc, recv = item
-                schema = schemas.get(enc, False)
-                if schema is False:
-                    if len(schemas) >= 256:  # a publisher of ever-new encodings must not grow the cache
-                        schemas.clear()
-                    schema = schemas[enc] = schema_of(enc)
-                on_sample(key, payload, schema, recv)
-                n += 1
-                item = get()
+            batch = [self.inbox.get(timeout=timeout)]
         except queue.Empty:
-            pass
+            batch = []
+        while batch:
+            n += len(batch)
+            self.recorder.on_samples(self._with_schemas(batch))
+            batch = self._waiting()
         self.recorder.maybe_flush()
         return n
+
+    def _waiting(self, most: int = BATCH) -> list:
+        """Up to ``most`` samples already in the inbox (none waited for)."""
+        batch, get = [], self.inbox.get_nowait
+        try:
+            for _ in range(most):
+                batch.append(get())
+        except queue.Empty:
+            pass
+        return batch
+
+    def _with_schemas(self, batch: list) -> list:
+        """(key, payload, schema name, recv) from (key, payload, encoding, recv): the encoding parsed once."""
+        schemas = self._schemas
+        out = []
+        for key, payload, enc, recv in batch:
+            schema = schemas.get(enc, False)
+            if schema is False:
+                if len(schemas) >= 256:  # a publisher of ever-new encodings must not grow the cache
+                    schemas.clear()
+                schema = schemas[enc] = schema_of(enc)
+            out.append((key, payload, schema, recv))
+        return out
 
     def run(self, stop: threading.Event, duration: float | None) -> None:
         deadline = None if duration is None else time.monotonic() + duration
