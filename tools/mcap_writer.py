@@ -14,6 +14,7 @@ may call :meth:`Recorder.on_sample` directly; a single consumer thread is faster
 
 from __future__ import annotations
 
+import base64
 import json as jsonlib
 import threading
 import time
@@ -174,6 +175,7 @@ class Recorder:
         try:
             data = unpack(payload)
             values = route.values(data)
+            body = _json_bytes(data, values) if self.json else payload
         except ProtocolError:
             self._counts.invalid += 1
             raw = self._channel(key, route.schema, MSGPACK, invalid=self.json)
@@ -181,7 +183,6 @@ class Recorder:
             return
         seq = values["seq"]
         self._gaps.observe((key, values["source"]) if route.by_source else key, seq)
-        body = _json_bytes(data, values) if self.json else payload
         publish_ns = _ns(values["stamp"])
         if not route.channel:
             route.channel = self._channel(key, route.schema, JSON if self.json else MSGPACK)
@@ -357,9 +358,19 @@ def _ns(stamp: float) -> int:
 
 
 def _json_bytes(data: Any, values: dict[str, Any]) -> bytes:
-    """The received map as json (extra fields kept, a non-finite float in them as null); the validated
-    fields if the rest is not json (bytes, nesting deeper than orjson's 254 levels)."""
+    """The received map as json (extra fields kept, a non-finite float in them as null); else the validated
+    fields (bytes in a map field as base64); a ProtocolError if not even they are json (nested too deep)."""
     try:
         return orjson.dumps(data, option=orjson.OPT_NON_STR_KEYS)
-    except (TypeError, ValueError, RecursionError):  # orjson.JSONEncodeError is a TypeError
-        return orjson.dumps(values)
+    except (TypeError, ValueError):  # orjson.JSONEncodeError is a TypeError
+        pass
+    try:
+        return orjson.dumps(values, default=_base64)
+    except (TypeError, ValueError) as exc:
+        raise ProtocolError(f"cannot be json: {exc}") from None
+
+
+def _base64(value: Any) -> str:
+    if isinstance(value, (bytes, bytearray, memoryview)):
+        return base64.b64encode(value).decode()
+    raise TypeError(f"{type(value).__name__} is not json")

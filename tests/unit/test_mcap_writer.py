@@ -296,3 +296,29 @@ def test_a_key_with_only_invalid_payloads_gets_no_json_channel(tmp_path):
     assert rec.close().invalid == 1
     summary, _, _ = read_all(tmp_path / "b.mcap")
     assert [c.message_encoding for c in summary.channels.values()] == ["msgpack"]
+
+
+def test_json_of_a_valid_map_field_that_json_cannot_hold_never_stops_the_recorder(tmp_path):
+    """A Stats map field holding bytes is written with them as base64; one nested beyond what json can
+    write is counted invalid and kept raw; the recording goes on (control: a plain Stats next to them)."""
+    from khepera.protocol import Stats, pack
+
+    deep: dict = {}
+    inner = deep
+    for _ in range(300):
+        inner["a"] = {}
+        inner = inner["a"]
+    stats = "khepera/k1/stats/x"
+    rows = [{"stamp": 1.0, "seq": 0, "service": "x", "counters": {"b": b"\x00\x01"}},
+            {"stamp": 1.0, "seq": 1, "service": "x", "counters": deep},
+            {"stamp": 1.0, "seq": 2, "service": "x", "counters": {"n": 3}}]
+    rec = Recorder(str(tmp_path / "s.mcap"), json=True, metadata={})
+    for i, data in enumerate(rows):
+        rec.on_sample(stats, pack(data), Stats.SCHEMA, T0 + i)
+    summary = rec.close()
+    assert summary.messages == 3 and summary.invalid == 1
+    msgs = read_all(tmp_path / "s.mcap")[1]
+    by_time = {m.log_time - T0: (c.message_encoding, m.data) for _, c, m in msgs}
+    assert json.loads(by_time[0][1])["counters"] == {"b": "AAE="}
+    assert by_time[1] == ("msgpack", pack(rows[1]))
+    assert json.loads(by_time[2][1])["counters"] == {"n": 3}
