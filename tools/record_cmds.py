@@ -20,32 +20,62 @@ def schema_of(encoding: str) -> str | None:
     return schema or None if sep else None
 
 
+BATCH = 256  # samples a drain hands the recorder at once (about 2 ms of them at 100k msg/s)
+
+
 class RecordSession:
-    """Subscribes to ``keys`` and feeds one Recorder from one thread (nothing dropped: unbounded queue)."""
+    """Subscribes to ``keys`` and feeds one Recorder from one thread (nothing dropped: unbounded queue).
+
+    The zenoh callback only puts the sample on a ``SimpleQueue`` (about 0.3 µs against 2.5 µs for a
+    ``queue.Queue`` put and get); validation, transcoding and writing run in the draining thread."""
 
     def __init__(self, bus, recorder, keys: tuple[str, ...], name: str = "recorder"):
         self.bus, self.recorder = bus, recorder
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.alive: set[str] = set()
+        self._schemas: dict[str, str | None] = {}  # encoding -> schema name
+        put = self.inbox.put
         for k in keys:
-            bus.subscribe_raw(k, lambda key, payload, enc, recv: self.inbox.put((key, payload, enc, recv)))
+            bus.subscribe_raw(k, lambda key, payload, enc, recv: put((key, payload, enc, recv)))
         bus.watch_alive(lambda key, up: self.alive.add(key) if up else None)
         bus.alive(name)
 
     def drain(self, timeout: float) -> int:
-        """Write what arrived (waiting up to ``timeout`` for the first); flush when due."""
+        """Write what arrived (waiting up to ``timeout`` for the first), in batches; flush when due."""
         n = 0
         try:
-            item = self.inbox.get(timeout=timeout)
-            while True:
-                key, payload, enc, recv = item
-                self.recorder.on_sample(key, payload, schema_of(enc), recv)
-                n += 1
-                item = self.inbox.get_nowait()
+            batch = [self.inbox.get(timeout=timeout)]
         except queue.Empty:
-            pass
+            batch = []
+        while batch:
+            n += len(batch)
+            self.recorder.on_samples(self._with_schemas(batch))
+            batch = self._waiting()
         self.recorder.maybe_flush()
         return n
+
+    def _waiting(self, most: int = BATCH) -> list:
+        """Up to ``most`` samples already in the inbox (none waited for)."""
+        batch, get = [], self.inbox.get_nowait
+        try:
+            for _ in range(most):
+                batch.append(get())
+        except queue.Empty:
+            pass
+        return batch
+
+    def _with_schemas(self, batch: list) -> list:
+        """(key, payload, schema name, recv) from (key, payload, encoding, recv): the encoding parsed once."""
+        schemas = self._schemas
+        out = []
+        for key, payload, enc, recv in batch:
+            schema = schemas.get(enc, False)
+            if schema is False:
+                if len(schemas) >= 256:  # a publisher of ever-new encodings must not grow the cache
+                    schemas.clear()
+                schema = schemas[enc] = schema_of(enc)
+            out.append((key, payload, schema, recv))
+        return out
 
     def run(self, stop: threading.Event, duration: float | None) -> None:
         deadline = None if duration is None else time.monotonic() + duration
