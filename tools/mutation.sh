@@ -3,6 +3,7 @@
 #   tools/mutation.sh ci            the safety-critical part: driver core and protocol validation (CI runs this)
 #   tools/mutation.sh release       every module of [tool.mutmut] only_mutate (before a release)
 #   tools/mutation.sh MODULE ...    chosen modules, e.g. services.learner protocol.codec
+#                                   (MODULE:CLASS: that class's methods only, e.g. tools.mcap_read:SeqGaps)
 # MUTATION_TESTS="tests/unit/test_x.py ..." limits the tests (ci: the modules' own unit tests; else all unit tests).
 # MUTMUT_MIN=90 makes it fail when a module's kill rate (equivalent mutants set apart) is lower.
 # mutmut copies the sources to mutants/ (ignored by git) and runs the unit tests against each mutant.
@@ -14,11 +15,13 @@ case "${1:-ci}" in
         export MUTATION_TESTS="${MUTATION_TESTS-tests/unit/test_driver tests/unit/test_protocol.py \
             tests/unit/test_compiled.py tests/unit/test_codec_helpers.py}" ;;
     release) set -- services.driver_core protocol.codec protocol.compiled protocol.fields services.odometry \
-                 services.obstacles services.somq services.learner services.goals tools.mcap_read ;;
+                 services.obstacles services.somq services.learner services.goals tools.mcap_read:SeqGaps ;;
 esac
 rm -rf mutants  # a fresh copy: results never come from older sources or tests
 globs=()
-for m in "$@"; do globs+=("$m.*"); done
+for m in "$@"; do
+    case "$m" in *:*) globs+=("${m%%:*}.xǁ${m#*:}ǁ*") ;; *) globs+=("$m.*") ;; esac
+done
 "$(dirname "$PY")/mutmut" run "${globs[@]}" > mutants.log 2>&1 || { tail -n 40 mutants.log; exit 1; }
 mv mutants.log mutants/run.log
 "$PY" -m tests.mutation.summary ${MUTMUT_MIN:+--min "$MUTMUT_MIN"} "$@"

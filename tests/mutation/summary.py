@@ -1,6 +1,6 @@
 """The mutation table per module from mutmut's results, equivalent mutants set apart.
 
-    python -m tests.mutation.summary [--min RATE] [--show] MODULE ...
+    python -m tests.mutation.summary [--min RATE] [--show] MODULE[:CLASS] ...
 
 Reads ``mutmut results --all true`` (run in the project root after ``mutmut run``).
 A mutant is listed as equivalent in ``tests/mutation/equivalent.txt`` by its
@@ -8,6 +8,8 @@ function and its mutated line (not by mutmut's number, which shifts when the
 function changes): ``module.function | mutated line | reason``. The kill rate is
 killed / (all - equivalent); ``--min`` makes the exit status 1 when a module is
 below it. ``--show`` prints the diff of every survivor that is not equivalent.
+``MODULE:CLASS`` counts the mutants of that class's methods only (``tools/mutation.sh``
+runs only those).
 """
 
 from __future__ import annotations
@@ -59,14 +61,15 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
     survivors: list[str] = []
     for name, status in res.items():
         m = NAME.match(name)
-        if not m or m["module"] not in counts:
+        row = m and _row_of(m, counts)
+        if not row:
             continue
         if status in ("survived", "no tests"):
             if (m["func"], mutated_line(name)) in equiv:
                 status = "equivalent"
             else:
                 survivors.append(name)
-        counts[m["module"]][status] += 1
+        counts[row][status] += 1
     print("| module | mutants | killed | survived | no tests | equivalent | not run | kill rate (non-equivalent) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     worst, total = 100.0, Counter()
@@ -81,6 +84,15 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
         print(f"kill rate below {rate_min} % in a module", file=sys.stderr)
         return 1
     return 0
+
+
+def _row_of(m: re.Match, counts: dict[str, Counter]) -> str | None:
+    """The table row of a mutant: its module, or ``module:Class`` for a method of that class."""
+    for key in (m["module"], *(k for k in counts if ":" in k)):
+        module, _, cls = key.partition(":")
+        if key in counts and module == m["module"] and (not cls or m["func"].startswith(f"{module}.xǁ{cls}ǁ")):
+            return key
+    return None
 
 
 def _row(module: str, c: Counter) -> float:
