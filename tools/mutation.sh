@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 case "${1:-ci}" in
     ci) set -- services.driver_core protocol.codec protocol.compiled protocol.fields  # judged by their own tests:
-        export MUTATION_TESTS="${MUTATION_TESTS-tests/unit/test_driver tests/unit/test_protocol.py \
+        export MUTATION_TESTS="${MUTATION_TESTS-tests/unit/test_driver tests/unit/test_protocol.py tests/unit/test_compiled_edges.py \
             tests/unit/test_compiled.py tests/unit/test_codec_helpers.py}" ;;
     release) set -- services.driver_core protocol.codec protocol.compiled protocol.fields services.odometry \
                  services.obstacles services.somq services.learner services.goals tools.mcap_read:SeqGaps ;;
