@@ -15,6 +15,7 @@ runs only those).
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import subprocess
 import sys
@@ -32,14 +33,19 @@ def results() -> dict[str, str]:
     return {name: status for name, status in pairs}
 
 
+@functools.cache
+def _show(name: str) -> str:
+    return subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout  # seconds per call
+
+
 def mutated_line(name: str) -> str:
-    diff = subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout
+    diff = _show(name)
     plus = [ln[1:].strip() for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
     return " / ".join(plus)
 
 
 def diff_of(name: str) -> str:
-    diff = subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout
+    diff = _show(name)
     return "\n".join(ln for ln in diff.splitlines() if ln[:1] in "+-" and ln[:3] not in ("+++", "---"))
 
 
