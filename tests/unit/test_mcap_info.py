@@ -154,3 +154,11 @@ def test_seq_gap_after_a_restart_counts_from_the_new_run():
     gaps = SeqGaps()
     assert [gaps.observe("k", s) for s in (100, 101, 101, 0, 1, 3)] == [0, 0, 0, 0, 0, 1]
     assert gaps.missing["k"] == 1 and gaps.restarts["k"] == 2
+
+
+def test_seq_gaps_per_key_sum_the_sources_of_a_key():
+    gaps = SeqGaps()
+    for stream, seqs in ((("k", "a"), (0, 2)), (("k", "b"), (0, 3)), ("plain", (5, 9))):
+        for s in seqs:
+            gaps.observe(stream, s)
+    assert gaps.per_key() == {"k": 3, "plain": 3}
