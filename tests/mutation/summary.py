@@ -1,6 +1,6 @@
 """The mutation table per module from mutmut's results, equivalent mutants set apart.
 
-    python -m tests.mutation.summary [--min RATE] [--show] MODULE[:CLASS] ...
+    python -m tests.mutation.summary [--min RATE] [--show] MODULE[:PART,...] ...
 
 Reads ``mutmut results --all true`` (run in the project root after ``mutmut run``).
 A mutant is listed as equivalent in ``tests/mutation/equivalent.txt`` by its
@@ -8,8 +8,8 @@ function and its mutated line (not by mutmut's number, which shifts when the
 function changes): ``module.function | mutated line | reason``. The kill rate is
 killed / (all - equivalent); ``--min`` makes the exit status 1 when a module is
 below it. ``--show`` prints the diff of every survivor that is not equivalent.
-``MODULE:CLASS`` counts the mutants of that class's methods only (``tools/mutation.sh``
-runs only those).
+``MODULE:PART,...`` counts the mutants of those parts only (a Class, a Class.method or a
+function; ``tools/mutation.sh`` takes the same names and runs only those).
 """
 
 from __future__ import annotations
@@ -93,12 +93,19 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
 
 
 def _row_of(m: re.Match, counts: dict[str, Counter]) -> str | None:
-    """The table row of a mutant: its module, or ``module:Class`` for a method of that class."""
+    """The table row of a mutant: its module, or ``module:PART,...`` (a Class, a Class.method, a function)."""
     for key in (m["module"], *(k for k in counts if ":" in k)):
-        module, _, cls = key.partition(":")
-        if key in counts and module == m["module"] and (not cls or m["func"].startswith(f"{module}.xǁ{cls}ǁ")):
+        module, _, parts = key.partition(":")
+        if key in counts and module == m["module"] and (not parts or any(
+                _is_part(m["func"][len(module) + 1:], p) for p in parts.split(","))):
             return key
     return None
+
+
+def _is_part(func: str, part: str) -> bool:
+    if "." in part:
+        return func == "xǁ" + part.replace(".", "ǁ", 1)
+    return func.startswith(f"xǁ{part}ǁ") if part[:1].isupper() else func == f"x_{part}"
 
 
 def _row(module: str, c: Counter) -> float:
