@@ -6,6 +6,7 @@
 #                                   MODULE:PART,... only those parts: a Class, a Class.method or a function,
 #                                   e.g. tools.mcap_read:SeqGaps services.somq:SomQ.reward,_neighbours
 # MUTATION_TESTS="tests/unit/test_x.py ..." limits the tests (ci: the modules' own unit tests; else all unit tests).
+# MUTATION_SKIP="word ..." leaves out the tests whose id contains a word (e.g. a long learning test).
 # MUTMUT_MIN=90 makes it fail when a module's kill rate (equivalent mutants set apart) is lower.
 # mutmut copies the sources to mutants/ (ignored by git) and runs the unit tests against each mutant.
 set -euo pipefail

@@ -18,7 +18,8 @@ on every run (a full hypothesis budget per mutant made a run take hours).
 
 ``MUTATION_TESTS`` (test file paths, space-separated) keeps only those tests:
 ``tools/mutation.sh ci`` judges the safety-critical modules by their own unit
-tests, so that the run fits in CI.
+tests, so that the run fits in CI. ``MUTATION_SKIP`` (words) leaves out the tests whose id
+contains one of them (e.g. a long learning run that would run against every mutant).
 
 Used only by mutmut (``pytest_add_cli_args`` in pyproject.toml).
 """
@@ -74,8 +75,10 @@ def pytest_collection_modifyitems(config, items):
     from hypothesis import settings
 
     keep = os.environ.get("MUTATION_TESTS", "").split()
-    if keep:
-        chosen = [i for i in items if any(i.nodeid.startswith(k) for k in keep)]
+    skip = os.environ.get("MUTATION_SKIP", "").split()
+    if keep or skip:
+        chosen = [i for i in items if (not keep or any(i.nodeid.startswith(k) for k in keep))
+                  and not any(s in i.nodeid for s in skip)]
         config.hook.pytest_deselected(items=[i for i in items if i not in chosen])
         items[:] = chosen
 
