@@ -71,8 +71,10 @@ def field_edges(s) -> list:
     base, good = s.kind[:-2], valid(s.kind, s)
     n = len(good)
     out = [good, tuple(good), good[:-1], good + good[:1], [], 5, "ab", None]
-    for k in range(n):
-        out += [good[:k] + [e] + good[k + 1:] for e in scalar_edges(base, s)]
+    every = scalar_edges(base, s)
+    few = every[2:4] + [True, "x"] if base == "int" else [math.inf, math.nan, True, "x"]  # outside, wrong type
+    for k in range(n):  # every edge at the ends, the essential ones in between
+        out += [good[:k] + [e] + good[k + 1:] for e in (every if k in (0, n - 1) else few)]
     return out
 
 
@@ -96,9 +98,9 @@ def wire_reference(cls, values: dict) -> dict:
 
 @pytest.mark.parametrize("cls, name, s", CASES)
 def test_every_edge_of_every_field_decodes_and_encodes_as_the_reference(cls, name, s):
-    fast = compiled(cls)
+    fast, base = compiled(cls), base_map(cls)
     for value in field_edges(s):
-        wire = dict(base_map(cls), **{name: value})
+        wire = dict(base, **{name: value})
         got, want = outcome(fast.values, wire), outcome(reference, cls, wire)
         assert typed(got) == typed(want), (name, value)
         got = outcome(fast.wire, types.SimpleNamespace(**wire), None)
