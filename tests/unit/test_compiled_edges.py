@@ -19,7 +19,7 @@ import pytest
 
 from khepera import protocol as P
 from khepera.protocol.compiled import compiled
-from khepera.protocol.fields import INT64, specs
+from khepera.protocol.fields import INT64, check, specs
 
 from .test_compiled import outcome, reference
 
@@ -139,3 +139,42 @@ def test_build_makes_the_message_the_constructor_makes(cls):
     built = compiled(cls).build(values)
     assert type(built) is cls and built == cls(**values)
     assert {f.name: getattr(built, f.name) for f in dataclasses.fields(cls)} == dataclasses.asdict(cls(**values))
+
+
+@pytest.fixture
+def slow_calls(monkeypatch):
+    """Count the calls of the slow check by validators compiled while the test runs."""
+    from khepera.protocol import compiled as module
+
+    calls = []
+
+    def spy(schema, name, s, value):
+        calls.append((schema, name))
+        return check(schema, name, s, value)
+
+    monkeypatch.setattr(module, "check", spy)
+    compiled.cache_clear()
+    yield calls
+    compiled.cache_clear()  # the next tests compile with the real check
+
+
+def edge_maps(cls):
+    """The base map, then each field at its lower and upper range edge (valid values in normal form)."""
+    yield base_map(cls)
+    for name, s in specs(cls):
+        kind = s.kind[:-2] if s.kind.endswith("[]") else s.kind
+        if kind not in ("int", "float"):
+            continue
+        for b, inf in ((s.lo, INT64[0]), (s.hi, INT64[1])):
+            v = (inf if b is None else int(b)) if kind == "int" else (sys.float_info.max * (1 if inf > 0 else -1)
+                                                                      if b is None else float(b))
+            yield dict(base_map(cls), **{name: [v] * len(base_map(cls)[name]) if kind != s.kind else v})
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+def test_valid_values_in_normal_form_never_take_the_slow_check(cls, slow_calls):
+    fast = compiled(cls)
+    for wire in edge_maps(cls):
+        assert typed(fast.values(wire)) == typed(reference(cls, wire))
+        fast.wire(types.SimpleNamespace(**wire), None)
+    assert [c for c in slow_calls if not dict(specs(cls))[c[1]].kind == "map"] == []  # maps have no fast test
