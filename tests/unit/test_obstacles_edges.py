@@ -91,7 +91,7 @@ def test_the_spin_ends_below_the_exit_level_not_at_it():
     assert spinning(config)(reading(s2=199)) not in SPIN.values()
     config = ObstacleConfig(exit_level=level)  # the corridor exit: the front pair at the level is not clear ...
     assert spinning(config)(reading(s0=500, s4=500, s2=200)) in SPIN.values()
-    assert spinning(config)(reading(s0=200, s4=500, s1=300)) not in SPIN.values()  # ... walls at it are walls
+    assert spinning(config)(reading(s0=200, s4=500)) not in SPIN.values()  # ... walls at it are walls
 
 
 @pytest.mark.parametrize("values, turn", [
