@@ -190,3 +190,33 @@ def test_kernel_replay_bootstraps_from_the_next_neuron():
                                      np.array([False, True]), np.array([2, 1]), gamma=0.5,
                                      untried_value=np.array([0.0, 0.0]), sweeps=10, tol=1e-12, support=1.0)
     assert out.tolist() == [[1.0 + 0.25 * 6.0], [6.0]] and sweeps == 3
+
+
+# ---- the grid neighbourhood, the Kohonen pull of Wa, terminal segments ---------------------------------------
+
+@pytest.mark.parametrize("shape, steps", [("von_neumann", ((-1, 0), (1, 0), (0, -1), (0, 1))),
+                                          ("moore", tuple((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b))])
+def test_neighbours_are_the_grid_cells_around_each_neuron(shape, steps):
+    from khepera.services.somq import _neighbours
+
+    rows, cols = 3, 4
+    got = _neighbours(rows, cols, shape)
+    for i in range(rows * cols):
+        r, c = divmod(i, cols)
+        want = sorted((r + a) * cols + c + b for a, b in steps if 0 <= r + a < rows and 0 <= c + b < cols)
+        assert sorted(got[i].tolist()) == want, i
+
+
+def test_wa_is_not_pulled_on_a_zero_td_error():
+    wa, performed = np.array([0.2, 0.4]), np.array([1.0, -1.0])
+    assert R.pull_action(wa, performed, 0.0, 0.5) is wa
+    assert R.pull_action(wa, performed, 1e-9, 0.5).tolist() == pytest.approx([0.6, -0.3])
+
+
+def test_a_segment_is_terminal_within_the_goal_radius_in_both_axes():
+    start = np.array([[0.5, 0.5, 0.0]] * 3)
+    end = np.array([[0.25, 0.5, 0.9], [0.0, 0.125, 0.0], [0.0, 0.5, 0.0]])  # the goal (0, 0.5): 0.25, 0.375, 0 away
+    _, done = R.segment_rewards(start, end, np.array([1, 1, 1]), np.array([0, 0, 0]), (0.0, 0.5), gamma=0.9,
+                                step_length=0.01, step_cost=0.5, avoid_cost=0.5, goal_reward=10.0, goal_radius=0.25,
+                                shaping=False)
+    assert done.tolist() == [True, False, True]  # exactly the radius counts
