@@ -143,13 +143,14 @@ def test_replay_is_the_weighted_mean_target_and_counts_its_sweeps():
     cell, nxt = np.array([0, 0, 3]), np.array([1, 1, 0])  # two samples of pair (0, 0), one of pair (1, 1)
     rewards, done, steps = np.array([1.0, 3.0, 2.0]), np.array([False, True, True]), np.array([2, 1, 1])
     out, sweeps = R.replay(q, cell, nxt, rewards, done, steps, gamma=0.5, untried_value=None, sweeps=50, tol=1e-12,
-                           weight=np.array([0.5, 1.5, 1.0]))
+                           weight=np.array([0.5, 1.5, 0.5]))  # a total weight below 1 for pair (1, 1)
     # pair (1, 1): terminal, 2.0; pair (0, 0): (0.5 * (1 + 0.25 * max Q(1)) + 1.5 * 3) / 2, with max Q(1) = 2
     assert out[1, 1] == 2.0 and out[0, 0] == pytest.approx((0.5 * 1.5 + 1.5 * 3.0) / 2.0)
     assert out[0, 1] == 0.0 and out[1, 0] == 0.0 and sweeps == 3  # 2 to settle, 1 to see no change
     unweighted, _ = R.replay(q, cell, nxt, rewards, done, steps, 0.5, None, 50, 1e-12)
     assert unweighted[0, 0] == pytest.approx((1.5 + 3.0) / 2.0)
     assert R.replay(q, cell, nxt, rewards, done, steps, 0.5, None, 1, 1e-12)[1] == 1  # the sweep budget
+    assert R.replay(q, cell, nxt, rewards, done, steps, 0.5, None, 0, 1e-12)[1] == 0
     assert R.replay(q, cell[:0], nxt[:0], rewards[:0], done[:0], steps[:0], 0.5, None, 5, 1e-12)[1] == 0
 
 
