@@ -178,3 +178,28 @@ def test_valid_values_in_normal_form_never_take_the_slow_check(cls, slow_calls):
         assert typed(fast.values(wire)) == typed(reference(cls, wire))
         fast.wire(types.SimpleNamespace(**wire), None)
     assert [c for c in slow_calls if not dict(specs(cls))[c[1]].kind == "map"] == []  # maps have no fast test
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+def test_build_of_a_plain_message_does_not_run_init(cls, monkeypatch):
+    values = reference(cls, base_map(cls))
+    want = cls(**values)
+
+    def no_init(self, *args, **kwargs):
+        raise AssertionError("the plain build must not call __init__")
+
+    monkeypatch.setattr(cls, "__init__", no_init)
+    assert compiled(cls).build(values) == want
+
+
+def test_build_of_a_slotted_message_goes_through_init():
+    from khepera.protocol.fields import spec
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Slotted:
+        a: int = spec("int", "a digit", lo=0, hi=9)
+
+    assert compiled(Slotted).build({"a": 3}) == Slotted(a=3)
+    with pytest.raises(P.ProtocolError) as exc:  # a class without SCHEMA is named by its class name
+        compiled(Slotted).values({"a": 10})
+    assert (exc.value.schema, exc.value.field) == ("Slotted", "a")
