@@ -221,3 +221,21 @@ def test_a_segment_is_terminal_within_the_goal_radius_in_both_axes():
                                 step_length=0.01, step_cost=0.5, avoid_cost=0.5, goal_reward=10.0, goal_radius=0.25,
                                 shaping=False)
     assert done.tolist() == [True, False, True]  # exactly the radius counts
+
+
+def test_kernel_replay_values_an_untried_next_neuron_optimistically_and_counts_its_sweeps():
+    q = np.zeros((2, 1))
+    args = (np.array([[1.0, 0.0]]), np.array([0]), np.array([1]), np.array([1.0]), np.array([False]), np.array([1]))
+    untried = np.array([0.0, 4.0])  # neuron 1 has no sample: worth its optimistic 4
+    out, tried, sweeps = R.kernel_replay(q, *args, 0.5, untried, 10, 1e-12, support=1.0)
+    assert out.tolist() == [[3.0], [0.0]] and tried.tolist() == [[True], [False]] and sweeps == 2
+    assert R.kernel_replay(q, *args, 0.5, untried, 10, 3.0, support=1.0)[2] == 2  # a change of exactly tol
+    assert [R.kernel_replay(q, *args, 0.5, untried, n, 1e-12, support=1.0)[2] for n in (0, 1)] == [0, 1]
+
+
+def test_neighbour_lists_are_index_arrays_even_when_empty():
+    from khepera.services.somq import _neighbours
+
+    for rows, cols in ((1, 1), (2, 3)):
+        for shape in ("moore", "von_neumann"):
+            assert all(a.dtype == np.intp for a in _neighbours(rows, cols, shape))
