@@ -53,6 +53,16 @@ def test_sign_reward_threshold_in_metres_and_millimetres():
     assert mm.reward(s, mm.situation(0.2 - 2.001e-5, 0.1, 0.0, 0.35, 0.15)) == -1.0
 
 
+@pytest.mark.parametrize("goal", [(0.35, 0.15), (0.05, 0.15), (0.05, 0.02), (0.35, 0.02)])
+def test_sign_reward_is_the_manhattan_distance_in_every_quadrant(goal):
+    m = learner()  # the paper's: -1 when the Manhattan distance grows by more than 0.02 mm
+    s = m.situation(0.2, 0.1, 0.0, *goal)
+    sx, sy = np.sign(goal[0] - 0.2), np.sign(goal[1] - 0.1)
+    for dx, dy in ((0.001, 0.0), (0.0, 0.001)):  # 1 mm along one axis, toward the goal then away from it
+        assert m.reward(s, m.situation(0.2 + sx * dx, 0.1 + sy * dy, 0.0, *goal)) == 1.0
+        assert m.reward(s, m.situation(0.2 - sx * dx, 0.1 - sy * dy, 0.0, *goal)) == -1.0
+
+
 def test_sign_reward_in_normalised_units_ignores_the_spans_and_is_strict():
     m = learner(variant(PAPER, "n", threshold_unit="normalised", reward_threshold=0.02))
     s = m.situation(0.2, 0.1, 0.0, 0.35, 0.15)
