@@ -203,3 +203,15 @@ def test_build_of_a_slotted_message_goes_through_init():
     with pytest.raises(P.ProtocolError) as exc:  # a class without SCHEMA is named by its class name
         compiled(Slotted).values({"a": 10})
     assert (exc.value.schema, exc.value.field) == ("Slotted", "a")
+
+
+def test_the_reference_check_takes_the_64_bit_limits_and_says_why_a_map_is_refused():
+    from khepera.protocol.fields import Spec
+
+    plain = Spec("int", "an int without a declared range")
+    assert check("S", "i", plain, INT64[0]) == INT64[0] and check("S", "i", plain, INT64[1]) == INT64[1]
+    for outside in (INT64[0] - 1, INT64[1] + 1):
+        with pytest.raises(P.ProtocolError, match="does not fit in 64 bits"):
+            check("S", "i", plain, outside)
+    with pytest.raises(P.ProtocolError, match="expected a map with string keys$"):
+        check("S", "m", Spec("map", "a map"), {1: 2})
