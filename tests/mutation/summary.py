@@ -1,6 +1,6 @@
 """The mutation table per module from mutmut's results, equivalent mutants set apart.
 
-    python -m tests.mutation.summary [--min RATE] [--show] MODULE ...
+    python -m tests.mutation.summary [--min RATE] [--show] MODULE[:PART,...] ...
 
 Reads ``mutmut results --all true`` (run in the project root after ``mutmut run``).
 A mutant is listed as equivalent in ``tests/mutation/equivalent.txt`` by its
@@ -8,11 +8,14 @@ function and its mutated line (not by mutmut's number, which shifts when the
 function changes): ``module.function | mutated line | reason``. The kill rate is
 killed / (all - equivalent); ``--min`` makes the exit status 1 when a module is
 below it. ``--show`` prints the diff of every survivor that is not equivalent.
+``MODULE:PART,...`` counts the mutants of those parts only (a Class, a Class.method or a
+function; ``tools/mutation.sh`` takes the same names and runs only those).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import subprocess
 import sys
@@ -30,14 +33,19 @@ def results() -> dict[str, str]:
     return {name: status for name, status in pairs}
 
 
+@functools.cache
+def _show(name: str) -> str:
+    return subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout  # seconds per call
+
+
 def mutated_line(name: str) -> str:
-    diff = subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout
+    diff = _show(name)
     plus = [ln[1:].strip() for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")]
     return " / ".join(plus)
 
 
 def diff_of(name: str) -> str:
-    diff = subprocess.run([MUTMUT, "show", name], capture_output=True, text=True).stdout
+    diff = _show(name)
     return "\n".join(ln for ln in diff.splitlines() if ln[:1] in "+-" and ln[:3] not in ("+++", "---"))
 
 
@@ -59,14 +67,15 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
     survivors: list[str] = []
     for name, status in res.items():
         m = NAME.match(name)
-        if not m or m["module"] not in counts:
+        row = m and _row_of(m, counts)
+        if not row:
             continue
         if status in ("survived", "no tests"):
             if (m["func"], mutated_line(name)) in equiv:
                 status = "equivalent"
             else:
                 survivors.append(name)
-        counts[m["module"]][status] += 1
+        counts[row][status] += 1
     print("| module | mutants | killed | survived | no tests | equivalent | not run | kill rate (non-equivalent) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     worst, total = 100.0, Counter()
@@ -81,6 +90,22 @@ def table(modules: list[str], rate_min: float | None, show: bool) -> int:
         print(f"kill rate below {rate_min} % in a module", file=sys.stderr)
         return 1
     return 0
+
+
+def _row_of(m: re.Match, counts: dict[str, Counter]) -> str | None:
+    """The table row of a mutant: its module, or ``module:PART,...`` (a Class, a Class.method, a function)."""
+    for key in (m["module"], *(k for k in counts if ":" in k)):
+        module, _, parts = key.partition(":")
+        if key in counts and module == m["module"] and (not parts or any(
+                _is_part(m["func"][len(module) + 1:], p) for p in parts.split(","))):
+            return key
+    return None
+
+
+def _is_part(func: str, part: str) -> bool:
+    if "." in part:
+        return func == "xǁ" + part.replace(".", "ǁ", 1)
+    return func.startswith(f"xǁ{part}ǁ") if part[:1].isupper() else func == f"x_{part}"
 
 
 def _row(module: str, c: Counter) -> float:
