@@ -33,6 +33,7 @@ CHOICES = {
     "potential_at": ("neuron", "pose"),
     "optimism": ("straight", "heading", "constant"),
     "backup": ("max", "mean"),
+    "explore": ("utility", "novelty"),
 }
 
 
@@ -109,6 +110,9 @@ class SomQConfig:
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
+    explore: str = "utility"  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
+    explore_value: float = 1.0  # explore = novelty: an untried prototype's exploration value (R-max style)
+    explore_gamma: float = 0.98  # explore = novelty: discount per step of the exploration values
     count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation

@@ -176,6 +176,17 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
     return q, done_sweeps
 
 
+def novelty_values(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, steps: np.ndarray, gamma: float,
+                   untried_value: float, sweeps: int, tol: float) -> tuple[np.ndarray, int]:
+    """Reward-free exploration values: an untried (neuron, prototype) pair is worth ``untried_value``, a tried
+    one ``gamma^n`` times the best value of the neuron its segments reach (the replay with reward 0 and no
+    terminal state), so each is the discounted nearness of the closest untried pair along experienced
+    transitions (R-max with a known model). Uses no reward and no goal: the same in every ablation."""
+    zeros = np.zeros(len(cell))
+    untried = np.full(q.shape[0], float(untried_value))
+    return replay(q, cell, nxt, zeros, zeros.astype(bool), steps, gamma, untried, sweeps, tol)
+
+
 def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: float) -> np.ndarray:
     """Kohonen pull of a prototype's action toward the performed one when the TD error was positive."""
     if td_error <= 0.0:

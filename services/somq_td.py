@@ -42,6 +42,7 @@ class SomQTD(SomQ):
         self.proto_a = np.tile(np.asarray(c.proto_actions, dtype=float), (n, 1, 1))
         self.proto_q = np.zeros((n, k))
         self.proto_n = np.zeros((n, k), dtype=np.int64)  # online TD updates per (neuron, prototype)
+        self.explore_q = np.zeros((n, k))  # explore = novelty: reward-free exploration values
         self.seg_start = np.zeros((cap, 3))
         self.seg_end = np.zeros((cap, 3))
         self.seg_cell = np.zeros((cap, 2), dtype=np.int64)  # neuron at the start (when recorded), prototype
@@ -232,6 +233,9 @@ class SomQTD(SomQ):
             weight = np.concatenate([weight, np.full(len(i_k), c.imagine_weight)])
             nxt = np.concatenate([nxt, i_nxt])
         r, done = self.relabelled(goal, *seg, at=(start_n, nxt))
+        if optimistic and c.explore == "novelty":
+            self.explore_q, _ = somq_rl.novelty_values(self.explore_q, cell, nxt, seg[2], c.explore_gamma,
+                                                       c.explore_value, c.replay_sweeps, c.replay_tol)
         untried = self._optimism(goal) if optimistic else None
         if c.q_kernel > 0 and im is None:
             d = self._metric_all(seg[0])
@@ -434,6 +438,8 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         values = self._values(j, optimistic=True)
+        if c.explore == "novelty":  # reward-free: toward the nearest untried prototype
+            values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
         if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
             values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:
