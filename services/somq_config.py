@@ -29,7 +29,7 @@ CHOICES = {
     "shaping": ("potential", "none"),
     "reward_ablation": ("none", "shuffle", "zero"),
     "learn_goals": ("task", "task_home"),
-    "selection": ("nearest", "soft"),
+    "selection": ("nearest", "soft", "probe"),
     "potential_at": ("neuron", "pose"),
     "optimism": ("straight", "heading", "constant"),
     "backup": ("max", "mean"),
@@ -112,6 +112,8 @@ class SomQConfig:
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
     explore: str = "utility"  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
     explore_value: float = 1.0  # explore = novelty: an untried prototype's exploration value (R-max style)
+    explore_steps: int = 0  # explore = novelty: only for the first this many learning steps, then utility (0: all)
+    explore_mix: float = 1.0  # explore = novelty: probability that a decision uses the novelty values
     explore_gamma: float = 0.98  # explore = novelty: discount per step of the exploration values
     count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
@@ -142,6 +144,7 @@ class SomQConfig:
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: str = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
+    probe_q: float = 1.0  # selection = probe: weight of (1 - q)^2 (q: utility scaled to [0, 1] over the map)
     soft_k: int = 4  # selection = soft: neurons blended
     soft_temp: float = 1.0  # selection = soft: weight exp(-d / soft_temp), d in recruitment radii squared
 
@@ -191,6 +194,9 @@ SOMQ = replace(
     # exploration without a goal prior: an untried prototype is worth a constant (in the shaped utility, i.e.
     # Q initialised to Phi; Wiewiora 2003): only the reward tells where the goal is
     optimism="constant", optimism_value=0.0,
+    # learning chooses prototypes by reward-free exploration values (R-max on the experienced transitions): the
+    # experience gathered is the same with the reward shuffled or zeroed, so only the reward tells the ablations apart
+    explore="novelty",
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")

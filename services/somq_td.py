@@ -354,7 +354,7 @@ class SomQTD(SomQ):
         """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
         if self.config.selection == "soft":
             return self.soft_action(x, y, theta)
-        j = self.nearest(x, y, theta, tried_only=True)
+        j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
         k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
@@ -362,6 +362,19 @@ class SomQTD(SomQ):
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
         return j, (float(a[0]), float(a[1]))
+
+    def probe(self, x, y, theta) -> int:
+        """The paper's probe (p, d, g, q = 1) over experienced neurons: (p, d) distance plus
+        ``probe_q (1 - q)^2``, q the neuron's utility Wq scaled to [0, 1] over them (g: every row holds the
+        test goal after the replay). Returns -1 when nothing is experienced."""
+        tried = self.proto_n.sum(axis=1) > 0
+        if not tried.any():
+            return -1
+        q = self.weights[:, Q]
+        lo, hi = q[tried].min(), q[tried].max()
+        scaled = (q - lo) / (hi - lo) if hi > lo else np.ones_like(q)
+        d = np.where(tried, self._metric(x, y, theta) + self.config.probe_q * (1.0 - scaled) ** 2, np.inf)
+        return int(np.argmin(d))
 
     def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
@@ -438,7 +451,7 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         values = self._values(j, optimistic=True)
-        if c.explore == "novelty":  # reward-free: toward the nearest untried prototype
+        if self._novelty_now():  # reward-free: toward the nearest untried prototype
             values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
         if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
             values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
@@ -450,6 +463,13 @@ class SomQTD(SomQ):
         return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
                 "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
                 "trail": [], "by_avoidance": False}
+
+    def _novelty_now(self) -> bool:
+        """explore = novelty: whether this decision chooses by the reward-free exploration values."""
+        c = self.config
+        if c.explore != "novelty" or (c.explore_steps > 0 and self._steps >= c.explore_steps):
+            return False
+        return c.explore_mix >= 1.0 or self.rng.random() < c.explore_mix
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""

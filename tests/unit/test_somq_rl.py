@@ -259,10 +259,11 @@ def test_tie_break_is_tiny_fixed_and_does_not_favour_the_first_prototype():
 
 
 def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
-    m = SomQ(variant(SOMQ, "hold", test_hold=3), seed=3, bounds=BOUNDS)
+    base = variant(SOMQ, "utility", explore="utility")  # a map whose best actions differ over these poses
+    m = SomQ(variant(base, "hold", test_hold=3), seed=3, bounds=BOUNDS)
     _drive(m, (0.2, 0.0), 300)
     poses = [(0.0, 0.0, 0.0), (0.0, 0.0, 2.5), (-0.1, 0.1, -2.0), (0.1, -0.1, 1.0)]
-    free = SomQ(SOMQ, seed=3, bounds=BOUNDS)  # control: the same map without the hold
+    free = SomQ(base, seed=3, bounds=BOUNDS)  # control: the same map without the hold
     _drive(free, (0.2, 0.0), 300)
     held = [m.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
     fresh = [free.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
@@ -311,3 +312,49 @@ def test_mean_backup_values_a_neuron_by_the_mean_of_its_utilities():
     assert somq_rl.best_values(q, tried, None).tolist() == [5.0, 0.0]  # control: the max
     assert somq_rl.best_values(q, tried, None, "mean").tolist() == [3.0, 0.0]
     assert somq_rl.best_values(q, tried, np.array([3.0, 6.0]), "mean").tolist() == [3.0, 6.0]
+
+
+def test_novelty_values_are_the_discounted_nearness_of_the_closest_untried_prototype():
+    # neurons 0 -> 1 -> 2 along prototype 0, 3 steps each; every other prototype of neuron 2 is untried
+    q = np.zeros((3, 2))
+    cell = np.array([0 * 2 + 0, 1 * 2 + 0, 0 * 2 + 1, 1 * 2 + 1])
+    nxt = np.array([1, 2, 0, 1])
+    steps = np.array([3, 3, 3, 3])
+    out, _ = somq_rl.novelty_values(q, cell, nxt, steps, 0.9, 1.0, 200, 1e-12)
+    assert out[1, 0] == pytest.approx(0.9 ** 3)  # one segment from neuron 2, whose prototypes are untried
+    assert out[0, 0] == pytest.approx(0.9 ** 6)  # two segments away
+    assert out[1, 1] == pytest.approx(0.9 ** 3 * out[1, 0])  # a self-loop back to neuron 1: one more segment
+    assert out[0, 1] == pytest.approx(0.9 ** 3 * out[0, 0])
+    zero_r, _ = somq_rl.replay(q, cell, nxt, np.zeros(4), np.zeros(4, bool), steps, 0.9, np.ones(3), 200, 1e-12)
+    assert np.allclose(out, zero_r)  # it is the TD replay with reward 0 and untried prototypes worth 1
+
+
+def test_novelty_exploration_is_the_same_in_every_reward_ablation():
+    # explore = novelty chooses by reward-free values: somq and its ablations visit the same places
+    traces = []
+    for name in ("somq", "somq-shuffled", "somq-zero"):
+        m = SomQ(variant(CONFIGS[name], name + "-nov", explore="novelty"), seed=5, bounds=BOUNDS)
+        _drive(m, (0.2, 0.0), 300)
+        traces.append((m.seg_start[:m.stored].copy(), m.seg_cell[:m.stored].copy()))
+    for start, cell in traces[1:]:
+        assert np.array_equal(start, traces[0][0]) and np.array_equal(cell, traces[0][1])
+    control = SomQ(variant(SOMQ, "u", explore="utility"), seed=5, bounds=BOUNDS)  # control: utility-driven
+    zero = SomQ(variant(CONFIGS["somq-zero"], "zu", explore="utility"), seed=5, bounds=BOUNDS)
+    _drive(control, (0.2, 0.0), 300)
+    _drive(zero, (0.2, 0.0), 300)
+    assert not np.array_equal(control.seg_cell[:control.stored], zero.seg_cell[:zero.stored])
+
+
+def test_probe_selection_trades_nearness_against_utility():
+    m = SomQ(variant(SOMQ, "probe", selection="probe", probe_q=4.0), seed=0, bounds=BOUNDS)
+    m.active[:2] = True
+    m._far[:2] = 0.0
+    m.proto_n[:2, 0] = 1
+    m.weights[0, :4] = [*((np.array([0.0, 0.0]) - m._lo) / m._span), 1.0, 0.0]  # at the robot, utility 0
+    m.weights[1, :4] = [*((np.array([0.03, 0.0]) - m._lo) / m._span), 1.0, 0.0]  # one radius ahead, utility 1
+    m.weights[:2, 8] = [0.0, 1.0]
+    assert m.probe(0.0, 0.0, 0.0) == 1  # 1 radius^2 + 0 < 0 + 4 (1 - 0)^2
+    assert m.nearest(0.0, 0.0, 0.0, tried_only=True) == 0  # control: the nearest neuron
+    weak = SomQ(variant(SOMQ, "probe", selection="probe", probe_q=0.5), seed=0, bounds=BOUNDS)
+    weak.active, weak._far, weak.proto_n, weak.weights = m.active, m._far, m.proto_n, m.weights
+    assert weak.probe(0.0, 0.0, 0.0) == 0  # 1 > 0.5: nearness wins
