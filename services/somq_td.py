@@ -7,7 +7,9 @@ prototypes (Kohonen-learned wheel-speed weights ``Wa``) with one utility
 prototype's action and utility and the goal they were computed for.
 
 Learning phase: at a neuron the robot picks a prototype (epsilon-greedy on
-the utilities; an untried prototype is worth a constant, no goal prior), performs
+reward-free novelty values with ``explore = "novelty"``: the discounted nearness of
+the closest untried prototype; or on the utilities, an untried prototype worth a
+constant, with ``explore = "utility"``), performs
 it with exploration noise and holds it until the winner neuron changes (steps
 under obstacle avoidance are folded into that segment). At the segment's end
 the TD rule updates its utility and, when the TD error is positive, pulls the
