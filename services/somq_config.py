@@ -118,6 +118,7 @@ class SomQConfig:
     count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: str = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    shuffle_centre: bool = False  # shuffle: the permuted rewards minus their mean (a control for the mean's effect)
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
     kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
     replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)

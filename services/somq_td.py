@@ -163,7 +163,10 @@ class SomQTD(SomQ):
         partner = None
         if mode == "shuffle":
             partner = np.random.default_rng(self.config.shuffle_seed + len(r)).permutation(len(r))
-        return somq_rl.ablate(r, done, mode, partner)
+        r, done = somq_rl.ablate(r, done, mode, partner)
+        if mode == "shuffle" and self.config.shuffle_centre and len(r):  # the mean reward no longer leaks through
+            r = r - r.mean()
+        return r, done
 
     def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
         """Per prototype, the mean segment without avoidance in its start frame: (dx, dy, dtheta, steps), count."""

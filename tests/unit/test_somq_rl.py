@@ -358,3 +358,14 @@ def test_probe_selection_trades_nearness_against_utility():
     weak = SomQ(variant(SOMQ, "probe", selection="probe", probe_q=0.5), seed=0, bounds=BOUNDS)
     weak.active, weak._far, weak.proto_n, weak.weights = m.active, m._far, m.proto_n, m.weights
     assert weak.probe(0.0, 0.0, 0.0) == 0  # 1 > 0.5: nearness wins
+
+
+def test_centred_shuffle_is_the_shuffled_rewards_minus_their_mean():
+    plain = SomQ(CONFIGS["somq-shuffled"], seed=4, bounds=BOUNDS)
+    centred = SomQ(variant(CONFIGS["somq-shuffled"], "c", shuffle_centre=True), seed=4, bounds=BOUNDS)
+    for m in (plain, centred):
+        _drive(m, (0.2, 0.0), 400)
+    r, _ = plain.relabelled((0.2, 0.0))
+    rc, _ = centred.relabelled((0.2, 0.0))
+    assert abs(r.mean()) > 0.1  # control: the plain shuffle keeps the true rewards' mean
+    assert rc.mean() == pytest.approx(0.0, abs=1e-9) and rc == pytest.approx(r - r.mean())
