@@ -7,7 +7,9 @@ prototypes (Kohonen-learned wheel-speed weights ``Wa``) with one utility
 prototype's action and utility and the goal they were computed for.
 
 Learning phase: at a neuron the robot picks a prototype (epsilon-greedy on
-the utilities; an untried prototype is worth a constant, no goal prior), performs
+reward-free novelty values with ``explore = "novelty"``: the discounted nearness of
+the closest untried prototype; or on the utilities, an untried prototype worth a
+constant, with ``explore = "utility"``), performs
 it with exploration noise and holds it until the winner neuron changes (steps
 under obstacle avoidance are folded into that segment). At the segment's end
 the TD rule updates its utility and, when the TD error is positive, pulls the
@@ -42,6 +44,7 @@ class SomQTD(SomQ):
         self.proto_a = np.tile(np.asarray(c.proto_actions, dtype=float), (n, 1, 1))
         self.proto_q = np.zeros((n, k))
         self.proto_n = np.zeros((n, k), dtype=np.int64)  # online TD updates per (neuron, prototype)
+        self.explore_q = np.zeros((n, k))  # explore = novelty: reward-free exploration values
         self.seg_start = np.zeros((cap, 3))
         self.seg_end = np.zeros((cap, 3))
         self.seg_cell = np.zeros((cap, 2), dtype=np.int64)  # neuron at the start (when recorded), prototype
@@ -160,7 +163,10 @@ class SomQTD(SomQ):
         partner = None
         if mode == "shuffle":
             partner = np.random.default_rng(self.config.shuffle_seed + len(r)).permutation(len(r))
-        return somq_rl.ablate(r, done, mode, partner)
+        r, done = somq_rl.ablate(r, done, mode, partner)
+        if mode == "shuffle" and self.config.shuffle_centre and len(r):  # the mean reward no longer leaks through
+            r = r - r.mean()
+        return r, done
 
     def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
         """Per prototype, the mean segment without avoidance in its start frame: (dx, dy, dtheta, steps), count."""
@@ -232,6 +238,9 @@ class SomQTD(SomQ):
             weight = np.concatenate([weight, np.full(len(i_k), c.imagine_weight)])
             nxt = np.concatenate([nxt, i_nxt])
         r, done = self.relabelled(goal, *seg, at=(start_n, nxt))
+        if optimistic and c.explore == "novelty":
+            self.explore_q, _ = somq_rl.novelty_values(self.explore_q, cell, nxt, seg[2], c.explore_gamma,
+                                                       c.explore_value, c.replay_sweeps, c.replay_tol)
         untried = self._optimism(goal) if optimistic else None
         if c.q_kernel > 0 and im is None:
             d = self._metric_all(seg[0])
@@ -350,7 +359,7 @@ class SomQTD(SomQ):
         """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
         if self.config.selection == "soft":
             return self.soft_action(x, y, theta)
-        j = self.nearest(x, y, theta, tried_only=True)
+        j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
         k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
@@ -358,6 +367,19 @@ class SomQTD(SomQ):
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
         return j, (float(a[0]), float(a[1]))
+
+    def probe(self, x, y, theta) -> int:
+        """The paper's probe (p, d, g, q = 1) over experienced neurons: (p, d) distance plus
+        ``probe_q (1 - q)^2``, q the neuron's utility Wq scaled to [0, 1] over them (g: every row holds the
+        test goal after the replay). Returns -1 when nothing is experienced."""
+        tried = self.proto_n.sum(axis=1) > 0
+        if not tried.any():
+            return -1
+        q = self.weights[:, Q]
+        lo, hi = q[tried].min(), q[tried].max()
+        scaled = (q - lo) / (hi - lo) if hi > lo else np.ones_like(q)
+        d = np.where(tried, self._metric(x, y, theta) + self.config.probe_q * (1.0 - scaled) ** 2, np.inf)
+        return int(np.argmin(d))
 
     def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
@@ -434,6 +456,8 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         values = self._values(j, optimistic=True)
+        if self._novelty_now():  # reward-free: toward the nearest untried prototype
+            values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
         if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
             values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:
@@ -444,6 +468,13 @@ class SomQTD(SomQ):
         return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
                 "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
                 "trail": [], "by_avoidance": False}
+
+    def _novelty_now(self) -> bool:
+        """explore = novelty: whether this decision chooses by the reward-free exploration values."""
+        c = self.config
+        if c.explore != "novelty" or (c.explore_steps > 0 and self._steps >= c.explore_steps):
+            return False
+        return c.explore_mix >= 1.0 or self.rng.random() < c.explore_mix
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
