@@ -1,13 +1,13 @@
 """The wire contract of ``PROTOCOL.md`` in code: messages, requests, keys, codec."""
 
-from .codec import decode, decode_reply, encode, from_dict, pack, reply_error, reply_ok, to_dict, unpack, validate
-from .errors import ConfigError, KheperaError, ProtocolError
-from .keys import DEFAULT_ROBOT, alive_key, alive_pattern, key, message_type, ns, request_type, resolve, stats_key
-from .messages import (
+from khepera.protocol.codec import decode, decode_reply, encode, from_dict, pack, reply_error, reply_ok, to_dict, unpack, validate
+from khepera.protocol.errors import ConfigError, KheperaError, ProtocolError
+from khepera.protocol.keys import DEFAULT_ROBOT, alive_key, alive_pattern, key, message_type, ns, request_type, resolve, stats_key
+from khepera.protocol.messages import (
     BY_SCHEMA, TOPICS, Encoders, Episode, Goal, LearnerMap, LearnerStep, Message, Obstacle, Odometry, Proximity,
     SimPose, Stats, WheelCommand,
 )
-from .requests import (
+from khepera.protocol.requests import (
     REQUESTS, GoalRequest, LoadRequest, ParamsRequest, PhaseRequest, Request, ResetRequest, SaveRequest,
 )
 

@@ -7,9 +7,9 @@ from typing import Any, TypeVar
 
 import msgpack
 
-from .compiled import compiled
-from .errors import ProtocolError
-from .fields import specs
+from khepera.protocol.compiled import compiled
+from khepera.protocol.errors import ProtocolError
+from khepera.protocol.fields import specs
 
 T = TypeVar("T")
 MAX_PAYLOAD = 1 << 20  # bytes; nothing in the contract comes near it

@@ -23,8 +23,8 @@ import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-from .errors import ProtocolError
-from .fields import INT64, check, specs
+from khepera.protocol.errors import ProtocolError
+from khepera.protocol.fields import INT64, check, specs
 
 _MISSING = object()
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import sys
 
-from .fields import specs
-from .graph import GRAPH, describe_topic, servers
-from .messages import TOPICS
-from .requests import REQUESTS
+from khepera.protocol.fields import specs
+from khepera.protocol.graph import GRAPH, describe_topic, servers
+from khepera.protocol.messages import TOPICS
+from khepera.protocol.requests import REQUESTS
 
 HEADER = """# Wire protocol reference
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import ProtocolError
+from khepera.protocol.errors import ProtocolError
 
 KINDS = ("int", "float", "bool", "str", "enum", "int[]", "float[]", "map")
 INT64 = (-(2**63), 2**63 - 1)

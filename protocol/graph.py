@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .messages import (
+from khepera.protocol.messages import (
     TOPICS, Encoders, Episode, Goal, LearnerMap, LearnerStep, Message, Obstacle, Odometry, Proximity, SimPose, Stats,
     WheelCommand,
 )
-from .requests import GoalRequest, LoadRequest, ParamsRequest, PhaseRequest, Request, ResetRequest, SaveRequest
+from khepera.protocol.requests import GoalRequest, LoadRequest, ParamsRequest, PhaseRequest, Request, ResetRequest, SaveRequest
 
 
 @dataclass(frozen=True)

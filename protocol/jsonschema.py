@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from .errors import ProtocolError
-from .fields import json_type, specs
-from .messages import BY_SCHEMA
+from khepera.protocol.errors import ProtocolError
+from khepera.protocol.fields import json_type, specs
+from khepera.protocol.messages import BY_SCHEMA
 
 
 def json_schema(cls: type) -> dict[str, Any]:

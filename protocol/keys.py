@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import re
 
-from .errors import ProtocolError
-from .messages import TOPICS, Message, Stats
-from .requests import REQUESTS, Request
+from khepera.protocol.errors import ProtocolError
+from khepera.protocol.messages import TOPICS, Message, Stats
+from khepera.protocol.requests import REQUESTS, Request
 
 ROOT = "khepera"
 DEFAULT_ROBOT = "k1"

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .fields import spec
+from khepera.protocol.fields import spec
 
 PI = math.pi
 INT32 = (-(2**31), 2**31 - 1)

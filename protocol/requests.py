@@ -2,7 +2,7 @@
 
 Each request is a msgpack map in the query payload; each reply a msgpack map
 ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``, with ``service``: the
-name of the service that answered (services/runtime.py adds it).
+name of the service that answered (services/node/runtime.py adds it).
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .fields import spec
-from .messages import ARENA_LIMIT, PI, TOLERANCE_RANGE
+from khepera.protocol.fields import spec
+from khepera.protocol.messages import ARENA_LIMIT, PI, TOLERANCE_RANGE
 
 _XY = {"unit": "m", "lo": -ARENA_LIMIT, "hi": ARENA_LIMIT}
 

@@ -1,324 +1,329 @@
-"""The Khepera serial link: blocking command / reply transactions with resynchronisation.
+"""The driver service's logic: watchdog, clamping, polling, reconnecting.
 
-``KheperaLink`` owns the port (pyserial, 8 data bits, no parity, 2 stop bits,
-opened by URL so ``socket://`` and ``loop://`` work as well as a tty or pty).
-A bad, garbled, cut or late reply is counted, the input is flushed and the
-command is retried; only ``retries`` failures in a row raise ``LinkError``.
-A port that fails under us raises ``PortLost``; one that cannot be found at
-open raises ``PortNotFound``. The service logic (watchdog, polling,
-reconnecting) is ``DriverCore`` in ``driver_core.py``.
+``DriverCore`` turns ``cmd/wheels`` into D commands and polls N and H every
+poll into ``sensors/proximity`` and ``sensors/encoders``. Safety (PROTOCOL.md):
+the wheels get D,0,0 when commands stop for ``cmd_timeout``, on stop, and
+before a reconnect gives up; speeds are clamped to ``wheel_limit``. A fault
+never blocks a tick for long: a lost port or a robot that stops answering is
+retried on an exponential back-off schedule kept by time, not by sleeping.
+
+The watchdog has its own timer, independent of the poll rate: the core ticks
+every ``WATCHDOG_TICK`` (or faster) and polls only when a poll is due, so a
+command goes out at the next tick and the stop at the first tick after the
+deadline. A poll (or a retried D) still running at the deadline is pre-empted
+(``Preempted``): D,0,0 goes out first. A robot that is not answering gets a
+blind D,0,0 at the deadline.
 """
 
 from __future__ import annotations
 
-import errno
+import atexit
 import logging
-import os
-import re
+import math
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from numbers import Integral
 from typing import Any
 
-import serial
-from khepera.protocol.errors import ConfigError, KheperaError
+from khepera.protocol import Encoders, Message, Proximity, WheelCommand
 
-from .khepera_wire import SPEED, CounterCheck, LineBuffer, WireError, encode_command, parse_reply
+from khepera.services.node.core import Core, LogLimiter
+from khepera.services.robot.link import DriverConfig, KheperaLink, LinkError, PortLost, Preempted
+from khepera.services.stale import is_stale
 
 log = logging.getLogger("khepera.driver")
 
-READ_SLICE = 0.02  # [s] longest single blocking read, so a reply deadline is kept to within it
+RATE_SMOOTHING = 0.1  # weight of the newest poll interval in the achieved-rate average
+WATCHDOG_TICK = 0.02  # [s] longest tick period: how late after its deadline the watchdog may fire
 
 
-@dataclass(frozen=True)
-class DriverConfig:
-    """Settings of ``khepera driver``."""
+class Backoff:
+    """Exponential delays: first, 2 x first, ... capped at longest."""
 
-    port: str  # device path or pyserial URL (socket://host:port, loop://)
-    baud: int = 38400  # [bit/s]
-    poll_hz: float = 20.0  # [Hz] N and H polls per second
-    cmd_timeout: float = 0.5  # [s] stop the wheels when no cmd/wheels came for this long
-    wheel_limit: int = 10  # [pulses / 10 ms] |D| is clamped to this
-    reply_timeout: float = 0.1  # [s] per reply
-    retries: int = 3  # resends after a bad or missing reply
-    reconnect_backoff: tuple[float, float] = (0.2, 5.0)  # [s] first and longest delay between reconnects
-    give_up_after: float | None = None  # [s] of a lost link before stopping the service; None: never
-    refresh: float = 1.0  # [s] D is resent at least this often, even unchanged
-    log_period: float = 10.0  # [s] between "poll rate" log lines
+    def __init__(self, first: float, longest: float):
+        self.first, self.longest = first, longest  # [s]
+        self._next = first
 
-    def __post_init__(self) -> None:
-        """Refuse a setting that would make the driver unsafe or unable to run (ValueError, kept under -O)."""
-        lo, hi = self.reconnect_backoff
-        checks = (
-            (bool(self.port), "port is required (a device path or a pyserial URL)"),
-            (self.baud > 0, f"baud must be positive, got {self.baud}"),
-            (self.poll_hz > 0, f"poll_hz must be positive, got {self.poll_hz}"),
-            (self.cmd_timeout > 0, f"cmd_timeout must be positive, got {self.cmd_timeout}"),
-            (0 <= self.wheel_limit <= SPEED[1], f"wheel_limit must be within 0..{SPEED[1]}, got {self.wheel_limit}"),
-            (self.reply_timeout > 0, f"reply_timeout must be positive, got {self.reply_timeout}"),
-            (self.retries >= 0, f"retries must be >= 0, got {self.retries}"),
-            (0 < lo <= hi, f"reconnect_backoff must be (first, longest) with 0 < first <= longest, got {(lo, hi)}"),
-            (self.give_up_after is None or self.give_up_after > 0, "give_up_after must be positive or None"),
-            (self.refresh > 0, f"refresh must be positive, got {self.refresh}"),
-        )
-        for ok, why in checks:
-            if not ok:
-                raise ConfigError(f"DriverConfig: {why}")
+    def next(self) -> float:
+        delay, self._next = self._next, min(self._next * 2.0, self.longest)
+        return delay
+
+    def reset(self) -> None:
+        self._next = self.first
 
 
-class LinkError(KheperaError):
-    """The robot did not answer a command validly, ``retries`` times in a row."""
+class RateMeter:
+    """Event rate [Hz] as 1 / the exponential average of the intervals (unbiased, unlike averaging 1/dt)."""
 
-
-class PortLost(LinkError):
-    """The port failed (unplugged, pty closed, socket reset): it must be reopened."""
-
-
-class PortNotFound(LinkError):
-    """The port cannot be opened: missing, refused, an invalid URL, no permission.
-
-    Fatal (exit code 2) only at the first open; while reconnecting it means "still down".
-    """
-
-    def __init__(self, port: str, reason: object):
-        self.port = port
-        super().__init__(f"cannot open serial port {port!r}: {reason} (check --port)")
-
-
-class Preempted(Exception):
-    """A transaction was abandoned at its ``until`` deadline (the watchdog must send D,0,0 now)."""
-
-
-class _Implausible(WireError):
-    """A reply that parses but cannot be true (counters faster than the top speed)."""
-
-
-class _NoReply(Exception):
-    """No complete reply before the deadline (``cut`` when part of a line came)."""
-
-    def __init__(self, cut: bool):
-        self.cut = cut
-        super().__init__("cut reply" if cut else "no reply")
-
-
-class PortBusy(PortNotFound):
-    """Another process holds the port (its exclusive lock): two drivers must never fight over one robot."""
-
-
-BUSY = "in use by another process (it holds the port's exclusive lock; is another driver running?)"
-
-
-def open_serial(config: DriverConfig) -> serial.SerialBase:
-    """The port as the Khepera wants it: 8 data bits, no parity, 2 stop bits, no flow control.
-
-    Opened exclusively (pyserial's ``exclusive=True``: ``flock(LOCK_EX | LOCK_NB)`` on POSIX), so a
-    second driver, or a driver reconnecting while another process took the port, cannot open it.
-    """
-    return serial.serial_for_url(
-        config.port, baudrate=config.baud, bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
-        stopbits=serial.STOPBITS_TWO, timeout=min(READ_SLICE, config.reply_timeout),
-        xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True,
-    )
-
-
-def _is_busy(exc: BaseException) -> bool:
-    return "exclusively lock" in str(exc) or getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK)
-
-
-def _reason(exc: BaseException) -> str:
-    """``No such file or directory`` rather than pyserial's doubled "could not open port ...: [Errno 2] ..."."""
-    if _is_busy(exc):
-        return BUSY
-    code = getattr(exc, "errno", None)
-    found = re.search(r"\[Errno (\d+)\]", str(exc))
-    if code is None and found:
-        code = int(found.group(1))
-    return os.strerror(code) if isinstance(code, int) else str(exc)
-
-
-COUNTERS = ("tx", "rx", "garbled", "implausible", "timeouts", "resyncs", "stale", "failures", "reconnects")
-
-
-class KheperaLink:
-    """Blocking transactions with a Khepera over a pyserial port."""
-
-    def __init__(self, config: DriverConfig, opener: Callable[[DriverConfig], Any] = open_serial,
-                 clock: Callable[[], float] = time.monotonic):
-        self.config = config
-        self._opener, self.clock = opener, clock
-        self._ser: Any = None
-        self._lines = LineBuffer()
-        self._ready: deque[bytes] = deque()
-        self._opened_before = False
-        self.firmware: tuple[str, str] | None = None  # (bios, protocol) from B
-        self.tx = self.rx = self.garbled = self.timeouts = 0  # commands sent, valid replies, bad ones, silences
-        self.implausible = 0  # replies that parsed but cannot be true (CounterCheck)
-        self._counters = CounterCheck()
-        self.resyncs = self.stale = self.failures = self.reconnects = 0  # flush+retry, unsolicited input, LinkErrors
-
-    def counters(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in COUNTERS}
+    def __init__(self, smoothing: float = RATE_SMOOTHING):
+        self.smoothing = smoothing
+        self._interval = 0.0  # [s] average, 0 until two events
+        self._last: float | None = None
 
     @property
-    def is_open(self) -> bool:
-        return self._ser is not None
+    def hz(self) -> float:
+        return 1.0 / self._interval if self._interval > 0.0 else 0.0
 
-    def open(self) -> None:
-        """Open the port (``PortNotFound`` if it cannot be) and drop any input waiting there."""
-        self.close(stop=False)
-        try:
-            self._ser = self._opener(self.config)
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise (PortBusy if _is_busy(exc) else PortNotFound)(self.config.port, _reason(exc)) from None
-        self.reconnects += self._opened_before
-        self._opened_before = True
-        self._counters.reset()
-        try:
-            self._flush()  # a reset banner or replies to a previous session
-        except PortLost as exc:
-            raise PortNotFound(self.config.port, exc) from None
+    def tick(self, now: float) -> None:
+        if self._last is not None and now > self._last:
+            dt = now - self._last
+            self._interval = dt if self._interval == 0.0 else self._interval + self.smoothing * (dt - self._interval)
+        self._last = now
 
-    def close(self, stop: bool = True) -> None:
-        """Close the port, first stopping the wheels (best effort) if ``stop``."""
-        if self._ser is None:
-            return
-        if stop:
-            self.stop_wheels()  # may find the port broken, and close it
-        ser, self._ser = self._ser, None
-        if ser is None:
-            return
-        try:
-            ser.close()
-        except (serial.SerialException, OSError):
-            pass
+    def pause(self) -> None:
+        """Forget the last event (after an outage, so the gap is not averaged in)."""
+        self._last = None
 
-    def __enter__(self) -> KheperaLink:
-        self.open()
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+def _is_int(v: Any) -> bool:
+    return isinstance(v, Integral) and not isinstance(v, bool)
 
-    def handshake(self, retries: int | None = None, until: float | None = None) -> str:
-        """Ask the firmware version (B); returns e.g. ``"BIOS 5.02, protocol 5.01"``."""
-        bios, proto = self.transact("B", retries=retries, until=until)
-        self.firmware = (str(bios), str(proto))
-        return f"BIOS {bios}, protocol {proto}"
 
-    def set_speeds(self, left: int, right: int, until: float | None = None) -> None:
-        """D: wheel speeds [pulses / 10 ms]; the caller clamps to its limit."""
-        self.transact("D", left, right, until=until)
+class DriverCore(Core):
+    """cmd/wheels -> D; N, H -> sensors/proximity, sensors/encoders; one serial link."""
 
-    def read_proximity(self, until: float | None = None) -> tuple[int, ...]:
-        """N: the 8 IR proximity values, 0..1023."""
-        return self.transact("N", until=until)  # type: ignore[return-value]
+    name = "driver"
+    inputs = (WheelCommand,)
 
-    def read_encoders(self, until: float | None = None) -> tuple[int, int]:
-        """H: the two 32-bit position counters [pulses]; an implausible reply is retried like a garbled one."""
-        left, right = self.transact("H", until=until, check=self._check_counters)
-        return int(left), int(right)
+    def __init__(self, config: DriverConfig, link: KheperaLink | None = None):
+        self.config = config
+        self.poll_period = 1.0 / config.poll_hz  # [s]
+        self.tick_period = min(self.poll_period, WATCHDOG_TICK, config.cmd_timeout / 5.0)  # [s]
+        self._poll_at: float | None = None  # [s] when the next poll is due (None: at the next tick)
+        self.link = link if link is not None else KheperaLink(config)
+        self.state = "new"  # new -> up; up <-> lost (port gone) / mute (robot not answering)
+        self.firmware = ""
+        self._pending = (0, 0)  # [pulses / 10 ms] the clamped command to apply
+        self._cmd_at: float | None = None  # [s] arrival of the last command
+        self._sent: tuple[int, int] | None = None  # last D confirmed by the robot
+        self._sent_at = -math.inf
+        self._down_since: float | None = None
+        self._retry_at: float | None = None
+        self._backoff = Backoff(*config.reconnect_backoff)
+        self._rate = RateMeter()
+        self._log_at: float | None = None
+        self.polls = self.rejected = self.clamped = self.watchdog_stops = 0
+        self.stale_commands = 0  # cmd/wheels older than cmd_timeout by their stamp, dropped
+        self._stale_log = LogLimiter()
 
-    def _check_counters(self, values: tuple[int | str, ...], asked: float) -> None:
-        left, right = values
-        if not self._counters.plausible(int(left), int(right), asked, self.clock()):
-            raise _Implausible(f"H reply {left},{right} moved faster than the top speed")
+    # --- lifecycle ---------------------------------------------------------
 
-    def stop_wheels(self) -> bool:
-        """D,0,0 with one retry; False (never an exception) if it could not be confirmed."""
-        try:
-            self.transact("D", 0, 0, retries=1)
-            return True
-        except LinkError as exc:
-            log.warning("could not confirm D,0,0: %s", exc)
-            return False
+    def connect(self) -> str:
+        """Open the port and ask the firmware; raises PortNotFound for a port that cannot be opened.
 
-    def send_blind_stop(self) -> None:
-        """Write D,0,0 without waiting for the reply (for a robot that no longer answers)."""
-        if self._ser is not None:
-            try:
-                self._io(self._ser.write, encode_command("D", 0, 0))
-                self.tx += 1
-            except PortLost:
-                pass
-
-    def transact(self, letter: str, *args: int, retries: int | None = None, until: float | None = None,
-                 check: Callable[[tuple[int | str, ...], float], None] | None = None) -> tuple[int | str, ...]:
-        """Send one command and return its reply's values, resynchronising on faults.
-
-        ``until`` (on ``clock``): raise ``Preempted`` rather than start a try or keep waiting after it.
-        ``check(values, asked_at)`` may refuse a reply that parsed (raising ``_Implausible``).
+        Call before running the service (the CLI turns PortNotFound into exit code 2);
+        the first tick calls it otherwise. A robot that does not answer is not fatal:
+        the core keeps retrying.
         """
-        cmd = encode_command(letter, *args)
-        if self._ser is None:
-            raise PortLost(f"{self.config.port!r} is not open")
-        tries = 1 + (self.config.retries if retries is None else retries)
-        problems = []
-        for attempt in range(tries):
-            self._check_until(until)
-            if attempt:
-                self.resyncs += 1
-                self._flush()
-            elif self._ready or self._lines.pending or self._io(lambda: self._ser.in_waiting):
-                self.stale += 1  # unsolicited bytes or late replies: drop them before asking
-                self._flush()
-            try:
-                return self._exchange(letter, cmd, until, check)
-            except _Implausible as exc:
-                self.implausible += 1
-                problems.append(str(exc))
-            except WireError as exc:
-                self.garbled += 1
-                problems.append(str(exc))
-            except _NoReply as exc:
-                self.garbled += exc.cut
-                self.timeouts += not exc.cut
-                problems.append(str(exc))
-        self.failures += 1
-        raise LinkError(f"{letter}: no valid reply in {tries} tries ({'; '.join(problems)})")
-
-    def _exchange(self, letter: str, cmd: bytes, until: float | None,
-                  check: Callable[[tuple[int | str, ...], float], None] | None) -> tuple[int | str, ...]:
-        asked = self.clock()
-        self._io(self._ser.write, cmd)
-        self.tx += 1
-        values = parse_reply(letter, self._read_line(until))
-        if check is not None:
-            check(values, asked)
-        self.rx += 1
-        return values
-
-    def _check_until(self, until: float | None) -> None:
-        if until is not None and self.clock() >= until:
-            raise Preempted()
-
-    def _read_line(self, until: float | None = None) -> bytes:
-        deadline = self.clock() + self.config.reply_timeout
-        while not self._ready:
-            self._check_until(until)
-            before = self._lines.overflows
-            chunk = self._io(lambda: self._ser.read(max(1, self._ser.in_waiting)))
-            self._ready.extend(self._lines.feed(chunk))
-            if self._lines.overflows != before:
-                raise WireError("over-long line")
-            if not self._ready and self.clock() >= deadline:
-                raise _NoReply(cut=self._lines.pending > 0)
-        return self._ready.popleft()
-
-    def _flush(self) -> None:
-        self._lines.clear()
-        self._ready.clear()
-        if self._ser is not None:
-            self._io(self._ser.reset_input_buffer)
-
-    def _io(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Call a port method; a port failure closes the port and raises ``PortLost``."""
+        self.link.open()
+        atexit.register(self._at_exit)
         try:
-            return fn(*args)
-        except (serial.SerialException, OSError) as exc:
-            ser, self._ser = self._ser, None
-            try:
-                ser.close()
-            except Exception:  # the port is already broken; closing is a courtesy
-                pass
-            raise PortLost(f"port {self.config.port!r} lost: {exc}") from None
+            self.firmware = self.link.handshake()
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, None)
+            return ""
+        log.info("Khepera on %s: firmware %s", self.config.port, self.firmware)
+        self.state = "up"
+        return self.firmware
+
+    def on_stop(self, now: float) -> list[Message]:
+        """D,0,0 (best effort) and close the port."""
+        atexit.unregister(self._at_exit)
+        if self.link.is_open:
+            stopped = self.link.stop_wheels()
+            log.info("stopping: D,0,0 %s", "confirmed" if stopped else "not confirmed")
+        self.link.close(stop=False)
+        self.state = "stopped"
+        return []
+
+    def _at_exit(self) -> None:
+        if self.link.is_open:
+            self.link.close(stop=True)
+
+    # --- inputs ------------------------------------------------------------
+
+    def on_message(self, msg: Message, now: float) -> list[Message]:
+        if not isinstance(msg, WheelCommand):
+            return []
+        if not (_is_int(msg.left) and _is_int(msg.right)):
+            self.rejected += 1
+            log.warning("rejected cmd/wheels from %s: non-integer speeds %r, %r", msg.source, msg.left, msg.right)
+            return []
+        if is_stale(msg.stamp, now, self.config.cmd_timeout):  # by the driver's clock (services/stale.py)
+            self.stale_commands += 1
+            self._stale_log.warn(log, "stale", now, "dropped a stale cmd/wheels from %s: %.2f s old (%d so far)",
+                                 msg.source, now - msg.stamp, self.stale_commands)
+            return []
+        limit = self.config.wheel_limit
+        speeds = (max(-limit, min(limit, int(msg.left))), max(-limit, min(limit, int(msg.right))))
+        self.clamped += speeds != (msg.left, msg.right)
+        self._pending, self._cmd_at = speeds, now
+        return []
+
+    # --- tick ----------------------------------------------------------------
+
+    def on_tick(self, now: float) -> list[Message]:
+        if self.state in ("stopped", "failed"):
+            return []
+        if self.state == "new":
+            self.connect()
+        self._watchdog(now)
+        if self.state != "up":
+            self._recover(now)
+            if self.state != "up":
+                return []
+        try:
+            until = self._until(now)
+            self._drive(now, until)
+            if not self._poll_due(now):
+                return []
+            values = self.link.read_proximity(until=until)
+            left, right = self.link.read_encoders(until=until)
+        except Preempted:
+            self._poll_at = None  # the pre-empted poll runs at the next tick
+            return self._stop_now(now)
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, now)
+            return []
+        self.polls += 1
+        self._rate.tick(now)
+        self._log_rate(now)
+        return [Proximity(stamp=now, values=tuple(int(v) for v in values)), Encoders(stamp=now, left=left, right=right)]
+
+    def _poll_due(self, now: float) -> bool:
+        """True (and the next poll scheduled) when a poll is due; polls keep their cadence, not the tick's."""
+        if self._poll_at is not None and now < self._poll_at - 1e-9:
+            return False
+        due = self._poll_at if self._poll_at is not None else now
+        self._poll_at = due + self.poll_period if now - due < self.poll_period else now + self.poll_period
+        return True
+
+    def _deadline(self, now: float) -> float | None:
+        """[s from now] until the watchdog must stop wheels that may be moving; None when they are stopped."""
+        if self._cmd_at is None or self._pending == (0, 0):
+            return None
+        return self._cmd_at + self.config.cmd_timeout - now
+
+    def _until(self, now: float) -> float | None:
+        """The watchdog deadline on the link's clock (transactions still running then are pre-empted)."""
+        left = self._deadline(now)
+        return None if left is None else self.link.clock() + left
+
+    def _watchdog(self, now: float) -> None:
+        """Stop once the last command is ``cmd_timeout`` old (every time it happens, not only the first)."""
+        left = self._deadline(now)
+        if left is not None and left <= 1e-6:  # [s] float rounding of stamps must not delay it by a tick
+            self._expire()
+
+    def _expire(self) -> None:
+        log.warning("no cmd/wheels for %.1f s: stopping", self.config.cmd_timeout)
+        self.watchdog_stops += 1
+        self._pending = (0, 0)
+        if self.state == "mute":
+            self.link.send_blind_stop()  # it may hear us even if its replies do not reach us
+
+    def _stop_now(self, now: float) -> list[Message]:
+        """The watchdog pre-empted a transaction: D,0,0 at once."""
+        self._expire()
+        try:
+            self._drive(now, None)
+        except LinkError as exc:
+            self._fall("lost" if isinstance(exc, PortLost) else "mute", exc, now)
+        return []
+
+    def _drive(self, now: float, until: float | None) -> None:
+        target = self._pending
+        if target != self._sent or now - self._sent_at >= self.config.refresh:
+            self._sent = None  # unknown until the robot confirms
+            self.link.set_speeds(*target, until=until if target != (0, 0) else None)
+            self._sent, self._sent_at = target, now
+
+    def _log_rate(self, now: float) -> None:
+        if self._log_at is None:
+            self._log_at = now + self.config.log_period
+        elif now >= self._log_at:
+            self._log_at = now + self.config.log_period
+            log.info("poll rate %.1f Hz (target %.1f); %s", self._rate.hz, self.config.poll_hz, self.link.counters())
+
+    # --- faults --------------------------------------------------------------
+
+    def _fall(self, state: str, exc: Exception, now: float | None) -> None:
+        """Enter ``lost`` or ``mute``; the next attempt is scheduled by ``_recover``."""
+        self.state, self._sent = state, None
+        self._rate.pause()
+        if state == "mute":
+            self.link.send_blind_stop()  # it may still hear us
+        else:
+            self.link.close(stop=False)
+        self._down_since = now
+        self._retry_at = None if now is None else now + self._backoff.next()
+        what = "port lost" if state == "lost" else "robot not answering"
+        when = "at the next tick" if now is None else f"in {self._retry_at - now:.1f} s"
+        log.warning("%s, %s %s (%s)", what, "reopening" if state == "lost" else "retrying", when, exc)
+
+    def _recover(self, now: float) -> None:
+        if self._down_since is None:
+            self._down_since = now
+        if self._retry_at is None:
+            self._retry_at = now
+        limit = self.config.give_up_after
+        if limit is not None and now - self._down_since >= limit:
+            self._give_up(now - self._down_since)
+        if now < self._retry_at:
+            return
+        try:
+            if not self.link.is_open:
+                self.link.open()
+            self.firmware = self.link.handshake(retries=1, until=self._until(now))  # may print its banner first
+        except Preempted:
+            self._expire()
+            return
+        except LinkError as exc:
+            if isinstance(exc, PortLost) or not self.link.is_open:
+                self.link.close(stop=False)
+                self.state = "lost"
+            self._retry_at = now + self._backoff.next()
+            log.info("still down (%s); next attempt in %.1f s", exc, self._retry_at - now)
+            return
+        log.warning("%s after %.1f s: firmware %s", "port back" if self.state == "lost" else "robot answering again",
+                    now - self._down_since, self.firmware)
+        self.state, self._down_since, self._retry_at = "up", None, None
+        self._backoff.reset()
+
+    def _give_up(self, down_for: float) -> None:
+        """Last D,0,0 attempt, then raise: the service ends (the runner calls on_stop)."""
+        try:
+            if not self.link.is_open:
+                self.link.open()
+            self.link.stop_wheels()
+        except LinkError:
+            pass
+        self.link.close(stop=False)
+        self.state = "failed"
+        log.error("link down for %.1f s: giving up", down_for)
+        raise LinkError(f"Khepera link on {self.config.port!r} down for {down_for:.1f} s: giving up")
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "poll_hz": round(self._rate.hz, 2), "poll_hz_target": self.config.poll_hz, "link": self.state,
+            "firmware": self.firmware, "polls": self.polls, "cmd_rejected": self.rejected,
+            "cmd_clamped": self.clamped, "watchdog_stops": self.watchdog_stops, "stale_commands": self.stale_commands,
+            "wheels": list(self._sent) if self._sent else None, **self.link.counters(),
+        }
+
+
+def measure_poll_rate(core: DriverCore, seconds: float = 2.0, clock: Callable[[], float] = time.monotonic,
+                      sleep: Callable[[float], None] = time.sleep) -> float:
+    """Tick ``core`` at its period for ``seconds`` as the runner does; the achieved poll rate [Hz].
+
+    A perf figure, not a test: at 38400 baud the N, H and D exchanges take about
+    25 ms of line time (11 bits per character), so a real robot tops out near 40 Hz.
+    """
+    start = clock()
+    polls = core.polls
+    now = start
+    while now - start < seconds:
+        core.on_tick(now)
+        sleep(max(0.0, core.tick_period - (clock() - now)))
+        now = clock()
+    return (core.polls - polls) / (now - start)

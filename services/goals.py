@@ -48,7 +48,7 @@ import numpy as np
 from khepera.protocol import Episode, Goal, GoalRequest, LearnerStep, Message, Odometry, ProtocolError, SimPose, validate
 from khepera.protocol.messages import ARENA_LIMIT, INT32, TOLERANCE_RANGE
 
-from .core import Core, ServiceError
+from khepera.services.node.core import Core, ServiceError
 
 Point = tuple[float, float]
 GoalSource = Callable[[], "Point | None"]

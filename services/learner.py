@@ -33,12 +33,13 @@ from khepera.protocol import (
     WheelCommand,
 )
 from khepera.protocol.errors import ConfigError
+from khepera.services.somq.policy import Percept
 
-from .core import Core, ServiceError
-from .learner_map import MapThrottle, map_message
-from .map_paths import map_dir_of, resolve_map_file
-from .somq import CONFIGS, DEFAULT_BOUNDS, SomQ, SomQConfig, variant
-from .somq_store import MapFileError
+from khepera.services.node.core import Core, ServiceError
+from khepera.services.learner_map import MapThrottle, map_message
+from khepera.services.map_paths import map_dir_of, resolve_map_file
+from khepera.services.somq.map import CONFIGS, DEFAULT_BOUNDS, SomQ, SomQConfig, variant
+from khepera.services.somq.store import MapFileError
 
 log = logging.getLogger(__name__)
 CLOCK_RESTART = 1.0  # [s] a stamp this far behind the last one means a restarted sim or driver, not a late message
@@ -46,7 +47,7 @@ CLOCK_RESTART = 1.0  # [s] a stamp this far behind the last one means a restarte
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    algorithm: str = "graph"  # the SomQ configuration it runs, by name (services/somq_config.py)
+    algorithm: str = "graph"  # the SomQ configuration it runs, by name (services/somq/config.py)
     seed: int = 0
     map_path: str = ""  # load at start if it exists; save here
     map_dir: str = ""  # srv/save and srv/load use file names in here ('' = the directory of map_path)
@@ -155,8 +156,8 @@ class LearnerCore(Core):
             return []
         if goal.status == "reached" and self.phase == "test":
             return self._halt(odom.stamp)
-        res = self.somq.act(odom.x, odom.y, odom.theta, goal.x, goal.y, obst.near, obst.avoid_left,
-                            obst.avoid_right, self.phase)
+        res = self.somq.act(Percept(odom.x, odom.y, odom.theta, goal.x, goal.y, obst.near, obst.avoid_left,
+                            obst.avoid_right, self.phase))
         q = res.q if math.isfinite(res.q) else 0.0
         step = LearnerStep(stamp=odom.stamp, phase=self.phase, step=self.step, reward=float(res.reward), q=q,
                            winner=int(res.winner), action=tuple(res.action), avoiding=bool(res.avoiding),

@@ -14,8 +14,8 @@ import numpy as np
 
 from khepera.protocol import LearnerMap
 
-from . import somq_plan
-from .somq import P, Q, SomQ
+from khepera.services.somq import plan as somq_plan
+from khepera.services.somq.map import P, Q, SomQ
 
 MAP_PERIOD = 1.0  # [s] of wall time between two learner/map messages
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-from .core import ServiceError
+from khepera.services.node.core import ServiceError
 
 
 def map_dir_of(map_dir: str, map_path: str) -> str:

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 from khepera.protocol import Obstacle, Proximity
 
-from .core import Core
+from khepera.services.node.core import Core
 
 IR_MAX = 1023  # Khepera IR units
 # Gains in wheel units per unit activation (s / 1023), per sensor 0..7 =

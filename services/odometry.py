@@ -19,7 +19,7 @@ Robustness rules, all counted in ``stats()``:
   either side are integrated normally unless the jump is impossible.
 
 The defaults (0.08 mm/pulse, 53 mm wheel base, with their sources) come from
-``khepera.sim.constants``, so the odometry and the simulator cannot disagree.
+``khepera.services.robot.constants``, so the odometry and the simulator cannot disagree.
 """
 
 from __future__ import annotations
@@ -29,9 +29,8 @@ import math
 from dataclasses import dataclass
 
 from khepera.protocol import Encoders, Odometry, ResetRequest
-from khepera.sim import constants as K
-
-from .core import Core, LogLimiter
+from khepera.services.robot import constants as K
+from khepera.services.node.core import Core, LogLimiter
 
 log = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 from khepera.protocol.errors import ConfigError
 
-from . import geometry as geo
-from . import movingai
+from khepera.sim import geometry as geo
+from khepera.sim import movingai
 
 ARENA_DIR = Path(__file__).resolve().parent / "arenas"
 SHIPPED = ("paper", "open", "wall", "maze")

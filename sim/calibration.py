@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 
-from . import constants as K
-from .arena import arena_from_spec
-from .geometry import SegmentSet
-from .ir import IrModel
-from .world import World
+from khepera.services.robot import constants as K
+from khepera.sim.arena import arena_from_spec
+from khepera.sim.geometry import SegmentSet
+from khepera.sim.ir import IrModel
+from khepera.sim.world import World
 
 SENSOR = 2  # front-left, pointing straight ahead
 

@@ -4,7 +4,7 @@ Each sensor casts `len(ray_weights)` rays spread over +-cone_half_angle (Enki us
 rays 15 deg apart, Michel's simulator 3 rays). A ray hitting a wall at range d is
 scored F(d * cos(a)) where a is the ray's angle off the sensor axis, so a wall
 perpendicular to the sensor at distance d reads exactly F(d) (the weights sum to 1).
-F interpolates the measured RoadNarrows table (value, mm) in sim/constants.py
+F interpolates the measured RoadNarrows table (value, mm) in services/robot/constants.py
 linearly; below 8 mm it saturates at 1023; past the last measured pair (80 @ 100 mm)
 it fades linearly to 0 over `taper_mm`, and is 0 beyond: the table's own last entry
 is (0, infinity), and the real robot's far reading is its ambient floor, modelled
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import constants as K
-from .geometry import SegmentSet
+from khepera.services.robot import constants as K
+from khepera.sim.geometry import SegmentSet
 
 try:  # np.interp minus its Python-level checks (real-valued tables only)
     from numpy._core.multiarray import interp as _interp

@@ -28,8 +28,8 @@ import threading
 import time
 from typing import Callable
 
-from . import constants as K
-from .world import World
+from khepera.services.robot import constants as K
+from khepera.sim.world import World
 
 NOT_FOUND = b"Command not found\r\n"
 PROTOCOL_ERROR = b"z,Protocol error\r\n"

@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import math
 
-from . import constants as K
-
+from khepera.services.robot import constants as K
 INV_BASE = 1.0 / K.WHEEL_BASE  # [1/m]
 
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .khepera_protocol import NOT_FOUND, KheperaProtocol
-from .world import World
+from khepera.sim.khepera_protocol import NOT_FOUND, KheperaProtocol
+from khepera.sim.world import World
 
 MAX_LINE = 256  # [bytes] longer lines are dropped and answered "Command not found"
 
@@ -236,7 +236,7 @@ def serve(arena: str = "paper", *, link: str | None = None, port: int | None = N
           echo=print) -> None:
     """`khepera sim --pty`: the robot on a pty (and on TCP if `port` is given) until
     Ctrl-C. The wheel limit defaults to the hardware's +-127."""
-    from .arena import load_arena
+    from khepera.sim.arena import load_arena
 
     world = World(load_arena(arena), seed=seed, noise=noise, wheel_limit=wheel_limit)
     protocol = KheperaProtocol(world)

@@ -11,14 +11,14 @@ from __future__ import annotations
 import logging
 
 from khepera.protocol import Message, ResetRequest
-from khepera.services.core import Core
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.core import Core
+from khepera.services.node.zconfig import ZenohOptions
 
-from .arena import load_arena
-from .khepera_protocol import KheperaProtocol
-from .pty_server import PtyServer
-from .service import SimConfig, observation_messages, reset_world
-from .world import World
+from khepera.sim.arena import load_arena
+from khepera.sim.khepera_protocol import KheperaProtocol
+from khepera.sim.pty_server import PtyServer
+from khepera.sim.service import SimConfig, observation_messages, reset_world
+from khepera.sim.world import World
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ class PtySimCore(Core):
 
 def run_pty(config: SimConfig, zopts: ZenohOptions, link: str) -> None:
     """Serve the pty until SIGINT / SIGTERM."""
-    from khepera.services.runtime import run_service
+    from khepera.services.node.runtime import run_service
 
     world = World(load_arena(config.arena), seed=config.seed, noise=config.noise, wheel_limit=127)
     protocol = KheperaProtocol(world)

@@ -25,11 +25,11 @@ import logging
 from dataclasses import dataclass
 
 from khepera.protocol import Encoders, Message, Proximity, ResetRequest, SimPose, WheelCommand
-from khepera.services.core import Core, ServiceError
+from khepera.services.node.core import Core, ServiceError
 from khepera.services.stale import is_stale
 
-from .arena import load_arena
-from .world import Observation, World
+from khepera.sim.arena import load_arena
+from khepera.sim.world import Observation, World
 
 log = logging.getLogger(__name__)
 

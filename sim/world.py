@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import constants as K
-from . import geometry as geo
-from .arena import Arena
-from .ir import IrConfig, IrModel
-from .motion import arc, integrate, push_out
+from khepera.services.robot import constants as K
+from khepera.sim import geometry as geo
+from khepera.sim.arena import Arena
+from khepera.sim.ir import IrConfig, IrModel
+from khepera.sim.motion import arc, integrate, push_out
 
 
 CHUNK_TICKS = 100  # ticks integrated per batch

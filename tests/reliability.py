@@ -5,7 +5,7 @@ A test calls ``record(table, case, outcome, passed, detail, claim=...)`` once it
 ("a watchdog stop, the wheels still <= 1.00 s after the last command"), which is exactly what the
 test asserts, and ``passed`` whether the outcome met it. At the end of the session the rows go to
 ``.test-artifacts/reliability/<run>.json``, each stamped with the run's id; the tracked
-``docs/reliability.md`` is regenerated from a full run by ``khepera reliability`` (tools/reliability.py),
+``docs/reliability.md`` is regenerated from a full run by ``khepera reliability`` (tools/cli/reliability.py),
 never by the tests.
 """
 
@@ -17,7 +17,7 @@ import secrets
 import time
 from pathlib import Path
 
-from khepera.tools.reliability import ARTIFACTS, TABLES
+from khepera.tools.cli.reliability import ARTIFACTS, TABLES
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / ARTIFACTS

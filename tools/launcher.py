@@ -1,6 +1,6 @@
 """Start services as their own OS processes, forward their logs, stop them together.
 
-Each service is a fresh ``python -m khepera.tools.cli <command> ...`` process
+Each service is a fresh ``python -m khepera.tools.cli.cli <command> ...`` process
 (subprocess: fork + exec, never a fork that keeps a zenoh session). The
 launcher itself opens no zenoh session.
 """
@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, field
 from typing import IO
 
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.zconfig import ZenohOptions
 
 COLOURS = ("36", "33", "35", "32", "34", "31", "96", "93", "95", "92")
 STOP_GRACE = 5.0  # [s] between SIGTERM and SIGKILL
@@ -84,7 +84,7 @@ class Launcher:
         self.failed: str | None = None
 
     def argv(self, spec: ServiceSpec) -> list[str]:
-        argv = [sys.executable, "-m", "khepera.tools.cli", "--log-level", self.log_level, spec.command]
+        argv = [sys.executable, "-m", "khepera.tools.cli.cli", "--log-level", self.log_level, spec.command]
         if spec.zenoh:
             argv += self.zopts.as_args()
         return argv + spec.args

@@ -4,7 +4,7 @@
 #   tools/mutation.sh release       every module of [tool.mutmut] only_mutate (before a release)
 #   tools/mutation.sh MODULE ...    chosen modules, e.g. services.learner protocol.codec
 #                                   MODULE:PART,... only those parts: a Class, a Class.method or a function,
-#                                   e.g. tools.mcap_read:SeqGaps services.somq:SomQ.reward,_neighbours
+#                                   e.g. tools.record.reader:SeqGaps services.somq.map:SomQ.reward,_neighbours
 # MUTATION_TESTS="tests/unit/test_x.py ..." limits the tests (ci: the modules' own unit tests; else all unit tests).
 # MUTATION_SKIP="word ..." leaves out the tests whose id contains a word (e.g. a long learning test).
 # MUTMUT_MIN=90 makes it fail when a module's kill rate (equivalent mutants set apart) is lower.
@@ -13,11 +13,11 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
 case "${1:-ci}" in
-    ci) set -- services.driver_core protocol.codec protocol.compiled protocol.fields  # judged by their own tests:
+    ci) set -- services.driver protocol.codec protocol.compiled protocol.fields  # judged by their own tests:
         export MUTATION_TESTS="${MUTATION_TESTS-tests/unit/test_driver tests/unit/test_protocol.py tests/unit/test_compiled_edges.py \
             tests/unit/test_compiled.py tests/unit/test_codec_helpers.py}" ;;
-    release) set -- services.driver_core protocol.codec protocol.compiled protocol.fields services.odometry \
-                 services.obstacles services.somq services.somq_rl services.learner services.goals tools.mcap_read:SeqGaps ;;
+    release) set -- services.driver protocol.codec protocol.compiled protocol.fields services.odometry \
+                 services.obstacles services.somq.map services.somq.rules services.learner services.goals tools.record.reader:SeqGaps ;;
 esac
 rm -rf mutants  # a fresh copy: results never come from older sources or tests
 globs=()

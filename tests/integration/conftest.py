@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.zconfig import ZenohOptions
 from tests.integration.netns import LoggedProc, khepera
 
 pytestmark = pytest.mark.integration
@@ -28,7 +28,7 @@ class Proc:
     def __init__(self, args: list[str], env: dict | None = None, log=None):
         self.args = args
         self.log = log
-        self.proc = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli", *args], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli.cli", *args], stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1",
                                                                                **(env or {})},
                                      start_new_session=True)

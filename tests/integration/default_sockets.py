@@ -59,12 +59,12 @@ def sockets_of(pid: int) -> list[dict]:
 def main() -> None:
     import zenoh
 
-    from khepera.services.zconfig import DEFAULT_PORT, ZenohOptions, build_config
-    from khepera.tools.up import wait_for_port
+    from khepera.services.node.zconfig import DEFAULT_PORT, ZenohOptions, build_config
+    from khepera.tools.cli.up import wait_for_port
 
     found = {}
     for label, extra in (("", []), (" with a config file", ["--zenoh-config", BARE])):
-        router = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli", "router", *extra],
+        router = subprocess.Popen([sys.executable, "-m", "khepera.tools.cli.cli", "router", *extra],
                                   stdout=subprocess.DEVNULL)
         try:
             if not wait_for_port("127.0.0.1", DEFAULT_PORT, 15.0):

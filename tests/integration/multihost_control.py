@@ -17,8 +17,8 @@ import sys
 import time
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
 
 STALL = 30.0  # [s] without a learner step: give up
 

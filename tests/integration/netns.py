@@ -20,8 +20,8 @@ import sys
 import threading
 import time
 
-from khepera.tools.netns_pair import ip as _ip
-from khepera.tools.netns_pair import unavailable_reason as _unavailable
+from khepera.tools.fleet.netns import ip as _ip
+from khepera.tools.fleet.netns import unavailable_reason as _unavailable
 
 PREFIX = "khtest"
 SUBNET = "10.77.0"  # /24, inside the namespaces only
@@ -94,7 +94,7 @@ class LoggedProc:
 
 def khepera(*args: str) -> list[str]:
     """argv of a khepera command run by this interpreter."""
-    return [sys.executable, "-m", "khepera.tools.cli", *args]
+    return [sys.executable, "-m", "khepera.tools.cli.cli", *args]
 
 
 def namespaces() -> list[str]:

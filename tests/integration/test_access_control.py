@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, build_config, port_is_free
-from khepera.tools.certs import IDENTITIES, make_test_certs, passwords
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import DEFAULT_ENDPOINT, DEFAULT_PORT, ZenohOptions, build_config, port_is_free
+from khepera.tools.cli.certs import IDENTITIES, make_test_certs, passwords
 from tests import reliability
 from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 

@@ -20,8 +20,8 @@ import zenoh
 
 from khepera import protocol as P
 from khepera.protocol import graph
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
 from tests import reliability
 from tests.integration.conftest import start_up, wait_until
 from tests.integration.netns import LoggedProc

@@ -12,8 +12,8 @@ import math
 
 import pytest
 
-from khepera.services.zconfig import free_port
-from khepera.tools.up import wait_for_port
+from khepera.services.node.zconfig import free_port
+from khepera.tools.cli.up import wait_for_port
 from tests.foxglove_ws import collect, pose_in_frame
 from tests.integration.conftest import Proc
 

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
+from khepera.services.node.runtime import Bus
 from tests.integration.conftest import wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from khepera.tools.cli import main
+from khepera.tools.cli.cli import main
 from tests.integration.conftest import wait_until
 
 pytestmark = pytest.mark.integration

@@ -1,6 +1,6 @@
 """Every CLI command given a user error: a clear message, a non-zero exit (2 for usage), never a traceback.
 
-Most cases call ``khepera.tools.cli.main(argv)`` in this process (the real exit
+Most cases call ``khepera.tools.cli.cli.main(argv)`` in this process (the real exit
 codes: ``main`` is what the console script runs), since none of them gets as far
 as opening a session; the ones that need a process (no router reachable, the
 exit path of a started interpreter) run as subprocesses, two at a time.
@@ -17,7 +17,7 @@ import traceback
 import numpy as np
 import pytest
 
-from khepera.tools.cli import COMMANDS, main
+from khepera.tools.cli.cli import COMMANDS, main
 from tests import reliability
 from tests.unit.mcap_synth import record, samples
 
@@ -171,7 +171,7 @@ def test_up_with_a_malformed_launch_file(files, capsys):
 
 
 def _subprocess(argv: list[str]) -> tuple[list[str], int, str]:
-    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", *argv], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", *argv], capture_output=True, text=True,
                           timeout=60, env={**os.environ, "KHEPERA_CONNECT": ""})
     return argv, proc.returncode, proc.stdout + proc.stderr
 

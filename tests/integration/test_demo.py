@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 def test_the_demo_reaches_the_goal_and_records_what_foxglove_reads(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "demo", "-o", str(out), "--router-port", "0",
+    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", "demo", "-o", str(out), "--router-port", "0",
                            "--quiet-services"], capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())

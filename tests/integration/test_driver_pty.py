@@ -21,9 +21,9 @@ import pytest
 import zenoh
 
 from khepera.protocol import Encoders, Proximity, WheelCommand, encode, key, validate
-from khepera.services.core import FakeBus
-from khepera.services.driver import DriverConfig, KheperaLink, LinkError, PortBusy, PortNotFound
-from khepera.services.driver_core import DriverCore, measure_poll_rate
+from khepera.services.node.core import FakeBus
+from khepera.services.robot.link import DriverConfig, KheperaLink, LinkError, PortBusy, PortNotFound
+from khepera.services.driver import DriverCore, measure_poll_rate
 from khepera.sim.arena import load_arena
 from khepera.sim.pty_server import Faults, PtyServer, SocketServer
 from khepera.sim.world import World
@@ -235,7 +235,7 @@ def free_endpoint() -> str:
 
 
 def driver_process(port: str, endpoint: str, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "khepera.tools.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint, *extra]
+    cmd = [sys.executable, "-m", "khepera.tools.cli.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -248,7 +248,7 @@ def session_to(*endpoints: str) -> zenoh.Session:
 
 
 def test_missing_port_exits_2_with_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "driver", "--port", str(tmp_path / "none"),
+    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", "driver", "--port", str(tmp_path / "none"),
                            "--wait-for-port", "0"], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -309,7 +309,7 @@ def test_two_driver_processes_on_one_port_the_second_exits_2(robot):
     try:
         line = first.stdout.readline()
         assert "firmware BIOS" in line, line  # the first has the port and the robot answered it
-        proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "driver", "--port", str(robot.link),
+        proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", "driver", "--port", str(robot.link),
                                "--wait-for-port", "0"], capture_output=True, text=True, timeout=30)
         assert proc.returncode == 2
         lines = proc.stderr.strip().splitlines()
@@ -344,7 +344,7 @@ def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
     the margin being the worst of the 20 Hz driver's command latency and stop delay, plus one watchdog tick.
     Before the watchdog had its own timer the slow driver stopped at its next poll, up to 5 s later.
     """
-    from khepera.services.driver_core import WATCHDOG_TICK
+    from khepera.services.driver import WATCHDOG_TICK
 
     servers = {name: PtyServer(world(), link=tmp_path / name, faults=Faults(seed=0)) for name in ("slow", "fast")}
     seen = {name: timed_spy(server) for name, server in servers.items()}

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.somq import CONFIGS, SomQ
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.somq.map import CONFIGS, SomQ
+from khepera.services.node.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
-from khepera.tools.bench_episode import odom_bounds
-from khepera.tools.mcap_info import info
+from khepera.tools.bench.episode import odom_bounds
+from khepera.tools.record.info import info
 from tests import reliability
 from tests.integration.conftest import start_up, wait_until
 from tests.integration.netns import LoggedProc, khepera
@@ -102,8 +102,8 @@ def children(pid: int) -> dict[str, int]:
             argv = Path(f"/proc/{d}/cmdline").read_bytes().decode().split("\0")
         except OSError:
             continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and "khepera.tools.cli" in argv:
-            name = argv[argv.index("khepera.tools.cli") + 3]
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid and "khepera.tools.cli.cli" in argv:
+            name = argv[argv.index("khepera.tools.cli.cli") + 3]
             out[ALIAS.get(name, name)] = int(d)
     return out
 

@@ -3,9 +3,9 @@ lost, one recorder keeps up; and a fleet split over two hosts (namespaces) when 
 
 import pytest
 
-from khepera.tools.fleet import SERVICES, SHAPES
-from khepera.tools.mcap_info import info
-from khepera.tools.perf_fleet import RATE, run_fleet, run_two_hosts
+from khepera.tools.fleet.specs import SERVICES, SHAPES
+from khepera.tools.record.info import info
+from khepera.tools.perf.fleet import RATE, run_fleet, run_two_hosts
 
 pytestmark = pytest.mark.integration
 
@@ -38,7 +38,7 @@ def test_four_robots_hosted_five_to_a_process_lose_nothing_and_report_per_robot(
 
 @pytest.mark.netns
 def test_two_robots_on_two_hosts_lose_nothing_across_the_routers(tmp_path):
-    from khepera.tools.netns_pair import unavailable_reason
+    from khepera.tools.fleet.netns import unavailable_reason
 
     reason = unavailable_reason()
     if reason:

@@ -9,8 +9,8 @@ import time
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
 from tests.integration.conftest import start_up, wait_until
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
+from khepera.services.node.runtime import Bus
 from tests.integration.conftest import wait_until
 
 pytestmark = pytest.mark.integration

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from khepera.sim.arena import load_arena
-from khepera.tools.bench_episode import odom_bounds, to_frame
-from khepera.tools.mcap_info import info
-from khepera.tools.mcap_read import load_messages
+from khepera.tools.bench.episode import odom_bounds, to_frame
+from khepera.tools.record.info import info
+from khepera.tools.record.reader import load_messages
 from tests import reliability
 from tests.integration.netns import LoggedProc, Network, clean_leftovers, khepera, unavailable_reason
 

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.integration
 
 def test_perf_bus_and_loop_report_rows(tmp_path):
     out = tmp_path / "perf.json"
-    run = subprocess.run([sys.executable, "-m", "khepera.tools.cli", "perf", "--quick", "--only", "bus", "--only",
+    run = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", "perf", "--quick", "--only", "bus", "--only",
                           "loop", "--json", str(out)], capture_output=True, text=True, timeout=280)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     rows = json.loads(out.read_text())

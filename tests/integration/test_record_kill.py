@@ -10,7 +10,7 @@ import sys
 import pytest
 from mcap.reader import make_reader
 
-from khepera.tools.mcap_recover import recover
+from khepera.tools.record.recover import recover
 
 pytestmark = pytest.mark.integration
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.integration
 WRITER = """
 import sys, time
 from khepera.protocol import Proximity, encode, key
-from khepera.tools.mcap_writer import Recorder
+from khepera.tools.record.writer import Recorder
 rec = Recorder(sys.argv[1], metadata={"run": {"robot": "k1"}}, flush_period=0.2)
 seq, saved = 0, 0
 while True:

@@ -10,10 +10,10 @@ import pytest
 from mcap.reader import make_reader
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
-from khepera.tools.mcap_info import info
-from khepera.tools.mcap_read import iter_messages
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
+from khepera.tools.record.info import info
+from khepera.tools.record.reader import iter_messages
 from tests.integration.conftest import Proc, start_router, wait_for_subscriber, wait_until
 
 pytestmark = pytest.mark.integration

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
+from khepera.services.node.runtime import Bus
 from tests.integration.conftest import Proc, wait_until
 
 pytestmark = pytest.mark.integration

@@ -16,8 +16,8 @@ import time
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
 from khepera.sim.arena import load_arena
 from khepera.sim.pty_server import Faults, PtyServer
 from khepera.sim.world import World

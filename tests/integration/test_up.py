@@ -8,8 +8,8 @@ import signal
 import pytest
 
 from khepera import protocol as P
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions
 from tests.integration.conftest import Proc, start_up, wait_until
 
 pytestmark = pytest.mark.integration

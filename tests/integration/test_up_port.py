@@ -8,9 +8,9 @@ import socket
 
 import pytest
 
-from khepera.services.runtime import Bus
-from khepera.services.zconfig import ZenohOptions, free_port, port_is_free
-from khepera.tools.up import choose_port
+from khepera.services.node.runtime import Bus
+from khepera.services.node.zconfig import ZenohOptions, free_port, port_is_free
+from khepera.tools.cli.up import choose_port
 from tests.integration.conftest import Proc, wait_until
 
 pytestmark = pytest.mark.integration

@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from khepera.services.zconfig import free_port
-from khepera.tools.up import wait_for_port
+from khepera.services.node.zconfig import free_port
+from khepera.tools.cli.up import wait_for_port
 from tests.integration import browser
 from tests.integration.conftest import Proc, wait_until
 from tests.unit.mcap_synth import record, samples

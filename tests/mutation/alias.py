@@ -1,9 +1,9 @@
 """pytest plugin for mutation runs: ``khepera.X`` is the mutated copy of ``X`` under ``mutants/``.
 
 The package installs from root folders (``khepera.protocol = protocol`` ...), so
-an import of ``khepera.services.driver_core`` would load the editable install's
+an import of ``khepera.services.driver`` would load the editable install's
 original file, not mutmut's copy, and mutmut keys its mutants by the copy's
-path (``services.driver_core``). This finder, first on ``sys.meta_path``, makes
+path (``services.driver``). This finder, first on ``sys.meta_path``, makes
 ``khepera.X.Y`` the very module object ``X.Y`` imported from the working
 directory (mutants/), so tests exercise the mutants and every module exists
 once. It also empties the codec's per-class caches before each test: mutmut

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from khepera.protocol import Goal, LearnerStep, Odometry, Proximity, SimPose, WheelCommand, encode, key
-from khepera.tools.mcap_writer import Recorder
+from khepera.tools.record.writer import Recorder
 
 T0 = 1_700_000_000 * 10**9  # [ns] receive time of the first sample
 START = (0.04, 0.04, 0.0)  # arena pose of the odometry origin [m, m, rad]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.arena import SHIPPED, arena_from_spec, load_arena
 from khepera.sim.movingai import parse_map
 

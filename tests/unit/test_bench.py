@@ -7,8 +7,11 @@ import math
 import pytest
 from click.testing import CliRunner
 
-from khepera.tools import bench, bench_stats
-from khepera.tools.bench_runs import Task, run_task
+from khepera.tools.bench import bench
+from khepera.services.somq.policy import Percept
+
+from khepera.tools.bench import stats as bench_stats
+from khepera.tools.bench.runs import Task, run_task
 
 
 def test_wilson_known_values():
@@ -51,7 +54,7 @@ def test_two_seed_run_returns_the_metrics(tmp_path):
         assert leg["success"] or leg["spl"] == 0.0
         assert leg["lstar_centre"] == pytest.approx(leg["lstar"] + 0.03)
     assert "reactive" in bench_stats.table(result["rows"])
-    from khepera.tools.bench_plot import plot_bench
+    from khepera.tools.bench.plot import plot_bench
     paths = plot_bench(result, tmp_path / "plots")
     assert sorted(p.rsplit("/", 1)[-1] for p in paths) == ["bench_changing.png", "bench_fixed.png"]
 
@@ -66,14 +69,14 @@ def test_the_trap_arenas_hold_the_reactive_baseline_and_not_the_planner():
 
 
 def test_maze_held_out_goals_are_not_its_fixed_goal():
-    from khepera.tools.bench_runs import arena_of, held_out_goals
+    from khepera.tools.bench.runs import arena_of, held_out_goals
     maze = arena_of("maze")
     assert len(held_out_goals(maze)) >= 4 and tuple(maze.goal) not in held_out_goals(maze)
 
 
 def test_held_out_goals_are_never_learning_goals():
     import numpy as np
-    from khepera.tools.bench_runs import arena_of, goal_sampler, held_out_goals
+    from khepera.tools.bench.runs import arena_of, goal_sampler, held_out_goals
     a = arena_of("wall")
     held = held_out_goals(a)
     draw = goal_sampler(a, np.random.default_rng(0), held, a.goal_tolerance)
@@ -84,7 +87,7 @@ def test_held_out_goals_are_never_learning_goals():
 
 
 def test_wheel_bias_draws_the_configured_spread():
-    from khepera.tools.bench_runs import build_stack
+    from khepera.tools.bench.runs import build_stack
     scales = {b: [build_stack(Task("fixed", "open", "reactive", s, 0, 1, wheel_bias=b)).sim.world.wheel_scale
                   for s in range(40)] for b in (0.0, 0.02)}
     assert all(list(s) == [1.0, 1.0] for s in scales[0.0])
@@ -94,7 +97,7 @@ def test_wheel_bias_draws_the_configured_spread():
 
 def test_a_curve_point_is_the_run_learned_that_long():
     """Learning once and testing copies gives what separate runs of each budget give."""
-    from khepera.tools.bench_curve import CurveTask, curve_rows, run_curve_task
+    from khepera.tools.bench.curve import CurveTask, curve_rows, run_curve_task
     points = run_curve_task(CurveTask("open", "graph", 1, (0, 40, 80), 60, 0.01))
     assert [p["learn_steps"] for p in points] == [0, 40, 80]
     for p in points:
@@ -105,7 +108,7 @@ def test_a_curve_point_is_the_run_learned_that_long():
 
 
 def test_goal_dependence_tells_a_goal_blind_learner_from_a_rewarded_one():
-    from khepera.tools.bench_goals import GoalDepTask, goal_lines, run_goal_dependence
+    from khepera.tools.bench.goals import GoalDepTask, goal_lines, run_goal_dependence
     graph = run_goal_dependence(GoalDepTask("paper", "graph", 0, 80, 0.01))[0]
     paper = run_goal_dependence(GoalDepTask("paper", "paper", 0, 80, 0.01))[0]
     assert not graph["differs"] and set(graph["mean_abs_difference"].values()) == {0.0}  # goal-blind exploration
@@ -114,7 +117,7 @@ def test_goal_dependence_tells_a_goal_blind_learner_from_a_rewarded_one():
 
 
 def test_progress_without_a_terminal_prints_status_lines_in_runs():
-    from khepera.tools.bench_progress import Progress
+    from khepera.tools.bench.progress import Progress
     out = io.StringIO()
     bar = Progress(3, "bench", stream=out, period=0.0)
     for _ in range(3):
@@ -125,14 +128,14 @@ def test_progress_without_a_terminal_prints_status_lines_in_runs():
 
 
 def test_reactive_steers_at_the_goal_and_avoids_when_near():
-    from khepera.tools.baselines import PurePursuit, Reactive
+    from khepera.tools.bench.baselines import PurePursuit, Reactive
     r = Reactive()
-    ahead = r.act(0.0, 0.0, 0.0, 0.2, 0.0, False, -5, 5, "test")
+    ahead = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, -5, 5, "test"))
     assert ahead.left == ahead.right > 0 and not ahead.avoiding
-    near = r.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test")
+    near = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test"))
     assert (near.left, near.right, near.avoiding) == (-5, 5, True)
     pp = PurePursuit(routes=[[(0.0, 0.0), (0.2, 0.0)], [(0.0, 0.0), (0.0, 0.2)]])
-    pp.act(0.0, 0.0, 0.0, 0.0, 0.21, False, 0, 0, "test")
+    pp.act(Percept(0.0, 0.0, 0.0, 0.0, 0.21, False, 0, 0, "test"))
     assert pp.path[-1] == (0.0, 0.2)  # the route that ends nearest the goal asked for
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import foxglove
 
 from khepera.protocol import Goal, Odometry
-from khepera.tools.bridge_cmd import Bridge
-from khepera.tools.foxglove_map import FoxgloveMapper
+from khepera.tools.cli.bridge_cmd import Bridge
+from khepera.tools.record.foxglove import FoxgloveMapper
 
 
 def _run(max_rate: float) -> Bridge:

@@ -1,7 +1,7 @@
 """Calibration figures: the functions run and their noise-free values are exact."""
 import pytest
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.calibration import ir_curve, square_path_error
 
 

@@ -8,7 +8,7 @@ import subprocess
 import pytest
 import zenoh
 
-from khepera.tools.certs import IDENTITIES, make_test_certs, passwords, shipped_config
+from khepera.tools.cli.certs import IDENTITIES, make_test_certs, passwords, shipped_config
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 import logging
 
-from khepera.services.core import LogLimiter
+from khepera.services.node.core import LogLimiter
 
 
 def test_log_limiter_one_line_per_period_and_counts_the_rest(caplog):

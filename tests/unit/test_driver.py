@@ -12,9 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from khepera.protocol import Encoders, Proximity, WheelCommand
-from khepera.services.core import FakeBus
-from khepera.services.driver import READ_SLICE, DriverConfig, KheperaLink, LinkError, PortLost, PortNotFound, open_serial
-from khepera.services.driver_core import WATCHDOG_TICK, Backoff, DriverCore, RateMeter
+from khepera.services.node.core import FakeBus
+from khepera.services.robot.link import READ_SLICE, DriverConfig, KheperaLink, LinkError, PortLost, PortNotFound, open_serial
+from khepera.services.driver import WATCHDOG_TICK, Backoff, DriverCore, RateMeter
 
 IR = (12, 0, 3, 1023, 45, 7, 150, 36)
 

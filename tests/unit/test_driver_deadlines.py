@@ -12,9 +12,9 @@ import logging
 import pytest
 
 from khepera.protocol import WheelCommand
-from khepera.services.core import FakeBus
-from khepera.services.driver import Preempted
-from khepera.services.driver_core import WATCHDOG_TICK, measure_poll_rate
+from khepera.services.node.core import FakeBus
+from khepera.services.robot.link import Preempted
+from khepera.services.driver import WATCHDOG_TICK, measure_poll_rate
 
 from .test_driver import FakeRobot, make_core
 from .test_driver_states import ticks

@@ -10,10 +10,10 @@ import logging
 import pytest
 
 from khepera.protocol import Encoders, Proximity, WheelCommand
-from khepera.services import driver_core
-from khepera.services.core import FakeBus
-from khepera.services.driver import DriverConfig, KheperaLink, LinkError
-from khepera.services.driver_core import DriverCore, RateMeter, measure_poll_rate
+from khepera.services import driver as driver_core
+from khepera.services.node.core import FakeBus
+from khepera.services.robot.link import DriverConfig, KheperaLink, LinkError
+from khepera.services.driver import DriverCore, RateMeter, measure_poll_rate
 
 from .test_driver import IR, Clock, FakeRobot, driving, make_core
 

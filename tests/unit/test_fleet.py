@@ -4,9 +4,10 @@ import pytest
 from click.testing import CliRunner
 
 from khepera import protocol as P
-from khepera.tools import fleet_host, service_cmds
-from khepera.tools.fleet import SERVICES, SHAPES, fleet_specs, robot_specs
-from khepera.tools.perf_fleet import FleetMonitor, holds, knee, next_size, summarise
+from khepera.tools.cli import fleet_host
+from khepera.tools.cli import service_cmds
+from khepera.tools.fleet.specs import SERVICES, SHAPES, fleet_specs, robot_specs
+from khepera.tools.perf.fleet import FleetMonitor, holds, knee, next_size, summarise
 
 
 def test_specs_name_every_robot_and_service_apart():
@@ -124,8 +125,8 @@ def test_summary_counts_robot_processes_apart_from_routers_and_the_recorder():
 
 
 def test_the_report_tables_each_setup_from_the_perf_rows():
-    from khepera.tools.fleet_report import setups, table
-    from khepera.tools.perf_fleet import figure_rows
+    from khepera.tools.fleet.report import setups, table
+    from khepera.tools.perf.fleet import figure_rows
 
     run = dict(summarise(2, {"running": True, "window_s": 10.0, "rates": [9.8, 10.0], "latency": [0.004], "seq_gaps": 0,
                              "cpu": {"sim-k0": 0.1}, "rss": {"sim-k0": 60.0}}, shape=SHAPES[1], cores=2,

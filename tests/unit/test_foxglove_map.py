@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from khepera.protocol import Goal, Odometry, SimPose, to_dict
 from khepera.sim.arena import load_arena
-from khepera.sim.constants import IR_TABLE
-from khepera.tools.foxglove_map import FoxgloveMapper, _ir_distance, schema_of
-from khepera.tools.view_model import ir_table
+from khepera.services.robot.constants import IR_TABLE
+from khepera.tools.record.foxglove import FoxgloveMapper, _ir_distance, schema_of
+from khepera.tools.view.model import ir_table
 from tests.foxglove_ws import protobuf_fields
 
 
@@ -64,10 +64,10 @@ def test_the_shipped_layout_is_the_generated_one_and_names_mapped_topics():
     import json
     from pathlib import Path
 
-    from khepera.tools.foxglove_layout import render
+    from khepera.tools.view.foxglove_layout import render
 
     committed = (Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "khepera.json").read_text()
-    assert committed == render(), "stale: python -m khepera.tools.foxglove_layout docs/foxglove/khepera.json"
+    assert committed == render(), "stale: python -m khepera.tools.view.foxglove_layout docs/foxglove/khepera.json"
     data = json.loads(committed)
     mapped = {t.rsplit("/", 1)[-1] for t in data["configById"]["3D!arena"]["topics"]}
     assert mapped <= {"arena", "goal", "ir", "map", "truth", "odometry"}
@@ -79,6 +79,6 @@ def test_the_shipped_layout_is_the_generated_one_and_names_mapped_topics():
 
 
 def test_ranks_share_ties():
-    from khepera.tools.foxglove_map import _ranks
+    from khepera.tools.record.foxglove import _ranks
 
     assert _ranks([0.5, 0.0, 0.5, 1.0]) == [1, 0, 1, 3] and _ranks([]) == []

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.arena import load_arena
 from khepera.sim.geometry import NEAR_CELL, REACH_CELL, SegmentSet
 from khepera.sim.ir import IrModel

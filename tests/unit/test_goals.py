@@ -4,7 +4,7 @@ import math
 import pytest
 
 from khepera.protocol import Episode, Goal, GoalRequest, LearnerStep, Odometry, SimPose, validate
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.goals import (
     GoalConfig, GoalCore, goal_list, load_goals, parse_goal, random_goals, to_start_frame,
 )

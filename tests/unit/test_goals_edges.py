@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from khepera.protocol import Episode, Goal, GoalRequest, SimPose
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.goals import GoalConfig, GoalCore, load_goals, parse_goal, random_goals, to_start_frame
 
 from .test_goals import bus_with, odo, step, walk_to

@@ -8,7 +8,7 @@ arena_mod = pytest.importorskip("khepera.sim.arena")
 world_mod = pytest.importorskip("khepera.sim.world")
 
 from khepera.protocol import Encoders, Episode, Goal, SimPose  # noqa: E402
-from khepera.services.core import FakeBus  # noqa: E402
+from khepera.services.node.core import FakeBus  # noqa: E402
 from khepera.services.goals import GoalConfig, GoalCore, goal_list, to_start_frame  # noqa: E402
 from khepera.services.odometry import OdometryCore  # noqa: E402
 

@@ -5,8 +5,8 @@ import pytest
 
 from khepera import protocol as P
 from khepera.protocol.graph import GRAPH, NODES, RUNNER_SERVES, Node, node
-from khepera.services.driver import DriverConfig
-from khepera.services.driver_core import DriverCore
+from khepera.services.robot.link import DriverConfig
+from khepera.services.driver import DriverCore
 from khepera.services.goals import GoalCore
 from khepera.services.learner import LearnerCore
 from khepera.services.obstacles import ObstacleCore
@@ -16,8 +16,8 @@ from khepera.sim.khepera_protocol import KheperaProtocol
 from khepera.sim.pty_service import PtySimCore
 from khepera.sim.service import SimConfig, SimCore
 from khepera.sim.world import World
-from khepera.tools.bench_episode import run_learning, run_test
-from khepera.tools.bench_runs import Task, build_stack
+from khepera.tools.bench.episode import run_learning, run_test
+from khepera.tools.bench.runs import Task, build_stack
 
 
 def declared_mismatches(core, n: Node) -> list[str]:

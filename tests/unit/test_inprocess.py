@@ -2,8 +2,8 @@
 import pytest
 
 from khepera import protocol as P
-from khepera.services.core import Core, ServiceError
-from khepera.services.inprocess import InProcessBus
+from khepera.services.node.core import Core, ServiceError
+from khepera.services.node.inprocess import InProcessBus
 from khepera.services.obstacles import ObstacleCore
 from khepera.services.odometry import OdometryCore
 
@@ -108,7 +108,7 @@ def test_advance_ticks_the_cores_whose_period_is_due():
 
 
 def test_the_stack_runs_in_lockstep_one_wheel_command_per_observation():
-    from khepera.tools.bench_runs import Task, build_stack
+    from khepera.tools.bench.runs import Task, build_stack
     stack = build_stack(Task("fixed", "open", "reactive", 0, 0, 10))
     stack.settle()
     for _ in range(40):

@@ -10,10 +10,10 @@ import zenoh
 from click.testing import CliRunner
 
 from khepera import protocol as P
-from khepera.tools import topic_stats as T
-from khepera.tools.cli import cli
-from khepera.tools.inspect_cmds import complete_key, complete_name, topic_table
-from khepera.tools.mcap_read import key_matches
+from khepera.tools.cli import topic_stats as T
+from khepera.tools.cli.cli import cli
+from khepera.tools.cli.inspect_cmds import complete_key, complete_name, topic_table
+from khepera.tools.record.reader import key_matches
 
 
 @pytest.mark.parametrize("value, text", [(142.70000000000002, "142.7"), (0.1 + 0.2, "0.3"), (1765432100.1234567,

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.arena import arena_from_spec
 from khepera.sim.geometry import SegmentSet
 from khepera.sim.ir import IrConfig, IrModel

@@ -1,7 +1,7 @@
 """Khepera I protocol handler over a World, with a fake clock."""
 import pytest
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.arena import arena_from_spec, load_arena
 from khepera.sim.khepera_protocol import NOT_FOUND, PROTOCOL_ERROR, KheperaProtocol
 from khepera.sim.world import World

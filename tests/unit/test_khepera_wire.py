@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from khepera.services.khepera_wire import (
+from khepera.services.robot.wire import (
     EOL, MAX_LINE, LineBuffer, WireError, encode_command, is_error_reply, parse_reply,
 )
 

@@ -8,10 +8,11 @@ from khepera import protocol as P
 from khepera.protocol import (
     Goal, LearnerStep, LoadRequest, Obstacle, Odometry, PhaseRequest, SaveRequest, WheelCommand,
 )
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.learner import CLOCK_RESTART, LearnerConfig, LearnerCore
-from khepera.services.somq import CONFIGS, SomQ
-from khepera.services.somq_store import MapFileError
+from khepera.services.somq.map import CONFIGS, SomQ
+from khepera.services.somq.store import MapFileError
+from khepera.services.somq.policy import Percept
 
 
 def odo(stamp, x=0.0, y=0.0):
@@ -348,8 +349,8 @@ def test_outputs_are_the_maps_decisions_and_valid_on_the_wire(config):
         od = odo(1.0 + k, x=0.02 * k, y=-0.01 * k)
         bus.send(od)
         cmd, step = bus.send(o)
-        res = ref.act(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn")
-        alt = other.act(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn")
+        res = ref.act(Percept(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn"))
+        alt = other.act(Percept(od.x, od.y, od.theta, 0.4, -0.2, near, o.avoid_left, o.avoid_right, "learn"))
         seen_nan |= not math.isfinite(res.q)
         differs |= (alt.left, alt.right, alt.q) != (res.left, res.right, res.q)
         assert (cmd.left, cmd.right, cmd.source) == (res.left, res.right, "L")

@@ -7,14 +7,15 @@ import math
 from khepera import protocol as P
 from khepera.services.learner import LearnerConfig, LearnerCore
 from khepera.services.learner_map import MapThrottle, map_message
-from khepera.services.somq import CONFIGS, SomQ
+from khepera.services.somq.map import CONFIGS, SomQ
+from khepera.services.somq.policy import Percept
 
 
 def _walk(somq: SomQ, steps: int, phase: str = "learn") -> int:
     x = y = th = 0.0
     winner = -1
     for _ in range(steps):
-        res = somq.act(x, y, th, 0.2, 0.1, False, 5, 5, phase)
+        res = somq.act(Percept(x, y, th, 0.2, 0.1, False, 5, 5, phase))
         th += 0.05 * (res.right - res.left)
         x += 0.002 * (res.left + res.right) * math.cos(th)
         y += 0.002 * (res.left + res.right) * math.sin(th)

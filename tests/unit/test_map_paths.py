@@ -7,7 +7,7 @@ import os
 import pytest
 
 from khepera.protocol import LoadRequest, SaveRequest
-from khepera.services.core import FakeBus, ServiceError
+from khepera.services.node.core import FakeBus, ServiceError
 from khepera.services.learner import LearnerConfig, LearnerCore
 from khepera.services.map_paths import map_dir_of, resolve_map_file
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from khepera.tools.mcap_chunk_writer import ChunkWriter
+from khepera.tools.record.chunk_writer import ChunkWriter
 
 COMPRESSIONS = [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE]
 

@@ -12,9 +12,9 @@ import threading
 import pytest
 from click.testing import CliRunner
 
-from khepera.tools import plots
-from khepera.tools.mcap_read import Damage, _chunk_messages, iter_messages
-from khepera.tools.record_cmds import info, plot, recover, replay_into
+from khepera.tools.record import plots
+from khepera.tools.record.reader import Damage, _chunk_messages, iter_messages
+from khepera.tools.cli.record_cmds import info, plot, recover, replay_into
 from tests.unit.mcap_synth import record, samples
 
 FLIPS = 36  # offsets spread over the file, plus the first and last bytes of each section

@@ -10,10 +10,10 @@ import pytest
 from mcap.reader import make_reader
 
 from khepera.sim.arena import load_arena
-from khepera.tools.foxglove_map import FoxgloveMapper
-from khepera.tools.mcap_convert import ConvertError, convert
-from khepera.tools.mcap_info import info
-from khepera.tools.mcap_read import load_messages
+from khepera.tools.record.foxglove import FoxgloveMapper
+from khepera.tools.record.convert import ConvertError, convert
+from khepera.tools.record.info import info
+from khepera.tools.record.reader import load_messages
 from tests.unit.mcap_synth import record, samples
 
 

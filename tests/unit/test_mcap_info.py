@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from khepera.protocol import Proximity, WheelCommand, encode, key
-from khepera.tools.mcap_info import format_info, info, per_key
-from khepera.tools.mcap_read import SeqGaps, iter_messages, key_matches, load_messages, read_metadata
-from khepera.tools.mcap_writer import Recorder
+from khepera.tools.record.info import format_info, info, per_key
+from khepera.tools.record.reader import SeqGaps, iter_messages, key_matches, load_messages, read_metadata
+from khepera.tools.record.writer import Recorder
 
 from .mcap_synth import T0, record, samples
 
@@ -107,7 +107,7 @@ def test_load_messages_decodes_with_receive_time(recording):
 
 
 def test_replay_plan_gives_wire_bytes_at_scaled_offsets(tmp_path, recording):
-    from khepera.tools.mcap_read import replay_plan
+    from khepera.tools.record.reader import replay_plan
 
     path, rows = recording
     jpath = str(tmp_path / "j.mcap")

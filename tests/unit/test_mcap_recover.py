@@ -7,9 +7,9 @@ import pytest
 from mcap.reader import make_reader
 
 from khepera.protocol import Proximity
-from khepera.tools.mcap_info import info
-from khepera.tools.mcap_recover import RecoverError, recover
-from khepera.tools.mcap_writer import Recorder
+from khepera.tools.record.info import info
+from khepera.tools.record.recover import RecoverError, recover
+from khepera.tools.record.writer import Recorder
 
 from .mcap_synth import T0, record, samples
 

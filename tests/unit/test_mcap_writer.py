@@ -15,9 +15,9 @@ from khepera.protocol import (
 )
 from khepera.protocol.fields import specs
 from khepera.protocol.jsonschema import json_schema, schema_for
-from khepera.tools.mcap_read import Scan, load_messages, to_msgpack
-from khepera.tools.mcap_writer import Recorder, RecordError, standard_metadata
-from khepera.tools.perf_record import recorder_throughput
+from khepera.tools.record.reader import Scan, load_messages, to_msgpack
+from khepera.tools.record.writer import Recorder, RecordError, standard_metadata
+from khepera.tools.perf.record import recorder_throughput
 
 from .mcap_synth import T0, record, samples
 
@@ -208,7 +208,7 @@ class FullAfter(io.RawIOBase):
 
 
 def test_disk_full_while_writing_stops_with_what_was_saved(tmp_path):
-    from khepera.tools.mcap_recover import recover
+    from khepera.tools.record.recover import recover
 
     path = tmp_path / "full.mcap"
     clock, stream = Clock(), FullAfter(path, 6000)
@@ -274,7 +274,7 @@ class _Wire:
 def test_record_session_hands_samples_over_and_bounds_its_encoding_cache(tmp_path):
     """What the zenoh callback hands over is recorded in order, with the schema its encoding names; a publisher
     of ever-new encodings does not grow the session's cache past its bound."""
-    from khepera.tools.record_cmds import RecordSession
+    from khepera.tools.cli.record_cmds import RecordSession
 
     rec = Recorder(str(tmp_path / "s.mcap"), metadata={})
     wire = _Wire()

@@ -1,7 +1,7 @@
 import pytest
 
 from khepera.protocol import Obstacle, Proximity, validate
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.obstacles import CW, Avoider, ObstacleConfig, ObstacleCore, ObstacleDetector
 
 CLEAR = (0,) * 8

@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from khepera.protocol import Proximity
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.obstacles import CCW, CW, IR_MAX, Avoider, ObstacleConfig, ObstacleCore, ObstacleDetector
 
 from .test_obstacles import reading

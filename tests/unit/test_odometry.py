@@ -4,7 +4,7 @@ import math
 import pytest
 
 from khepera.protocol import Encoders, Odometry, ResetRequest, validate
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.odometry import (
     OdometryConfig, OdometryCore, OdometryIntegrator, arc_step, counter_delta, wrap_angle,
 )

@@ -12,7 +12,7 @@ import logging
 import pytest
 
 from khepera.protocol import Odometry, ResetRequest
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.odometry import OdometryConfig, OdometryCore, OdometryIntegrator
 
 from .test_odometry import M, enc

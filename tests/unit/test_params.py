@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from khepera.services.learner import LearnerConfig, somq_config_of
-from khepera.services.somq import CONFIGS
-from khepera.tools.cli import cli
-from khepera.tools.toml_out import dumps
+from khepera.services.somq.map import CONFIGS
+from khepera.tools.cli.cli import cli
+from khepera.tools.cli.toml_out import dumps
 
 # command (with what it needs to start), parameter, file value, --set value, flag and its value
 PRECEDENCE = [

@@ -6,10 +6,11 @@ import math
 
 from click.testing import CliRunner
 
-from khepera.sim import perf as sim_perf
-from khepera.tools import odometry_drift, perf, perf_learner, perf_sim
-
-
+from khepera.tools.perf import sim as sim_perf
+from khepera.tools.perf import odometry_drift
+from khepera.tools.perf import perf
+from khepera.tools.perf import learner as perf_learner
+from khepera.tools.perf import sim_rtf as perf_sim
 def well_formed(rows, n):
     assert len(rows) == n
     for r in rows:

@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from khepera.sim.arena import load_arena
-from khepera.sim.constants import BODY_RADIUS
-from khepera.tools import planner
-
-
+from khepera.services.robot.constants import BODY_RADIUS
+from khepera.tools.bench import planner
 def straight(arena):
     return math.dist(arena.start[:2], arena.goal)
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from khepera.services.somq import G, P, Q, SomQ
-from khepera.services.somq_config import CONFIGS
-from khepera.tools.plot_map import map_figure, map_goal, nearest_neuron, plot_map
-from khepera.tools.record_cmds import plot
+from khepera.services.somq.map import G, P, Q, SomQ
+from khepera.services.somq.config import CONFIGS
+from khepera.tools.record.plot_map import map_figure, map_goal, nearest_neuron, plot_map
+from khepera.tools.cli.record_cmds import plot
 
 BOUNDS = (-0.1, -0.1, 0.3, 0.3)  # [m] odometry frame
 CHAIN = np.array([[0.0, 0.0], [0.05, 0.0], [0.10, 0.0], [0.15, 0.0], [0.15, 0.05], [0.15, 0.10]])  # [m]
@@ -110,7 +110,7 @@ def test_somq_map_file_shows_neurons_and_links_without_a_route(tmp_path):
 
 
 def test_demo_plots_the_map_it_saved(tmp_path):
-    from khepera.tools.demo import _map_plot
+    from khepera.tools.cli.demo import _map_plot
 
     assert _map_plot(tmp_path, ShiftedArena()) == []  # the learner saved no map
     chain_map().save(tmp_path / "map.npz")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from khepera.protocol import LearnerStep
-from khepera.tools.plots import (broken, fig4_figure, per_step, phase_spans, plot_fig4, plot_recording, plot_trajectory, runs_of,
+from khepera.tools.record.plots import (broken, fig4_figure, per_step, phase_spans, plot_fig4, plot_recording, plot_trajectory, runs_of,
                                  rolling_mean, split_runs, step_axis, to_arena, wheels_figure)
 
 from .mcap_synth import record, samples
@@ -159,7 +159,7 @@ def _close_figures():
 
 
 def test_output_directory_that_is_a_file(tmp_path):
-    from khepera.tools.plots import PlotError
+    from khepera.tools.record.plots import PlotError
 
     (tmp_path / "f").write_text("")
     record(str(tmp_path / "e.mcap"), [])
@@ -170,7 +170,7 @@ def test_output_directory_that_is_a_file(tmp_path):
 def test_trajectory_lines_break_at_resets():
     import numpy as np
 
-    from khepera.tools.plots import break_jumps
+    from khepera.tools.record.plots import break_jumps
 
     xy = np.array([[0.0, 0.0], [0.005, 0.0], [0.2, 0.2], [0.205, 0.2]])
     out, phases = break_jumps(xy, ["learn", "learn", "test", "test"])

@@ -8,9 +8,7 @@ import click
 import pytest
 from click.testing import CliRunner
 
-from khepera.tools import reliability as R
-
-
+from khepera.tools.cli import reliability as R
 def row(case: str, run: str, passed: bool = True) -> dict:
     return {"table": "faults", "case": case, "outcome": f"{case} in {run}", "passed": passed,
             "claim": "stood still <= 1.00 s", "detail": "", "run": run, "when": "t"}

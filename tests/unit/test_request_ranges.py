@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from khepera import protocol as P
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.goals import GoalConfig, GoalCore, goal_list, parse_goal
 from khepera.services.odometry import OdometryCore
 from khepera.sim.service import SimConfig, SimCore

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import socket
 
-from khepera.tools.router_cmd import bound_endpoints, listening_ports
+from khepera.tools.cli.router_cmd import bound_endpoints, listening_ports
 
 
 def test_a_port_0_gets_the_listening_port_no_other_endpoint_names():

@@ -1,7 +1,7 @@
 """The sim service core: lockstep steps per command, idle repeats draw nothing, reset, real-time watchdog."""
 
 from khepera import protocol as P
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.sim.service import SimConfig, SimCore
 
 

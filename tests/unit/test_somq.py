@@ -6,8 +6,9 @@ import os
 import numpy as np
 import pytest
 
-from khepera.services import somq_plan
-from khepera.services.somq import CONFIGS, GRAPH, PAPER, MapFileError, SomQ, SomQConfig, variant
+from khepera.services.somq import plan as somq_plan
+from khepera.services.somq.map import CONFIGS, GRAPH, PAPER, MapFileError, SomQ, SomQConfig, variant
+from khepera.services.somq.policy import Percept
 
 BOUNDS = (0.0, 0.0, 0.3, 0.3)  # [m]
 
@@ -36,7 +37,7 @@ def test_situation_scaling():
 
 def _transition(m, near_first=True):
     """One learning transition with a known action: the avoidance action (3, 5) -> a = (0.3, 0.5)."""
-    first = m.act(0.10, 0.10, 0.0, 0.25, 0.25, near_first, 3, 5, "learn")
+    first = m.act(Percept(0.10, 0.10, 0.0, 0.25, 0.25, near_first, 3, 5, "learn"))
     return first
 
 
@@ -51,7 +52,7 @@ def test_kohonen_and_q_update_of_winner_and_neighbours():
     x = s1.copy()
     x[6:8] = (0.3, 0.5)
     r = m.reward(s1, s2)
-    m.act(0.11, 0.10, 0.0, 0.25, 0.25, False, 0, 0, "learn")
+    m.act(Percept(0.11, 0.10, 0.0, 0.25, 0.25, False, 0, 0, "learn"))
     rows, cols = divmod(j, 16)
     nb = [rr * 16 + cc for rr, cc in ((rows - 1, cols), (rows + 1, cols), (rows, cols - 1), (rows, cols + 1))
           if 0 <= rr < 16 and 0 <= cc < 16]
@@ -91,11 +92,11 @@ def test_learning_actions_in_the_paper_range_and_avoidance_near_obstacles():
     rng = np.random.default_rng(3)
     for _ in range(300):
         x, y = rng.uniform(0.05, 0.25, 2)
-        res = m.act(x, y, rng.uniform(-3, 3), 0.25, 0.25, False, 9, 9, "learn")
+        res = m.act(Percept(x, y, rng.uniform(-3, 3), 0.25, 0.25, False, 9, 9, "learn"))
         assert -0.2 <= res.action[0] <= 0.6 and -0.2 <= res.action[1] <= 0.6
         assert -2 <= res.left <= 6 and -2 <= res.right <= 6
         assert not res.avoiding
-    res = m.act(0.1, 0.1, 0.0, 0.25, 0.25, True, -7, 4, "learn")
+    res = m.act(Percept(0.1, 0.1, 0.0, 0.25, 0.25, True, -7, 4, "learn"))
     assert res.avoiding and res.action == (-0.7, 0.4) and (res.left, res.right) == (-7, 4)
 
 
@@ -104,35 +105,35 @@ def test_test_phase_uses_wa_and_does_not_learn():
     probe = m.situation(0.1, 0.2, 0.5, 0.25, 0.25)
     m.weights[42, :6], m.weights[42, 6:8], m.weights[42, 8] = probe[:6], (0.45, -0.15), 1.0
     before = m.weights.copy()
-    res = m.act(0.1, 0.2, 0.5, 0.25, 0.25, True, -5, 5, "test")  # near, but the paper's test phase is Wa
+    res = m.act(Percept(0.1, 0.2, 0.5, 0.25, 0.25, True, -5, 5, "test"))  # near, but the paper's test phase is Wa
     assert res.winner == 42 and res.action == (0.45, -0.15) and (res.left, res.right) == (4, -2)
     assert not res.avoiding and res.q == 1.0
-    m.act(0.12, 0.2, 0.5, 0.25, 0.25, False, 0, 0, "test")
+    m.act(Percept(0.12, 0.2, 0.5, 0.25, 0.25, False, 0, 0, "test"))
     assert np.array_equal(m.weights, before)
 
 
 def test_discounted_return_and_reset():
     m = learner()
-    first = m.act(0.1, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn")
+    first = m.act(Percept(0.1, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn"))
     assert first.reward == 0.0 and first.discounted_return == 0.0
-    second = m.act(0.11, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn")  # closer: +1
-    third = m.act(0.12, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn")
+    second = m.act(Percept(0.11, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn"))  # closer: +1
+    third = m.act(Percept(0.12, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn"))
     assert second.discounted_return == 1.0 and third.discounted_return == pytest.approx(1.4)
     m.reset_episode()
-    assert m.act(0.2, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn").reward == 0.0
+    assert m.act(Percept(0.2, 0.1, 0.0, 0.25, 0.25, True, 5, 5, "learn")).reward == 0.0
 
 
 def test_wheels_clamped():
     m = learner(variant(PAPER, "wide", a_low=-2.0, a_high=2.0))
     for _ in range(50):
-        res = m.act(0.1, 0.1, 0.0, 0.25, 0.25, False, 0, 0, "learn")
+        res = m.act(Percept(0.1, 0.1, 0.0, 0.25, 0.25, False, 0, 0, "learn"))
         assert -10 <= res.left <= 10 and -10 <= res.right <= 10
 
 
 def test_save_load_round_trip(tmp_path):
     m = learner(GRAPH, seed=5)
     for i in range(200):
-        m.act(0.05 + 0.001 * i, 0.1 + 0.0005 * i, 0.3, 0.25, 0.25, i % 7 == 0, 2, 6, "learn")
+        m.act(Percept(0.05 + 0.001 * i, 0.1 + 0.0005 * i, 0.3, 0.25, 0.25, i % 7 == 0, 2, 6, "learn"))
     path = tmp_path / "map.npz"
     m.save(path)
     assert sorted(os.listdir(tmp_path)) == ["map.npz"]  # no temporary file left behind
@@ -141,8 +142,8 @@ def test_save_load_round_trip(tmp_path):
     for key in ("weights", "visits", "near_hits", "links", "active"):
         assert np.array_equal(getattr(back, key), getattr(m, key)), key
     m.reset_episode()
-    a = m.act(0.1, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn")
-    b = back.act(0.1, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn")
+    a = m.act(Percept(0.1, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn"))
+    b = back.act(Percept(0.1, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn"))
     assert a == b  # same rng state, same map
 
 
@@ -196,14 +197,14 @@ def test_config_validation():
     with pytest.raises(ValueError):
         SomQ(PAPER, bounds=(0, 0, 0, 1))
     with pytest.raises(ValueError, match="phase"):
-        learner().act(0, 0, 0, 0, 0, False, 0, 0, "play")
+        learner().act(Percept(0, 0, 0, 0, 0, False, 0, 0, "play"))
 
 
 def test_growing_map_recruits_only_where_the_robot_was():
     m = learner(GRAPH)
     assert not m.active.any()
     for i in range(100):
-        m.act(0.05 + 0.002 * i, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn")
+        m.act(Percept(0.05 + 0.002 * i, 0.1, 0.0, 0.25, 0.25, False, 5, 5, "learn"))
     n = int(m.active.sum())
     assert 8 <= n <= 12  # 20 cm travelled, one neuron per 2 cm
     pos = m.metres(m.weights[m.active][:, 0:2])
@@ -225,14 +226,14 @@ def test_replay_costs_follow_the_links():
 def test_graph_test_phase_steers_along_the_route():
     m = learner(GRAPH)
     for i in range(60):
-        m.act(0.05 + 0.003 * i, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "learn")
+        m.act(Percept(0.05 + 0.003 * i, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "learn"))
     m.reset_episode()
-    res = m.act(0.05, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "test")
+    res = m.act(Percept(0.05, 0.1, 0.0, 0.25, 0.1, False, 5, 5, "test"))
     assert res.action[0] > 0.3 and res.action[1] > 0.3 and res.q > 0  # straight on, towards the goal
 
 
 def test_learner_step_benchmark_structure():
-    from khepera.services.somq import learner_step_benchmark
+    from khepera.tools.perf.learner_step import learner_step_benchmark
     out = learner_step_benchmark(steps=30)
     assert out["ours_act_us"] > 0 and out["ours_core_us"] > 0
     try:

@@ -1,4 +1,4 @@
-"""The somq learner's rules (services/somq_rl.py, somq_td.py): reward, TD update, replay, relabelling,
+"""The somq learner's rules (services/somq/rules.py, somq_td.py): reward, TD update, replay, relabelling,
 selection, Wa pull, ablations, goal dependence, and a seeded learning run against a random policy."""
 
 import math
@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from khepera.services import somq_rl
-from khepera.services.somq import CONFIGS, SomQ, variant
-from khepera.services.somq_td import SomQTD
+from khepera.services.somq import rules as somq_rl
+from khepera.services.somq.map import CONFIGS, SomQ, variant
+from khepera.services.somq.td import SomQTD
+from khepera.services.somq.policy import Percept
 
 BOUNDS = (-0.3, -0.3, 0.3, 0.3)  # [m]
 SOMQ = CONFIGS["somq"]
@@ -113,7 +114,7 @@ def _drive(m, goal, steps, seed=0, phase="learn"):
     """A crude kinematic world without walls (robot at the origin, heading +x)."""
     x = y = th = 0.0
     for _ in range(steps):
-        res = m.act(x, y, th, *goal, False, 5, 5, phase)
+        res = m.act(Percept(x, y, th, *goal, False, 5, 5, phase))
         vl, vr = res.left * 0.0008, res.right * 0.0008
         th += (vr - vl) / 0.053
         x = min(0.28, max(-0.28, x + 0.5 * (vl + vr) * math.cos(th)))
@@ -125,7 +126,7 @@ def test_somq_builds_the_td_learner_and_its_action_is_wa_of_the_best_tried_proto
     m = SomQ(SOMQ, seed=3, bounds=BOUNDS)
     assert isinstance(m, SomQTD)
     _drive(m, (0.2, 0.0), 300)
-    res = m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
+    res = m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))
     j = res.winner
     d = m._metric(0.0, 0.0, 0.0)
     tried = m.proto_n.sum(axis=1) > 0
@@ -133,7 +134,7 @@ def test_somq_builds_the_td_learner_and_its_action_is_wa_of_the_best_tried_proto
     k = int(np.argmax(np.where(m.proto_n[j] > 0, m.proto_q[j], -np.inf)))
     assert res.action == pytest.approx(tuple(m.proto_a[j, k]))
     assert res.q == pytest.approx(m.proto_q[j, k]) and not res.avoiding
-    near = m.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -3, 4, "test")
+    near = m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, True, -3, 4, "test"))
     assert near.avoiding and (near.left, near.right) == (-3, 4)  # Braitenberg avoidance when near
 
 
@@ -183,8 +184,8 @@ def test_save_load_carries_the_td_state(tmp_path):
     assert isinstance(back, SomQTD) and back.config == SOMQ
     for key in SomQTD.EXTRA_ARRAYS:
         assert np.array_equal(getattr(back, key), getattr(m, key)), key
-    r1 = m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
-    r2 = back.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")
+    r1 = m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))
+    r2 = back.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))
     assert r1.action == r2.action
 
 
@@ -192,8 +193,8 @@ def test_seeded_learning_reaches_the_goal_more_often_than_a_random_policy():
     """The real cores on the in-process bus (the bench's stack), the simulator's own wheel bias (0.2 %): somq after
     1000 learning steps against the paper's a_rand policy, both tested from the start for 300 steps; 8 seeds,
     deterministic in lockstep. (At the bench's 1 % bias the margin is smaller: docs/algorithm.md §10.)"""
-    from khepera.tools.bench_episode import run_learning, run_test
-    from khepera.tools.bench_runs import Task, arena_of, build_stack
+    from khepera.tools.bench.episode import run_learning, run_test
+    from khepera.tools.bench.runs import Task, arena_of, build_stack
     arena = arena_of("paper")
     goal, tol = tuple(arena.goal), arena.goal_tolerance
     reached = {"somq": 0, "random": 0}
@@ -265,12 +266,12 @@ def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
     poses = [(0.0, 0.0, 0.0), (0.0, 0.0, 2.5), (-0.1, 0.1, -2.0), (0.1, -0.1, 1.0)]
     free = SomQ(base, seed=3, bounds=BOUNDS)  # control: the same map without the hold
     _drive(free, (0.2, 0.0), 300)
-    held = [m.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
-    fresh = [free.act(*p, 0.2, 0.0, False, 5, 5, "test").action for p in poses]
+    held = [m.act(Percept(*p, 0.2, 0.0, False, 5, 5, "test")).action for p in poses]
+    fresh = [free.act(Percept(*p, 0.2, 0.0, False, 5, 5, "test")).action for p in poses]
     assert held[:3] == [fresh[0]] * 3 and held[3] == fresh[3]  # 3 steps held, then selected again
     assert len(set(fresh[:3])) > 1  # the control changes its action over the same poses
-    m.act(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test")  # avoidance drives: the hold ends
-    while (res := m.act(*poses[2], 0.2, 0.0, False, 5, 5, "test")).avoiding:
+    m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test"))  # avoidance drives: the hold ends
+    while (res := m.act(Percept(*poses[2], 0.2, 0.0, False, 5, 5, "test"))).avoiding:
         pass
     assert res.action == fresh[2]  # selected anew where avoidance left the robot
 
@@ -281,7 +282,7 @@ def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
     x = 0.0
     for step in range(30):  # forward, then 10 steps of the vehicle spinning left (-0.4, 0.4), then forward
         near = 10 <= step < 20
-        m.act(x, 0.0, 0.0, 0.2, 0.0, near, -4 if near else 5, 4 if near else 5, "learn")
+        m.act(Percept(x, 0.0, 0.0, 0.2, 0.0, near, -4 if near else 5, 4 if near else 5, "learn"))
         x += 0.0 if near else 0.004
     t = m.stored
     by_vehicle = (m.seg_avoided[:t] == m.seg_steps[:t]) & (m.seg_steps[:t] > 0)
@@ -297,7 +298,7 @@ def test_test_td_goes_on_updating_utilities_in_the_test_phase(online):
     m = SomQ(variant(SOMQ, "ttd", test_td=online), seed=3, bounds=BOUNDS)
     _drive(m, (0.2, 0.0), 300)
     m.reset_episode()
-    m.act(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")  # the test replay for the goal
+    m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))  # the test replay for the goal
     q, stored = m.proto_q.copy(), m.stored
     _drive(m, (0.2, 0.0), 60, phase="test")
     if online:

@@ -1,5 +1,5 @@
 """The SOM-Q rules by value: the progress and sign rewards, the Kohonen rate schedule, the Q rule's reach, the
-winner of an empty growing map; and the pure TD rules of the somq configuration (services/somq_rl.py).
+winner of an empty growing map; and the pure TD rules of the somq configuration (services/somq/rules.py).
 
 Written against the mutants that survived test_somq.py and test_somq_rl.py (docs/testing.md): goals off the
 diagonal and in every quadrant (so x and y cannot be swapped), thresholds met exactly with dyadic positions,
@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from khepera.services import somq_rl as R
-from khepera.services.somq import PAPER, SomQ, variant
+from khepera.services.somq import rules as R
+from khepera.services.somq.map import PAPER, SomQ, variant
 
 BOUNDS = (0.0, 0.0, 0.4, 0.2)  # [m] unequal spans: a span used for the wrong axis changes the value
 
@@ -208,7 +208,7 @@ def test_kernel_replay_bootstraps_from_the_next_neuron():
 @pytest.mark.parametrize("shape, steps", [("von_neumann", ((-1, 0), (1, 0), (0, -1), (0, 1))),
                                           ("moore", tuple((a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b))])
 def test_neighbours_are_the_grid_cells_around_each_neuron(shape, steps):
-    from khepera.services.somq import _neighbours
+    from khepera.services.somq.map import _neighbours
 
     rows, cols = 3, 4
     got = _neighbours(rows, cols, shape)
@@ -244,7 +244,7 @@ def test_kernel_replay_values_an_untried_next_neuron_optimistically_and_counts_i
 
 
 def test_neighbour_lists_are_index_arrays_even_when_empty():
-    from khepera.services.somq import _neighbours
+    from khepera.services.somq.map import _neighbours
 
     for rows, cols in ((1, 1), (2, 3)):
         for shape in ("moore", "von_neumann"):

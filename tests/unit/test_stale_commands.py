@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from khepera import protocol as P
-from khepera.services.core import FakeBus
+from khepera.services.node.core import FakeBus
 from khepera.services.stale import is_stale
 from khepera.sim.service import SimConfig, SimCore
 from tests.unit.test_driver import Clock, FakeRobot, make_core

@@ -4,9 +4,9 @@ import math
 import pytest
 
 from khepera.sim.arena import load_arena
-from khepera.sim.constants import BODY_RADIUS
-from khepera.tools import planner
-from khepera.tools.bench_runs import TRAP_ARENAS
+from khepera.services.robot.constants import BODY_RADIUS
+from khepera.tools.bench import planner
+from khepera.tools.bench.runs import TRAP_ARENAS
 
 PASSAGE = 0.08  # [m] narrowest passage the trap arenas promise
 

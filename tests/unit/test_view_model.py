@@ -8,7 +8,7 @@ import threading
 import pytest
 
 from khepera.sim.arena import load_arena
-from khepera.tools.view_model import BATCH_LIMIT, Coalescer, hello, parse_hostport, thin
+from khepera.tools.view.model import BATCH_LIMIT, Coalescer, hello, parse_hostport, thin
 
 
 @pytest.mark.parametrize("text, want", [("127.0.0.1:8080", ("127.0.0.1", 8080)), (":0", ("127.0.0.1", 0)),

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from khepera.sim import constants as K
+from khepera.services.robot import constants as K
 from khepera.sim.arena import arena_from_spec, load_arena
 from khepera.sim.world import MotionConfig, World
 

@@ -1,0 +1,207 @@
+"""Configurations of the SOM-Q learner: every reading of the paper is a named option.
+
+``paper`` is the literal reading of sections 5-6. ``graph`` is an
+experience-graph planner on a growing SOM: the map is a topological map of
+the visited positions, a shortest-path backup over the experienced
+transitions writes its utilities, and pursuit steering along that route
+plus the reactive layer decide the action; it uses no reward. Each option's reason and
+measured effect is in ``docs/algorithm.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, replace
+from typing import Literal, get_args, get_origin, get_type_hints
+
+
+
+@dataclass(frozen=True)
+class SomQConfig:
+    name: str = "paper"
+    rows: int = 16  # map height [neurons]
+    cols: int = 16  # map width [neurons]
+    # evaluation function d_j = sum_c w_c (x_c - W_c)^2 over p, d, g and (1 - Wq)
+    weight_p: float = 1.0
+    weight_d: float = 1.0
+    weight_g: float = 1.0
+    weight_q: float = 1.0
+    # Kohonen update of Wp, Wd, Wg, Wa
+    eta_winner: float = 0.34
+    eta_neighbour: float = 0.30
+    eta_schedule: Literal["fixed", "visits"] = "fixed"  # visits: eta / (1 + visits), floored at eta_min (a running mean)
+    eta_min: float = 0.02
+    neighbourhood: Literal["von_neumann", "moore", "none"] = "von_neumann"  # grid neighbours at distance 1 (4) or the 8 around, or none
+    update_target: Literal["probe", "performed"] = "probe"  # neuron updated: the probe's winner or the one nearest the performed (s, a)
+    growth: Literal["none", "rce"] = "none"  # rce: recruit a free neuron when the winner is farther than grow_radius
+    grow_radius: float = 0.02  # [m] position distance that recruits a neuron (growth = rce)
+    # Q-learning rule of Wq
+    beta: float = 0.6
+    gamma: float = 0.4
+    q_neighbours: bool = True  # Wq of the neighbours follows the Q rule too (Fig. 3c)
+    # reinforcement
+    reward: Literal["sign", "progress"] = "sign"  # sign: -1 if the Manhattan distance grows by more than the threshold, else +1
+    reward_threshold: float = 0.02
+    threshold_unit: Literal["mm", "m", "normalised"] = "mm"  # unit of the threshold and the distances it is compared with
+    # actions (normalised wheel speeds: 1.0 = wheel_scale Khepera units)
+    a_low: float = -0.2
+    a_high: float = 0.6
+    wheel_scale: float = 10.0  # [Khepera speed units] per normalised unit
+    wheel_limit: int = 10  # [Khepera speed units]
+    exploration: Literal["uniform", "waypoints", "novelty"] = "uniform"  # uniform: a_rand per wheel per step; waypoints: steer to random points
+    explore_hold: int = 120  # [steps] longest pursuit of one exploration waypoint
+    explore_candidates: int = 8  # novelty: random points drawn, the farthest from every neuron is chosen
+    avoid_in_test: bool = False  # obstacle avoidance also takes over in the test phase
+    caution_turn: float = 0.0  # [wheel units] avoidance turning |l - r| at least this also takes over (0: off)
+    caution_sum: float = -99.0  # [wheel units] avoidance forward l + r at most this also takes over
+    caution_ignores_spin: bool = False  # a pure spin (l = -r) of the avoidance vehicle is not caution
+    avoid_hold: int = 0  # [steps] avoidance keeps control this long after the obstacle was last sensed
+    repulsion: float = 0.0  # gain on the avoidance vehicle's deviation from avoid_cruise, added to steering
+    avoid_cruise: float = 5.0  # [wheel units] the avoidance vehicle's output with nothing in sight
+    obstacle_signal: Literal["near", "avoiding", "repulsion"] = "near"  # per-visit obstacle measure: near flag, avoidance in control, or repulsion
+    signal_scale: float = 12.0  # [wheel units] repulsion |l - c| + |r - c| counted as a full obstacle signal
+    waypoint_avoids: int = 0  # exploration: a new waypoint after this many avoidance takeovers (0: never)
+    # replay over the stored transitions (planning = replay)
+    planning: Literal["none", "replay"] = "none"
+    test_action: Literal["wa", "successor"] = "wa"  # wa: the winner's stored action; successor: steer to the best next neuron
+    gamma_plan: float = 0.98  # discount per step_length of route [1]
+    step_length: float = 0.004  # [m] route length counted as one step by gamma_plan
+    goal_radius: float = 0.03  # [m] a neuron this close to the goal links to it directly
+    unknown_factor: float = 10.0  # cost multiplier of a straight move over unexplored ground
+    near_penalty: float = 2.0  # extra cost of entering a neuron where obstacles were near [per rate]
+    lookahead: float = 0.04  # [m] steer at the route point this far ahead
+    chord_tolerance: float = 1.0  # [m] ... if the straight line there stays this close to the route
+    steer_speed: float = 0.6  # normalised forward speed of steering
+    steer_gain: float = 1.2  # [normalised wheel / rad]
+    steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
+    # ---- the somq learner (rule = "td", services/somq/td.py and somq_rl.py); unused by paper and graph
+    rule: Literal["paper", "td"] = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
+    proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
+    heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
+    step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
+    avoid_cost: float = 0.5  # extra negative reward per step under obstacle avoidance (IR): routes off walls
+    goal_reward: float = 10.0  # terminal reward when a segment ends within goal_radius of the goal
+    potential_at: Literal["neuron", "pose"] = "neuron"  # where replay takes Phi: the segment's start and end neurons, or its "pose"s
+    shaping: Literal["potential", "none"] = "potential"  # potential: + gamma Phi(s') - Phi(s), Phi = -distance / step_length (Ng 1999)
+    top_step: float = 0.0048  # [m] the fastest prototype's step: optimistic values assume this speed
+    optimism: Literal["straight", "heading", "constant"] = "heading"  # untried: drive its own Wa for hold_steps (kinematics), then straight; or "straight"
+    metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
+    wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
+    optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
+    optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
+    explore: Literal["utility", "novelty"] = "utility"  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
+    explore_value: float = 1.0  # explore = novelty: an untried prototype's exploration value (R-max style)
+    explore_steps: int = 0  # explore = novelty: only for the first this many learning steps, then utility (0: all)
+    explore_mix: float = 1.0  # explore = novelty: probability that a decision uses the novelty values
+    explore_gamma: float = 0.98  # explore = novelty: discount per step of the exploration values
+    count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
+    reward_ablation: Literal["none", "shuffle", "zero"] = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
+    shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    shuffle_centre: bool = False  # shuffle: the permuted rewards minus their mean (a control for the mean's effect)
+    q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
+    kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
+    replay: bool = True  # Dyna-style sweeps of the TD rule over the stored segments (False: the online rule only)
+    backup: Literal["max", "mean"] = "max"  # replay: a successor neuron is worth the max (Q-learning) or the mean of its utilities
+    replay_every: int = 50  # [steps] learning steps between replays of the stored segments
+    replay_sweeps: int = 300  # most sweeps of one replay
+    replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
+    learn_goals: Literal["task", "task_home"] = "task_home"  # task_home: after reaching the goal, pursue the start (hindsight relabelling)
+    epsilon: float = 0.1  # learning: a random prototype with this probability
+    action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
+    hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
+    avoid_segments: bool = False  # avoidance stretches stored as samples of the nearest prototype (not folded)
+    fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
+    wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
+    buffer: int = 6000  # stored segments (a ring buffer beyond)
+    intra_segment: bool = True  # also store each later start of a held action (intra-option samples)
+    trust_length: float = 1.5  # [m] replay weight exp(-odometry path length before the segment / this): 0 = off
+    imagine_weight: float = 0.1  # dyna_model: replay weight of an imagined segment
+    dyna_model: bool = False  # replay also imagines each untried prototype with a learned motion model
+    model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
+    imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
+    test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
+    test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
+    test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
+    test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
+    selection: Literal["nearest", "soft", "probe"] = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
+    probe_q: float = 1.0  # selection = probe: weight of (1 - q)^2 (q: utility scaled to [0, 1] over the map)
+    soft_k: int = 4  # selection = soft: neurons blended
+    soft_temp: float = 1.0  # selection = soft: weight exp(-d / soft_temp), d in recruitment radii squared
+
+    def __post_init__(self):
+        for field, allowed in CHOICES.items():
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"SomQConfig.{field} = {getattr(self, field)!r}: expected one of {allowed}")
+        # a map file's JSON header gives lists: keep the options hashable and equal to the original
+        object.__setattr__(self, "proto_actions", tuple(tuple(float(v) for v in a) for a in self.proto_actions))
+        if self.rows < 1 or self.cols < 1:
+            raise ValueError("SomQConfig: the map needs at least one neuron")
+
+    @property
+    def size(self) -> int:
+        return self.rows * self.cols
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def fingerprint(self) -> str:
+        """Stable hash of every option (stored in saved maps)."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# the options that take one of a few strings: their Literal types, as {field: allowed values}
+CHOICES = {name: get_args(t) for name, t in get_type_hints(SomQConfig).items() if get_origin(t) is Literal}
+
+
+PAPER = SomQConfig()
+
+GRAPH = replace(
+    PAPER, name="graph",
+    # the map: a growing position map (RCE-like), running-mean updates, no grid neighbourhood
+    weight_d=0.0, weight_g=0.0, weight_q=0.0, eta_schedule="visits", neighbourhood="none", growth="rce",
+    # exploration: the paper's a_rand, plus a repulsion field and early avoidance (caution) with a hold
+    exploration="uniform", repulsion=0.5, caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # utilities: replay (value backup) over the experienced transitions, routes away from obstacles
+    planning="replay", obstacle_signal="repulsion", near_penalty=5.0,
+    test_action="successor", lookahead=0.06, chord_tolerance=0.005,
+)
+
+SOMQ = replace(
+    PAPER, name="somq", rule="td",
+    # the map: neurons recruited in (p, d) where the robot goes, running-mean Kohonen moves
+    growth="rce", grow_radius=0.03, eta_schedule="visits", neighbourhood="none",
+    # the TD rule: a long horizon so a detour is worth more than staying in a dead end
+    gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
+    # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
+    caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
+    # exploration without a goal prior: an untried prototype is worth a constant (in the shaped utility, i.e.
+    # Q initialised to Phi; Wiewiora 2003): only the reward tells where the goal is
+    optimism="constant", optimism_value=0.0,
+    # learning chooses prototypes by reward-free exploration values (R-max on the experienced transitions): the
+    # experience gathered is the same with the reward shuffled or zeroed, so only the reward tells the ablations apart
+    explore="novelty",
+)
+SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
+SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
+
+CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
+
+
+def decides(config: SomQConfig) -> str:
+    """One line: what decides the test-phase action of this configuration (the demo prints it)."""
+    if config.rule == "td":
+        ablation = {"none": "", "shuffle": " (rewards shuffled across segments: an ablation)",
+                    "zero": " (reward 0: an ablation)"}[config.reward_ablation]
+        return ("Wa of the best TD-learned prototype of the neuron nearest the robot's (p, d), utilities from "
+                f"TD replay of the robot's own segments{ablation}; Braitenberg avoidance when an obstacle is near")
+    if config.test_action == "successor":
+        return ("pursuit steering along a shortest path over the experienced transitions (no reward), "
+                "plus the reactive avoidance layer")
+    return "Wa of the winner of the probe (p, d, g, q = 1), utilities from the paper's online Q rule"
+
+
+def variant(base: SomQConfig, name: str, **changes) -> SomQConfig:
+    """A named copy of ``base`` with some options changed (for ablations)."""
+    return replace(base, name=name, **changes)

@@ -1,0 +1,526 @@
+"""The ``somq`` learner: a growing Kohonen map of (p, d, g, a, q) whose utilities come from a TD rule.
+
+Neurons are recruited where the robot goes (position and direction), moved by
+a running-mean Kohonen update; each neuron holds ``prototypes`` action
+prototypes (Kohonen-learned wheel-speed weights ``Wa``) with one utility
+``Wq`` each. The 9-weight row of a neuron (``weights``) carries its best
+prototype's action and utility and the goal they were computed for.
+
+Learning phase: at a neuron the robot picks a prototype (epsilon-greedy on
+reward-free novelty values with ``explore = "novelty"``: the discounted nearness of
+the closest untried prototype; or on the utilities, an untried prototype worth a
+constant, with ``explore = "utility"``), performs
+it with exploration noise and holds it until the winner neuron changes (steps
+under obstacle avoidance are folded into that segment). At the segment's end
+the TD rule updates its utility and, when the TD error is positive, pulls the
+prototype's action toward the performed one. Every ``replay_every`` steps the
+same TD rule is swept over all stored segments (Dyna-style replay), with the
+rewards recomputed for the goal being pursued (hindsight relabelling).
+
+Test phase: the stored segments are replayed once for the test goal
+(relabelled), untried prototypes no longer count; each step the action is
+``Wa`` of the best tried prototype of the neuron nearest the robot's (p, d),
+or the Braitenberg avoidance when an obstacle is near. No steering toward a
+point and no path search decides the action. Rules: ``somq_rl``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from khepera.services.somq import rules as somq_rl
+from khepera.services.somq.map import RULES, DEFAULT_BOUNDS, A, G, P, Q, SomQ, StepResult
+from khepera.services.somq.policy import Percept
+
+
+class SomQTD(SomQ):
+    """SOM-Q with TD-learned utilities; built by ``SomQ(config)`` when ``config.rule == "td"``."""
+
+    def __init__(self, config, seed=None, bounds=DEFAULT_BOUNDS):
+        super().__init__(config, seed=seed, bounds=bounds)
+        c = self.config
+        n, k, cap = c.size, len(c.proto_actions), c.buffer
+        self.proto_a = np.tile(np.asarray(c.proto_actions, dtype=float), (n, 1, 1))
+        self.proto_q = np.zeros((n, k))
+        self.proto_n = np.zeros((n, k), dtype=np.int64)  # online TD updates per (neuron, prototype)
+        self.explore_q = np.zeros((n, k))  # explore = novelty: reward-free exploration values
+        self.seg_start = np.zeros((cap, 3))
+        self.seg_end = np.zeros((cap, 3))
+        self.seg_cell = np.zeros((cap, 2), dtype=np.int64)  # neuron at the start (when recorded), prototype
+        self.seg_steps = np.zeros(cap, dtype=np.int64)
+        self.seg_avoided = np.zeros(cap, dtype=np.int64)
+        self.seg_travel = np.zeros(cap)  # [m] odometry path length since the frame's origin at the segment start
+        self.seg_count = np.zeros(1, dtype=np.int64)  # segments stored so far (ring buffer beyond ``buffer``)
+        self.weights[:, G] = 0.0
+        self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
+        self._values_for = None  # (goal, optimistic) the utilities were last replayed for
+        self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
+
+    @property
+    def stored(self) -> int:
+        return int(min(self.seg_count[0], self.config.buffer))
+
+    def reset_episode(self) -> None:
+        super().reset_episode()
+        self._segment = None  # dict: start pose, neuron, prototype, action, steps, avoided
+        self._task_goal = None
+        self._pursued = None
+        self._home = (0.0, 0.0)
+        self._steps = 0
+        self._prev_xy = None
+        self._was_avoiding = False
+        self._test_held = None  # (neuron, action, steps left) of the test_hold option
+        self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
+
+    # ------------------------------------------------------------------ the map
+    def _metric(self, x, y, theta) -> np.ndarray:
+        """Squared (p, d) distance of every neuron to a pose, in units of the recruitment radii."""
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        dp = ((pos[:, 0] - x) ** 2 + (pos[:, 1] - y) ** 2) / c.grow_radius ** 2
+        dd = ((self.weights[:, 2] - math.cos(theta)) ** 2 + (self.weights[:, 3] - math.sin(theta)) ** 2)
+        return dp + dd * (c.weight_d / c.heading_radius ** 2) + self._far
+
+    def nearest(self, x, y, theta, tried_only=False) -> int:
+        """Neuron nearest the pose in (p, d) (-1: none); ``tried_only``: among neurons with a tried prototype."""
+        d = self._metric(x, y, theta)
+        if tried_only:
+            d = np.where(self.proto_n.sum(axis=1) > 0, d, np.inf)
+        j = int(np.argmin(d))
+        return j if np.isfinite(d[j]) else -1
+
+    def _assign(self, poses: np.ndarray) -> np.ndarray:
+        """Nearest active neuron of each pose (T, 3), vectorised."""
+        return np.argmin(self._metric_all(poses), axis=1)
+
+    def _metric_all(self, poses: np.ndarray) -> np.ndarray:
+        """(T, N) squared (p, d) distances of poses to every neuron in recruitment radii (inactive: inf)."""
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        dp = ((poses[:, None, 0] - pos[None, :, 0]) ** 2 + (poses[:, None, 1] - pos[None, :, 1]) ** 2)
+        cs, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        dd = (cs[:, None] - self.weights[None, :, 2]) ** 2 + (sn[:, None] - self.weights[None, :, 3]) ** 2
+        return dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
+
+    def _visit(self, s: np.ndarray, x, y, theta) -> int:
+        """Kohonen step of the map on the situation: recruit a neuron if none is within the radii, else move
+        the winner (running mean, no neighbourhood). Returns the neuron."""
+        d = self._metric(x, y, theta)
+        j = int(np.argmin(d))
+        if (not np.isfinite(d[j]) or d[j] > 1.0) and not self.active.all():
+            j = int(np.flatnonzero(~self.active)[0])
+            self.weights[j, :6] = s[:6]
+            self.active[j] = True
+            self._far[j] = 0.0
+        elif np.isfinite(d[j]):
+            self._kohonen(j, s)
+        else:
+            return -1
+        self.visits[j] += 1
+        return j
+
+    def _kohonen(self, j: int, x: np.ndarray) -> None:
+        """Running mean of p, d, g (Wa and Wq are the prototypes' business)."""
+        c = self.config
+        eta = max(c.eta_min, 1.0 / (1.0 + self.visits[j]))
+        self.weights[j, :6] += eta * (x[:6] - self.weights[j, :6])
+
+    # ------------------------------------------------------------------ values
+    def _reward_args(self):
+        c = self.config
+        return dict(gamma=c.gamma, step_length=c.step_length, step_cost=c.step_cost, avoid_cost=c.avoid_cost,
+                    goal_reward=c.goal_reward, goal_radius=c.goal_radius, shaping=c.shaping == "potential")
+
+    def _optimism(self, goal) -> np.ndarray:
+        c = self.config
+        pos = self.weights[:, P] * self._span + self._lo
+        if c.optimism == "constant":  # no goal prior: the same value everywhere, for every goal and ablation
+            return np.full(len(pos), c.optimism_value)
+        if c.reward_ablation == "zero":
+            return np.zeros(len(pos))
+        if c.optimism == "heading":
+            heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
+            return somq_rl.heading_optimism(pos, heading, self.proto_a, goal, c.hold_steps, c.metres_per_unit,
+                                            c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
+                                            c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential")
+        return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
+                                         c.goal_reward, c.goal_radius, c.shaping == "potential")
+
+    def relabelled(self, goal, start=None, end=None, steps=None, avoided=None, at=None) -> tuple[np.ndarray, np.ndarray]:
+        """Rewards and terminal flags of segments (default: every stored one) for ``goal`` [m], after the ablation.
+
+        ``at``: (start neuron, end neuron) of each segment, where the shaping potential is taken."""
+        t = self.stored
+        if start is None:
+            start, end, steps, avoided = self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t]
+        where = {}
+        if at is not None and self.config.potential_at == "neuron":
+            pos = self.weights[:, P] * self._span + self._lo
+            where = dict(at_start=pos[at[0]], at_end=pos[at[1]])
+        r, done = somq_rl.segment_rewards(start, end, steps, avoided, goal, **self._reward_args(), **where)
+        mode = self.config.reward_ablation
+        partner = None
+        if mode == "shuffle":
+            partner = np.random.default_rng(self.config.shuffle_seed + len(r)).permutation(len(r))
+        r, done = somq_rl.ablate(r, done, mode, partner)
+        if mode == "shuffle" and self.config.shuffle_centre and len(r):  # the mean reward no longer leaks through
+            r = r - r.mean()
+        return r, done
+
+    def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per prototype, the mean segment without avoidance in its start frame: (dx, dy, dtheta, steps), count."""
+        t = self.stored
+        k = self.seg_cell[:t, 1]
+        clean = self.seg_avoided[:t] == 0
+        s, e = self.seg_start[:t], self.seg_end[:t]
+        c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
+        dx, dy = e[:, 0] - s[:, 0], e[:, 1] - s[:, 1]
+        local = np.stack([c * dx + sn * dy, -sn * dx + c * dy, np.angle(np.exp(1j * (e[:, 2] - s[:, 2]))),
+                          self.seg_steps[:t]], axis=1)
+        n_proto = self.proto_a.shape[1]
+        count = np.bincount(k[clean], minlength=n_proto)
+        mean = np.stack([np.bincount(k[clean], weights=local[clean, i], minlength=n_proto) for i in range(4)],
+                        axis=1) / np.maximum(count, 1)[:, None]
+        return mean, count
+
+    def imagined(self, tried: np.ndarray):
+        """Dyna model transitions: every untried prototype of every neuron away from obstacles, moved by the
+        motion model, kept where it ends in visited space (within the recruitment radii of a neuron)."""
+        c = self.config
+        mean, count = self.motion_model()
+        free = self.active & (self.near_hits / np.maximum(self.visits, 1) <= c.imagine_near)
+        ii, kk = np.nonzero(free[:, None] & ~tried & (count >= c.model_min)[None, :])
+        if not ii.size:
+            return None
+        pos = self.weights[ii][:, P] * self._span + self._lo
+        th = np.arctan2(self.weights[ii, 3], self.weights[ii, 2])
+        m = mean[kk]
+        cs, sn = np.cos(th), np.sin(th)
+        start = np.stack([pos[:, 0], pos[:, 1], th], axis=1)
+        end = np.stack([pos[:, 0] + cs * m[:, 0] - sn * m[:, 1], pos[:, 1] + sn * m[:, 0] + cs * m[:, 1],
+                        th + m[:, 2]], axis=1)
+        nxt = self._assign(end)
+        dist = self._metric_many(end, nxt)
+        keep = dist <= 1.0
+        steps = np.maximum(1, np.round(m[:, 3])).astype(np.int64)
+        return start[keep], end[keep], steps[keep], ii[keep], kk[keep], nxt[keep]
+
+    def _metric_many(self, poses: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        c = self.config
+        pos = self.weights[idx][:, P] * self._span + self._lo
+        dp = ((poses[:, 0] - pos[:, 0]) ** 2 + (poses[:, 1] - pos[:, 1]) ** 2) / c.grow_radius ** 2
+        dd = (np.cos(poses[:, 2]) - self.weights[idx, 2]) ** 2 + (np.sin(poses[:, 2]) - self.weights[idx, 3]) ** 2
+        return dp + dd * (c.weight_d / c.heading_radius ** 2)
+
+    def replay_for(self, goal, optimistic: bool) -> int:
+        """Dyna-style replay of every stored segment through the TD rule for ``goal``; returns sweeps done."""
+        c = self.config
+        t = self.stored
+        if t == 0 or not c.replay:
+            self._values_for = (tuple(goal), optimistic)
+            self._write_rows(goal)
+            return 0
+        n_proto = self.proto_q.shape[1]
+        start_n = self._assign(self.seg_start[:t])
+        cell = start_n * n_proto + self.seg_cell[:t, 1]
+        nxt = self._assign(self.seg_end[:t])
+        real = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
+        seg = (self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t])
+        weight = np.exp(-self.seg_travel[:t] / c.trust_length) if c.trust_length > 0 else np.ones(t)
+        im = self.imagined(real > 0) if c.dyna_model else None
+        if im is not None and len(im[0]):
+            i_start, i_end, i_steps, i_n, i_k, i_nxt = im
+            seg = tuple(np.concatenate([a, b]) for a, b in
+                        zip(seg, (i_start, i_end, i_steps, np.zeros(len(i_steps), dtype=np.int64))))
+            cell = np.concatenate([cell, i_n * n_proto + i_k])
+            start_n = np.concatenate([start_n, i_n])
+            weight = np.concatenate([weight, np.full(len(i_k), c.imagine_weight)])
+            nxt = np.concatenate([nxt, i_nxt])
+        r, done = self.relabelled(goal, *seg, at=(start_n, nxt))
+        if optimistic and c.explore == "novelty":
+            self.explore_q, _ = somq_rl.novelty_values(self.explore_q, cell, nxt, seg[2], c.explore_gamma,
+                                                       c.explore_value, c.replay_sweeps, c.replay_tol)
+        untried = self._optimism(goal) if optimistic else None
+        if c.q_kernel > 0 and im is None:
+            d = self._metric_all(seg[0])
+            rel = d - d.min(axis=1, keepdims=True)
+            kernel = np.where(rel <= 3 * c.q_kernel, np.exp(-rel / c.q_kernel), 0.0) * weight[:, None]
+            self.proto_q, tried, sweeps = somq_rl.kernel_replay(
+                self.proto_q, kernel, self.seg_cell[:t, 1], nxt, r, done, seg[2], c.gamma, untried,
+                c.replay_sweeps, c.replay_tol, c.kernel_support)
+            self.proto_n = tried.astype(np.int64)  # pairs without samples now are untried (stale values unused)
+            self._values_for = (tuple(goal), optimistic)
+            self._write_rows(goal)
+            return sweeps
+        self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
+                                              untried, c.replay_sweeps, c.replay_tol, weight, c.backup)
+        counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
+        self.proto_n = counts  # pairs without samples now are untried: their stale utilities are not used
+        self._values_for = (tuple(goal), optimistic)
+        self._write_rows(goal)
+        return sweeps
+
+    def _write_rows(self, goal) -> None:
+        """Each neuron's 9-weight row: goal g, best tried prototype's action Wa and utility Wq."""
+        tried = self.proto_n > 0
+        masked = np.where(tried, self.proto_q, -np.inf)
+        best = (masked + self._tie).argmax(axis=1)
+        rows = np.arange(len(best))
+        self.weights[:, G] = (np.asarray(goal) - self._lo) / self._span
+        self.weights[:, A] = self.proto_a[rows, best]
+        self.weights[:, Q] = np.where(tried.any(axis=1), self.proto_q[rows, best], 0.0)
+
+    def _values(self, j: int, optimistic: bool) -> np.ndarray:
+        """Utilities of neuron j's prototypes (untried: optimistic value, or -inf at test)."""
+        tried = self.proto_n[j] > 0
+        if optimistic:
+            untried = self._optimism(self._pursued)[j]
+            return np.where(tried, self.proto_q[j], untried)
+        return np.where(tried, self.proto_q[j], -np.inf)
+
+    # ------------------------------------------------------------------ the step
+    def act(self, p: Percept) -> StepResult:
+        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
+        if phase not in ("learn", "test"):
+            raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
+        c = self.config
+        goal = (float(gx), float(gy))
+        if self._task_goal != goal:
+            self._task_goal = self._pursued = goal
+        r = self._step_reward(x, y)
+        self.discounted_return = c.gamma * self.discounted_return + r
+        if phase == "test" and not c.test_caution:  # the paper's rule at test: avoidance only when near
+            avoiding = c.avoid_in_test and self._avoiding(near, c.avoid_cruise, c.avoid_cruise)
+        else:
+            avoiding = self._avoiding(near, avoid_left, avoid_right) and (phase == "learn" or c.avoid_in_test)
+        if phase == "learn":
+            j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
+        else:
+            j, a = self._test_td_step(x, y, theta, avoiding) if c.test_td else self._test_step(x, y, theta)
+        if avoiding:
+            a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
+        elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
+            a = self._repel(a, avoid_left, avoid_right)
+        self._was_avoiding = avoiding
+        if self._prev_xy is not None:
+            self._travel += math.dist(self._prev_xy, (x, y))
+        self._prev_xy = (x, y)
+        q = float(self.weights[j, Q]) if j >= 0 else float("nan")
+        left, right = (self._wheel(v) for v in a)
+        return StepResult(left, right, r, q, j, (float(a[0]), float(a[1])), avoiding, self.discounted_return)
+
+    def _step_reward(self, x, y) -> float:
+        """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""
+        if self._prev_xy is None or self._pursued is None:
+            return 0.0
+        start = np.array([[*self._prev_xy, 0.0]])
+        end = np.array([[x, y, 0.0]])
+        r, done = somq_rl.segment_rewards(start, end, np.array([1]), np.array([int(self._was_avoiding)]),
+                                          self._pursued, **self._reward_args())
+        return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
+
+    def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        if self._values_for != (self._task_goal, False):
+            self.replay_for(self._task_goal, optimistic=False)
+        held = self._test_held
+        if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
+            self._test_held = (held[0], held[1], held[2] - 1)
+            return held[0], held[1]
+        j, a = self._select(x, y, theta)
+        self._test_held = (j, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
+        return j, a
+
+    def _test_td_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
+        """test_td: the test phase keeps the learning phase's segments and its online TD rule (no replay, no
+        exploration): the best tried prototype is held until the winner changes, then its utility is updated."""
+        c = self.config
+        if self._values_for != (self._task_goal, False):
+            self.replay_for(self._task_goal, optimistic=False)
+        seg = self._segment
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            boundary = self.nearest(x, y, theta, tried_only=True) != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if (not avoiding and boundary) or seg["steps"] >= c.fold_steps:
+                self._close(seg, (x, y, theta))
+                seg = self._segment = None
+        if seg is None:
+            j = self.nearest(x, y, theta, tried_only=True)
+            if j < 0:
+                return -1, (0.0, 0.0)
+            k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
+            a = self.proto_a[j, k]
+            seg = self._segment = {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
+                                   "value": float(self.proto_q[j, k]), "steps": 0, "avoided": 0,
+                                   "travel": self._travel, "trail": [], "by_avoidance": False}
+        return seg["neuron"], seg["action"]
+
+    def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
+        if self.config.selection == "soft":
+            return self.soft_action(x, y, theta)
+        j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
+        if j < 0:
+            return -1, (0.0, 0.0)
+        k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
+        a = self.proto_a[j, k]
+        if self.config.test_noise > 0:  # the paper's random component added to the proposed action
+            a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
+        return j, (float(a[0]), float(a[1]))
+
+    def probe(self, x, y, theta) -> int:
+        """The paper's probe (p, d, g, q = 1) over experienced neurons: (p, d) distance plus
+        ``probe_q (1 - q)^2``, q the neuron's utility Wq scaled to [0, 1] over them (g: every row holds the
+        test goal after the replay). Returns -1 when nothing is experienced."""
+        tried = self.proto_n.sum(axis=1) > 0
+        if not tried.any():
+            return -1
+        q = self.weights[:, Q]
+        lo, hi = q[tried].min(), q[tried].max()
+        scaled = (q - lo) / (hi - lo) if hi > lo else np.ones_like(q)
+        d = np.where(tried, self._metric(x, y, theta) + self.config.probe_q * (1.0 - scaled) ** 2, np.inf)
+        return int(np.argmin(d))
+
+    def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
+        with weights exp(-d / soft_temp) (d: the (p, d) metric), the best prototype, its Wa averaged alike."""
+        c = self.config
+        tried = self.proto_n > 0
+        d = np.where(tried.any(axis=1), self._metric(x, y, theta), np.inf)
+        near = np.argsort(d)[:c.soft_k]
+        near = near[np.isfinite(d[near])]
+        if not near.size:
+            return -1, (0.0, 0.0)
+        w = np.exp(-(d[near] - d[near[0]]) / c.soft_temp)[:, None] * tried[near]
+        total = w.sum(axis=0)
+        q = np.where(total > 0, (w * self.proto_q[near]).sum(axis=0) / np.maximum(total, 1e-300), -np.inf)
+        k = int(np.argmax(q + self._tie[near[0]]))
+        a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
+        return int(near[0]), (float(a[0]), float(a[1]))
+
+    def _learn_step(self, x, y, theta, avoiding: bool, avoid_action=(0.0, 0.0)) -> tuple[int, tuple[float, float]]:
+        c = self.config
+        s = self.situation(x, y, theta, *self._pursued)
+        j = self._visit(s, x, y, theta)
+        if j >= 0:
+            self.near_hits[j] += avoiding
+        seg = self._segment
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            reached = math.dist((x, y), self._pursued) <= c.goal_radius
+            boundary = j != seg["neuron"] or seg["steps"] >= c.hold_steps
+            if c.avoid_segments:  # avoidance stretches are segments of their own
+                close = reached or boundary or avoiding != seg["by_avoidance"]
+            else:  # folded: avoidance steps belong to the segment that led to them
+                close = reached or (not avoiding and boundary) or seg["steps"] >= c.fold_steps
+            if close:
+                self._close(self._as_prototype(seg) if seg["by_avoidance"] else seg, (x, y, theta))
+                seg = self._segment = None
+                if reached:
+                    self._switch_goal()
+            elif not avoiding:
+                seg["trail"].append(((x, y, theta), seg["steps"], seg["avoided"], self._travel))
+        self._steps += 1
+        if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
+            self.replay_for(self._pursued, optimistic=True)
+        if seg is None and j >= 0 and (not avoiding or c.avoid_segments):
+            seg = self._segment = self._open(j, x, y, theta) if not avoiding else self._open_avoidance(j, x, y, theta)
+        if seg is not None and seg["by_avoidance"]:
+            seg["sum"] += avoid_action
+            seg["n"] += 1
+            return j, (0.0, 0.0)  # the avoidance vehicle drives
+        if seg is None:
+            return j, (0.0, 0.0)
+        return j, seg["action"]
+
+    def _open_avoidance(self, j: int, x, y, theta) -> dict:
+        """A segment driven by the avoidance vehicle (avoid_segments): its actions are summed while it lasts."""
+        return {"start": (x, y, theta), "neuron": j, "steps": 0, "avoided": 0, "travel": self._travel,
+                "trail": [], "by_avoidance": True, "sum": np.zeros(2), "n": 0}
+
+    def _as_prototype(self, seg: dict) -> dict:
+        """An avoidance segment as an experienced sample of the prototype nearest its mean action."""
+        j = seg["neuron"]
+        mean = seg["sum"] / max(seg["n"], 1)
+        k = int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1)))
+        value = float(self._values(j, optimistic=True)[k])
+        return {**seg, "proto": k, "action": (float(mean[0]), float(mean[1])), "value": value}
+
+    def _switch_goal(self) -> None:
+        """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
+        if self.config.learn_goals == "task_home":
+            self._pursued = self._home if self._pursued == self._task_goal else self._task_goal
+
+    def _open(self, j: int, x, y, theta) -> dict:
+        """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
+        c = self.config
+        values = self._values(j, optimistic=True)
+        if self._novelty_now():  # reward-free: toward the nearest untried prototype
+            values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
+        if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
+            values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
+        if self.rng.random() < c.epsilon:
+            k = int(self.rng.integers(len(values)))
+        else:
+            k = int(self.rng.choice(np.flatnonzero(values >= values.max() - 1e-9)))
+        a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
+        return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
+                "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
+                "trail": [], "by_avoidance": False}
+
+    def _novelty_now(self) -> bool:
+        """explore = novelty: whether this decision chooses by the reward-free exploration values."""
+        c = self.config
+        if c.explore != "novelty" or (c.explore_steps > 0 and self._steps >= c.explore_steps):
+            return False
+        return c.explore_mix >= 1.0 or self.rng.random() < c.explore_mix
+
+    def _close(self, seg: dict, end) -> None:
+        """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
+        c = self.config
+        if c.intra_segment:  # every later start of the held action within the segment is a sample of it too
+            for pose, steps, avoided, travel in seg["trail"]:
+                self._store(pose, end, self.nearest(*pose), seg["proto"], seg["steps"] - steps,
+                            seg["avoided"] - avoided, travel)
+        i = self._store(seg["start"], end, seg["neuron"], seg["proto"], seg["steps"], seg["avoided"], seg["travel"])
+        r, done = self._online_reward(i)
+        j2 = self.nearest(*end)
+        v2 = float(np.max(self._values(j2, optimistic=True))) if j2 >= 0 else 0.0
+        target = float(somq_rl.td_target(np.array([r]), np.array([done]), np.array([seg["steps"]]), c.gamma,
+                                         np.array([v2]))[0])
+        j, k = seg["neuron"], seg["proto"]
+        before = seg["value"]
+        self.proto_q[j, k] = target if self.proto_n[j, k] == 0 else somq_rl.td_update(
+            self.proto_q[j, k], target, c.beta)
+        self.proto_n[j, k] += 1
+        self.proto_a[j, k] = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before,
+                                                 c.wa_rate)
+
+    def _store(self, start, end, neuron: int, proto: int, steps: int, avoided: int, travel: float) -> int:
+        i = int(self.seg_count[0] % self.config.buffer)
+        self.seg_start[i], self.seg_end[i] = start, end
+        self.seg_cell[i] = (neuron, proto)
+        self.seg_steps[i], self.seg_avoided[i], self.seg_travel[i] = steps, avoided, travel
+        self.seg_count[0] += 1
+        return i
+
+    def _online_reward(self, i: int) -> tuple[float, bool]:
+        """Reward of stored segment i for the pursued goal (ablation: a random stored segment's, or 0)."""
+        c = self.config
+        if c.reward_ablation == "shuffle":
+            i = int(self._partner_rng.integers(self.stored))
+        r, done = somq_rl.segment_rewards(self.seg_start[i:i + 1], self.seg_end[i:i + 1], self.seg_steps[i:i + 1],
+                                          self.seg_avoided[i:i + 1], self._pursued, **self._reward_args())
+        if c.reward_ablation == "zero":
+            return 0.0, bool(done[0])
+        return float(r[0]), bool(done[0])
+
+    # ------------------------------------------------------------------ files
+    EXTRA_ARRAYS = ("proto_a", "proto_q", "proto_n", "seg_start", "seg_end", "seg_cell", "seg_steps",
+                    "seg_avoided", "seg_travel", "seg_count")
+
+
+RULES["td"] = SomQTD

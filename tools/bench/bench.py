@@ -1,0 +1,142 @@
+"""``khepera bench``: learning quality, the service cores run in-process on one bus (no zenoh).
+
+Arenas x seeds x (SOM-Q configurations + baselines) x wheel biases, the
+fixed-goal protocol (learn N steps, test from the start for at most M steps),
+the changing-goals protocol (learn with random goals, test on held-out goals)
+and whether what is learned depends on the goal. ``--curve``: success and SPL
+against learning steps instead. Runs are spread over worker processes
+(``spawn`` context). Output: a table on stdout, ``--json``, ``--plot DIR``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import click
+
+from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, CONTROL_PERIOD
+from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
+from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
+from khepera.tools.bench.runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, run_task
+from khepera.tools.bench.stats import summarise, table
+
+DEFAULT_ARENAS = ("paper", "open", "wall", "maze", *TRAP_ARENAS)
+WANTED_CONFIGS = ("somq", "somq-shuffled", "somq-zero", "graph", "paper")  # those in CONFIGS are the default
+CHANGING_BASELINES = ("tabq", "reactive", "planner")
+
+
+def default_configs() -> list[str]:
+    from khepera.services.somq.map import CONFIGS
+    return [c for c in WANTED_CONFIGS if c in CONFIGS] + [f"graph{UNTRAINED}"]
+
+
+def changing_arenas_of(arenas) -> list[str]:
+    """The changing-goals protocol's default arenas: all but the trap arenas, whose point is their fixed goal."""
+    return [a for a in arenas if a not in TRAP_ARENAS]
+
+
+def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
+                variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None) -> list[Task]:
+    """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
+    variants = variants or {}
+    learners = list(configs) + list(variants)
+    protocols = [("fixed", arenas, learners + (list(BASELINES) if baselines else []))]
+    if changing_goals:
+        protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
+                          learners + (list(CHANGING_BASELINES) if baselines else [])))
+    return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
+                 test_goals if protocol == "changing" else 2, bias)
+            for bias in wheel_biases for protocol, where, policies in protocols for arena in where
+            for policy in policies for seed in range(seeds)]
+
+
+def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
+          jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
+          goal_dependence=True, changing_arenas=None) -> dict:
+    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
+    t0 = time.monotonic()
+    tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
+                        test_goals, wheel_biases, changing_arenas)
+    learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
+    dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
+                                      learn_steps, wheel_biases[0], variants) if goal_dependence else []
+    records = run_tasks(tasks + dep_tasks, jobs, progress, fn=_run_any)
+    legs = [r for r in records if "protocol" in r]
+    settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
+                "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
+                "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
+                "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
+                "control_period_s": CONTROL_PERIOD}
+    return {"settings": settings, "rows": summarise(legs), "records": legs,
+            "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
+
+
+def _run_any(task) -> list[dict]:
+    return run_task(task) if isinstance(task, Task) else run_goal_dependence(task)
+
+
+def parse_biases(text: str) -> list[float]:
+    try:
+        values = [float(v) / 100.0 for v in split(text)]
+    except ValueError:
+        raise click.BadParameter(f"percentages separated by commas, e.g. 0,1,2; got {text!r}",
+                                 param_hint="--wheel-bias") from None
+    if not values or any(not 0.0 <= v < 0.5 for v in values):
+        raise click.BadParameter("each bias is a percentage in [0, 50)", param_hint="--wheel-bias")
+    return values
+
+
+@click.command("bench")
+@click.option("--arenas", default=None, help="comma-separated arena names or files "
+              f"[default: {','.join(DEFAULT_ARENAS)}; with --curve: the curve's arenas]")
+@click.option("--configs", default=None, help="comma-separated SOM-Q configurations, NAME@0 for no learning "
+              f"[default: those of {','.join(WANTED_CONFIGS)} that exist, and graph@0]")
+@click.option("--seeds", default=50, show_default=True, type=click.IntRange(1), help="seeds per arena and policy")
+@click.option("--learn-steps", default=1000, show_default=True, type=click.IntRange(0))
+@click.option("--test-steps", default=300, show_default=True, type=click.IntRange(1))
+@click.option("--wheel-bias", "wheel_bias", default=f"{100 * BENCH_WHEEL_BIAS:g}", show_default=True,
+              help="per-wheel scale error (SD, percent, drawn per seed); several: 0,1,2")
+@click.option("--baselines/--no-baselines", default=True, show_default=True)
+@click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
+@click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,
+              help="learn each seed for two goals and compare the maps")
+@click.option("--changing-arenas", default=None,
+              help="arenas of the changing-goals protocol [default: --arenas without the trap arenas]")
+@click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
+              help="changing goals: held-out goals tested per seed")
+@click.option("--curve", is_flag=True, help="learning curves instead: success and SPL against learning steps")
+@click.option("--jobs", default=2, show_default=True, type=click.IntRange(1), help="worker processes")
+@click.option("--json", "json_out", default=None, help="write results as JSON to FILE ('-' = stdout)")
+@click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
+@click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
+def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, baselines, changing_goals,
+            goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir, progress, quick):
+    """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
+    biases = parse_biases(wheel_bias)
+    if quick:
+        seeds, learn_steps, test_steps = 2, 200, 100
+    if curve:
+        from khepera.tools.bench.curve import curve_command
+        return curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick)
+    config_names = check_configs(split(configs) if configs is not None else default_configs())
+    arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
+    result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
+                   progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
+                   changing_arenas=split(changing_arenas) if changing_arenas is not None else None)
+    if json_out != "-":
+        click.echo(table(result["rows"]))
+        for line in goal_lines(result["goal_dependence"]):
+            click.echo(line)
+        click.echo(f"{len(result['records'])} legs in {result['seconds']:.0f} s", err=True)
+    if json_out:
+        write_json(result, json_out)
+    if plot_dir:
+        from khepera.tools.bench.plot import plot_bench
+        for path in plot_bench(result, plot_dir):
+            click.echo(f"wrote {path}", err=True)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    command(sys.argv[1:])

@@ -1,0 +1,172 @@
+"""One bench run in-process: the service cores the stack runs, on one ``InProcessBus``.
+
+``Stack`` wires ``SimCore``, ``OdometryCore``, ``ObstacleCore``, ``GoalCore``
+and ``LearnerCore`` (with the policy under test) as the processes are wired:
+sim -> odometry and obstacles -> learner -> sim, and goals between odometry
+and the learner. One step = one control period (0.1 s): the bus delivers until
+the sim has applied one wheel command. A phase ends as a spent step budget
+ends it in the learner (it stops acting; the other cores still get the last
+observation), and the next starts the way ``khepera demo`` starts it, through
+the cores' requests: ``srv/reset`` (sim back at the start, odometry origin
+there), ``srv/goal`` (the test goal in the odometry frame), ``srv/phase``.
+
+The goal manager decides in the odometry frame, as on the robot: a learning
+goal is reached (and, with changing goals, replaced) when the odometry says so,
+and in the test phase the learner stops when the odometry says the goal is
+reached. The bench judges the test on ground truth (``sim/pose``): success is
+the robot's centre within the goal tolerance in the arena frame; path length,
+contacts and takeovers are read from ``sim/pose`` and ``learner/step``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from khepera.protocol import Episode, GoalRequest, LearnerStep, PhaseRequest, ResetRequest, SimPose
+from khepera.services.goals import GoalConfig, GoalCore, to_start_frame
+from khepera.services.node.inprocess import InProcessBus
+from khepera.services.learner import LearnerConfig, LearnerCore
+from khepera.services.obstacles import ObstacleCore
+from khepera.services.odometry import OdometryCore
+from khepera.sim.service import SimConfig, SimCore
+from khepera.sim.world import MotionConfig, World
+
+CONTROL_PERIOD = 0.1  # [s] one bench step
+BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
+
+
+@dataclass
+class Leg:
+    """Test-phase measurements of one goal attempt."""
+
+    goal: tuple[float, float]
+    success: bool = False
+    steps: int = 0  # learner steps taken (to the goal when successful)
+    path_length: float = 0.0  # [m] ground truth
+    contacts: int = 0
+    takeovers: int = 0  # steps in which obstacle avoidance chose the action
+    trace: list = field(default_factory=list)
+
+
+def to_frame(start, point) -> tuple[float, float]:
+    """Arena-frame point [m] into the odometry frame of ``start`` (x, y, theta): the goal manager's transform."""
+    return to_start_frame(point, start)
+
+
+def odom_bounds(arena, start) -> tuple[float, float, float, float]:
+    """Bounding box [m] of the arena in the odometry frame of ``start``."""
+    xmin, ymin, xmax, ymax = arena.bounds
+    pts = np.array([to_frame(start, p) for p in ((xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax))])
+    return (*pts.min(axis=0), *pts.max(axis=0))
+
+
+def _is_sim_pose(msg) -> bool:
+    return type(msg) is SimPose
+
+
+class Stack:
+    """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
+
+    def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
+                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0):
+        self.arena, self.start = arena, tuple(arena.start)
+        world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
+                      motion=MotionConfig(wheel_bias=wheel_bias))
+        self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
+        self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal="next" if changing else "continue"),
+                              source=lambda start=self.start: to_frame(start, learning_goals()))
+        # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
+        self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
+        self.bus = InProcessBus([self.goals, self.sim, OdometryCore(), ObstacleCore(), self.learner], guard=False)
+        self.bus.taps.append(self._tap)
+        self.trace: list | None = None
+        self._begin()
+
+    def copy(self) -> Stack:
+        """An independent copy (cores, sim state, queued messages) sharing the arena's geometry."""
+        memo = {id(self.arena): self.arena, id(self.sim.world._walls): self.sim.world._walls}
+        return copy.deepcopy(self, memo)
+
+    # -- what the bench reads off the bus -------------------------------------
+    def _begin(self) -> None:
+        self.pose: SimPose | None = None
+        self.path_length = 0.0  # [m] ground truth since the phase began
+        self.steps = self.takeovers = self.reached = 0
+
+    def _tap(self, msg, _source: str) -> None:
+        kind = type(msg)
+        if kind is SimPose:
+            if self.pose is not None:
+                self.path_length += math.hypot(msg.x - self.pose.x, msg.y - self.pose.y)
+            self.pose = msg
+        elif kind is LearnerStep:
+            self.steps += 1
+            self.takeovers += msg.avoiding
+            if self.trace is not None:
+                self.trace.append((self.pose.x, self.pose.y, self.pose.theta, msg.winner, msg.q, msg.avoiding))
+        elif kind is Episode:
+            self.reached += msg.success
+
+    @property
+    def contacts(self) -> int:
+        return self.pose.collisions if self.pose is not None else 0
+
+    def at(self, goal, tolerance: float) -> bool:
+        return math.hypot(self.pose.x - goal[0], self.pose.y - goal[1]) <= tolerance
+
+    # -- driving ---------------------------------------------------------------
+    def settle(self) -> None:
+        """Let the sim republish its observation (and the goal manager its goal), as an idle stack does."""
+        self.bus.advance(self.sim.config.idle_period + CONTROL_PERIOD)
+
+    def step(self) -> bool:
+        """One control period; False when the stack has stopped (nothing left to deliver)."""
+        self.bus.advance(CONTROL_PERIOD)
+        return self.bus.run(until=_is_sim_pose)
+
+    def stop(self) -> None:
+        """End the phase as a spent step budget does: the learner stops acting, the rest delivers what is queued."""
+        self.learner.halted = True  # what LearnerCore does when its budget is spent, without the zero command
+        self.bus.run()
+
+    def start_test(self, goal) -> None:
+        """Stop, robot and odometry back at the start, the test goal (odometry frame), test phase."""
+        self.stop()
+        replies = self.bus.call(ResetRequest())
+        gx, gy = to_frame(self.start, goal)
+        replies += self.bus.call(GoalRequest(x=gx, y=gy, tolerance=self.arena.goal_tolerance))
+        replies += self.bus.call(PhaseRequest(phase="test"))
+        assert len(replies) == 4 and all(r["ok"] for r in replies), f"a phase switch failed: {replies}"
+        self._begin()
+        self.settle()
+
+
+def run_learning(stack: Stack, steps: int) -> dict:
+    """Learning phase of ``steps`` steps from the stack's current state (the goal manager holds the goal)."""
+    steps0, takeovers0, reached0, contacts0 = stack.steps, stack.takeovers, stack.reached, stack.contacts
+    if stack.pose is None:
+        stack.settle()
+    while stack.steps - steps0 < steps and stack.step():
+        pass
+    return {"learn_reached": stack.reached - reached0, "learn_contacts": stack.contacts - contacts0,
+            "learn_takeovers": stack.takeovers - takeovers0}
+
+
+def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
+    """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` learner steps."""
+    stack.start_test(goal)
+    stack.trace = [] if trace else None
+    leg = Leg(goal=tuple(goal))
+    tolerance = stack.arena.goal_tolerance
+    while stack.steps < steps and not stack.at(goal, tolerance) and stack.step():
+        pass
+    leg.success = stack.at(goal, tolerance)
+    leg.steps, leg.path_length, leg.takeovers = stack.steps, stack.path_length, stack.takeovers
+    leg.contacts = stack.contacts
+    leg.trace = stack.trace or []
+    stack.trace = None
+    return leg

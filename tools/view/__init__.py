@@ -1,0 +1,1 @@
+"""khepera.tools.view: The live view: the page's model and server, and the Foxglove layout."""
