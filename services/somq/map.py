@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from khepera.services.somq import plan as somq_plan
+from khepera.services.somq.avoidance import AvoidanceGate
 from khepera.services.somq.config import CONFIGS, GRAPH, PAPER, SomQConfig, variant  # noqa: F401  (re-exported)
 from khepera.services.somq.store import MapFileError, load_map, save_map  # noqa: F401
 from khepera.services.somq.policy import Percept
@@ -113,8 +114,7 @@ class SomQ:
         self.discounted_return = 0.0
         self._waypoint = None
         self._waypoint_age = 0
-        self._hold = 0
-        self._avoid_events = 0
+        self._gate = AvoidanceGate(self.config)
 
     # ---------------------------------------------------------------- scaling
     def situation(self, x, y, theta, gx, gy) -> np.ndarray:
@@ -176,8 +176,8 @@ class SomQ:
         j = self.winner(s)
         avoiding = self._avoiding(near, avoid_left, avoid_right) and (
             phase == "learn" or self.config.avoid_in_test)
-        if not avoiding and self._hold and phase == "test":
-            self._hold = 0
+        if not avoiding and self._gate.hold and phase == "test":
+            self._gate.hold = 0
         if avoiding:
             a = (avoid_left / self.config.wheel_scale, avoid_right / self.config.wheel_scale)
         elif phase == "learn":
@@ -193,14 +193,7 @@ class SomQ:
 
     def _avoiding(self, near: bool, left: int, right: int) -> bool:
         """Obstacle avoidance in control: near, cautious, or within avoid_hold steps of either."""
-        if near or self._cautious(left, right):
-            if self._hold == 0:
-                self._avoid_events += 1
-            self._hold = self.config.avoid_hold + 1
-        if self._hold > 0:
-            self._hold -= 1
-            return True
-        return False
+        return self._gate(near, left, right)
 
     def _obstacle_signal(self, near: bool, avoiding: bool, left: int, right: int) -> float:
         """How much this step says 'obstacle close' (0..1), accumulated per neuron for route costs."""
@@ -211,13 +204,6 @@ class SomQ:
             return float(avoiding)
         dev = abs(left - c.avoid_cruise) + abs(right - c.avoid_cruise)
         return min(1.0, dev / c.signal_scale)
-
-    def _cautious(self, left: int, right: int) -> bool:
-        """The avoidance vehicle turns hard or brakes: an obstacle is close though not yet 'near'."""
-        c = self.config
-        if c.caution_ignores_spin and left == -right:
-            return False  # the vehicle's spin-in-place mode: in narrow corridors it never ends
-        return (c.caution_turn > 0 and abs(left - right) >= c.caution_turn) or left + right <= c.caution_sum
 
     def _wheel(self, a: float) -> int:
         lim = self.config.wheel_limit
@@ -241,9 +227,9 @@ class SomQ:
         here = np.array([x, y])
         if (self._waypoint is None or self._waypoint_age >= c.explore_hold
                 or np.linalg.norm(self._waypoint - here) < 0.02
-                or (c.waypoint_avoids and self._avoid_events >= c.waypoint_avoids)):
+                or (c.waypoint_avoids and self._gate.events >= c.waypoint_avoids)):
             self._waypoint = self._new_waypoint()
-            self._waypoint_age = self._avoid_events = 0
+            self._waypoint_age = self._gate.events = 0
         self._waypoint_age += 1
         return somq_plan.steer(x, y, theta, *self._waypoint, c.steer_speed, c.steer_gain)
 

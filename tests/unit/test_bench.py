@@ -130,10 +130,28 @@ def test_progress_without_a_terminal_prints_status_lines_in_runs():
 def test_reactive_steers_at_the_goal_and_avoids_when_near():
     from khepera.tools.bench.baselines import PurePursuit, Reactive
     r = Reactive()
-    ahead = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, -5, 5, "test"))
+    ahead = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))  # the vehicle cruises: nothing in sight
     assert ahead.left == ahead.right > 0 and not ahead.avoiding
     near = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, True, -5, 5, "test"))
     assert (near.left, near.right, near.avoiding) == (-5, 5, True)
+
+
+def test_reactive_has_the_learners_early_avoidance_and_its_hold():
+    """Not near, but the vehicle turns hard (|l - r| >= 4): the avoidance drives, then 4 more steps (graph's rule)."""
+    from khepera.tools.bench.baselines import Reactive
+    r = Reactive()
+    turning = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, -2, 3, "test"))
+    assert (turning.left, turning.right, turning.avoiding) == (-2, 3, True)
+    held = [r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 4, 5, "test")).avoiding for _ in range(5)]
+    assert held == [True, True, True, True, False]  # avoid_hold = 4, then steering again
+    braking = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 1, 1, "test"))  # l + r <= 2: braking
+    assert braking.avoiding
+    r.reset_episode()
+    assert not r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test")).avoiding  # a new episode: no hold
+
+
+def test_path_pursuit_follows_the_route_nearest_the_goal():
+    from khepera.tools.bench.baselines import PurePursuit
     pp = PurePursuit(routes=[[(0.0, 0.0), (0.2, 0.0)], [(0.0, 0.0), (0.0, 0.2)]])
     pp.act(Percept(0.0, 0.0, 0.0, 0.0, 0.21, False, 0, 0, "test"))
     assert pp.path[-1] == (0.0, 0.2)  # the route that ends nearest the goal asked for

@@ -1,4 +1,4 @@
-"""Bench baselines with the learner's interface: ``act(x, y, theta, gx, gy, near, al, ar, phase) -> StepResult``.
+"""Bench baselines with the learner's interface: ``act(Percept) -> StepResult``.
 
 - ``RandomPolicy``: the paper's a_rand in [-0.2, 0.6] per wheel, every step, both phases.
 - ``AvoidancePolicy``: the obstacle detector's Braitenberg vehicle alone (wandering).
@@ -6,8 +6,10 @@
   5 discrete actions, epsilon-greedy, obstacle avoidance near walls (as the learner),
   a progress reward, same step budget.
 - ``Reactive``: go-to-goal steering (the graph learner's ``steer``, same speed and
-  gain) and, when an obstacle is near, the obstacle detector's avoidance action; no
-  learning. What learning adds is measured against it.
+  gain) and the obstacle detector's avoidance action whenever the learners' avoidance
+  rule hands it control (``AvoidanceGate`` with graph's and somq's caution options:
+  near, or the vehicle turning hard or braking, held 4 steps); no learning. What
+  learning adds is measured against it (it is graph with 0 learning steps).
 - ``PurePursuit``: follows the planner's shortest path (odometry frame) with a
   pure-pursuit controller: shows that the sim allows the path. Given one route
   per goal, it follows the route that ends nearest the goal it is asked for.
@@ -22,6 +24,8 @@ import math
 
 import numpy as np
 
+from khepera.services.somq.avoidance import AvoidanceGate
+from khepera.services.somq.config import GRAPH
 from khepera.services.somq.map import StepResult
 from khepera.services.somq.plan import steer
 from khepera.services.somq.policy import Percept
@@ -101,19 +105,19 @@ class TabularQ:
 
 
 class Reactive:
-    """Steer at the goal; the avoidance action when an obstacle is near."""
+    """Steer at the goal; the avoidance action when the learners' avoidance rule hands it control."""
 
-    def __init__(self, speed=0.6, gain=1.2):
-        self.speed, self.gain = speed, gain
+    def __init__(self, speed=0.6, gain=1.2, config=GRAPH):
+        self.speed, self.gain, self.config = speed, gain, config
+        self.reset_episode()
 
     def reset_episode(self) -> None:
-        pass
+        self.gate = AvoidanceGate(self.config)
 
     def act(self, p: Percept) -> StepResult:
-        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
-        if near:
-            return _result((avoid_left / WHEEL, avoid_right / WHEEL), avoiding=True)
-        return _result(steer(x, y, theta, gx, gy, self.speed, self.gain))
+        if self.gate(p.near, p.avoid_left, p.avoid_right):
+            return _result((p.avoid_left / WHEEL, p.avoid_right / WHEEL), avoiding=True)
+        return _result(steer(p.x, p.y, p.theta, p.gx, p.gy, self.speed, self.gain))
 
 
 class PurePursuit:
