@@ -128,7 +128,7 @@ def test_progress_without_a_terminal_prints_status_lines_in_runs():
 
 
 def test_reactive_steers_at_the_goal_and_avoids_when_near():
-    from khepera.tools.bench.baselines import PurePursuit, Reactive
+    from khepera.tools.bench.baselines import Reactive
     r = Reactive()
     ahead = r.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))  # the vehicle cruises: nothing in sight
     assert ahead.left == ahead.right > 0 and not ahead.avoiding
