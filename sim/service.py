@@ -103,9 +103,11 @@ class SimCore(Core):
 
     def _real_time_tick(self, now: float) -> list[Message]:
         if self.last_cmd is not None and now - self.last_cmd > self.config.cmd_timeout and not self.stopped_by_watchdog:
-            if self.world.speeds != (0, 0):
-                log.warning("no cmd/wheels for %.2f s: stopping the wheels", self.config.cmd_timeout)
-                self.counts["watchdog_stops"] += 1
+            moving = self.world.speeds != (0, 0)
+            # logged on every silence, also when the last command was already a stop (the fault tests read it)
+            log.warning("no cmd/wheels for %.2f s: stopping the wheels%s", self.config.cmd_timeout,
+                        "" if moving else " (already at rest)")
+            self.counts["watchdog_stops"] += moving
             self.world.set_speeds(0, 0)
             self.stopped_by_watchdog = True
         elapsed = 1.0 / self.config.rate if self.last_tick is None else min(now - self.last_tick, 0.5)
