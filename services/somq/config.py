@@ -77,6 +77,9 @@ class SomQConfig:
     steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
     # ---- the somq learner (rule = "td", services/somq/td.py and somq_rl.py); unused by paper and graph
     rule: Literal["paper", "td"] = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
+    action_space: Literal["wheels", "heading"] = "wheels"  # heading: a prototype's Wa is a direction of travel (unit 2-vector, odometry frame), driven by pursuit steering along it
+    heading_speed: float = 0.6  # action_space = heading: normalised forward speed along the direction
+    heading_gain: float = 1.2  # action_space = heading: normalised turn per rad of heading error
     proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
     heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
     step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
@@ -90,7 +93,7 @@ class SomQConfig:
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
-    explore: Literal["utility", "novelty"] = "utility"  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
+    explore: Literal["utility", "novelty", "random"] = "utility"  # random: the paper's a_rand every step, each segment a sample of the prototype nearest what it did  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
     explore_value: float = 1.0  # explore = novelty: an untried prototype's exploration value (R-max style)
     explore_steps: int = 0  # explore = novelty: only for the first this many learning steps, then utility (0: all)
     explore_mix: float = 1.0  # explore = novelty: probability that a decision uses the novelty values
@@ -121,6 +124,7 @@ class SomQConfig:
     model_min: int = 3  # dyna_model: clean segments of a prototype needed before it is imagined
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
+    test_frontier: bool = False  # test: the replay keeps untried pairs at their initial utility in the successors' max (the act still picks a tried prototype)
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops

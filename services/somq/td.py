@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from khepera.services.somq import plan as somq_plan
 from khepera.services.somq import rules as somq_rl
 from khepera.services.somq.map import RULES, DEFAULT_BOUNDS, A, G, P, Q, SomQ, StepResult
 from khepera.services.somq.policy import Percept
@@ -299,6 +300,8 @@ class SomQTD(SomQ):
             j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
         else:
             j, a = self._test_td_step(x, y, theta, avoiding) if c.test_td else self._test_step(x, y, theta)
+        if c.action_space == "heading" and (phase == "test" or c.explore != "random"):
+            a = self._along(a, x, y, theta)  # a learned direction of travel, steered along
         if avoiding:
             a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
         elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
@@ -311,6 +314,15 @@ class SomQTD(SomQ):
         left, right = (self._wheel(v) for v in a)
         return StepResult(left, right, r, q, j, (float(a[0]), float(a[1])), avoiding, self.discounted_return)
 
+    def _along(self, direction, x, y, theta) -> tuple[float, float]:
+        """Wheel speeds that turn the robot toward a direction of travel (odometry frame) and drive along it:
+        the steering of ``plan.steer`` at a point one metre away in that direction (zero vector: stop)."""
+        dx, dy = float(direction[0]), float(direction[1])
+        if dx == 0.0 and dy == 0.0:
+            return 0.0, 0.0
+        c = self.config
+        return somq_plan.steer(x, y, theta, x + dx, y + dy, c.heading_speed, c.heading_gain)
+
     def _step_reward(self, x, y) -> float:
         """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""
         if self._prev_xy is None or self._pursued is None:
@@ -322,8 +334,8 @@ class SomQTD(SomQ):
         return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
 
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
-        if self._values_for != (self._task_goal, False):
-            self.replay_for(self._task_goal, optimistic=False)
+        if self._values_for != (self._task_goal, self.config.test_frontier):
+            self.replay_for(self._task_goal, optimistic=self.config.test_frontier)
         held = self._test_held
         if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
             self._test_held = (held[0], held[1], held[2] - 1)
@@ -336,8 +348,8 @@ class SomQTD(SomQ):
         """test_td: the test phase keeps the learning phase's segments and its online TD rule (no replay, no
         exploration): the best tried prototype is held until the winner changes, then its utility is updated."""
         c = self.config
-        if self._values_for != (self._task_goal, False):
-            self.replay_for(self._task_goal, optimistic=False)
+        if self._values_for != (self._task_goal, self.config.test_frontier):
+            self.replay_for(self._task_goal, optimistic=self.config.test_frontier)
         seg = self._segment
         if seg is not None:
             seg["steps"] += 1
@@ -434,6 +446,11 @@ class SomQTD(SomQ):
             return j, (0.0, 0.0)  # the avoidance vehicle drives
         if seg is None:
             return j, (0.0, 0.0)
+        if c.explore == "random":  # the paper's a_rand, a new one every step
+            a = self.rng.uniform(c.a_low, c.a_high, 2)
+            seg["sum"] += a
+            seg["n"] += 1
+            return j, (float(a[0]), float(a[1]))
         return j, seg["action"]
 
     def _open_avoidance(self, j: int, x, y, theta) -> dict:
@@ -457,6 +474,10 @@ class SomQTD(SomQ):
     def _open(self, j: int, x, y, theta) -> dict:
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
+        if c.explore == "random":  # the prototype is known when the segment ends (_labelled)
+            return {"start": (x, y, theta), "neuron": j, "proto": -1, "action": (0.0, 0.0), "value": 0.0,
+                    "steps": 0, "avoided": 0, "travel": self._travel, "trail": [], "by_avoidance": False,
+                    "sum": np.zeros(2), "n": 0}
         values = self._values(j, optimistic=True)
         if self._novelty_now():  # reward-free: toward the nearest untried prototype
             values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
@@ -478,13 +499,32 @@ class SomQTD(SomQ):
             return False
         return c.explore_mix >= 1.0 or self.rng.random() < c.explore_mix
 
+    def _performed(self, seg: dict, start, end) -> tuple[int, np.ndarray]:
+        """explore = random: the prototype a stretch of the segment was a sample of, and the action it
+        performed: its direction of travel (heading), or the mean wheel speeds of the segment (wheels)."""
+        j = seg["neuron"]
+        if self.config.action_space == "heading":
+            d = np.array([end[0] - start[0], end[1] - start[1]])
+            norm = float(np.hypot(*d))
+            d = d / norm if norm > 1e-4 else np.array([math.cos(end[2]), math.sin(end[2])])
+            return int(np.argmax(self.proto_a[j] @ d)), d
+        mean = seg["sum"] / max(seg["n"], 1)
+        return int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1))), mean
+
+    def _labelled(self, seg: dict, end) -> dict:
+        k, a = self._performed(seg, seg["start"], end)
+        return {**seg, "proto": k, "action": (float(a[0]), float(a[1])),
+                "value": float(self._values(seg["neuron"], optimistic=True)[k])}
+
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
         c = self.config
+        if seg["proto"] < 0:
+            seg = self._labelled(seg, end)
         if c.intra_segment:  # every later start of the held action within the segment is a sample of it too
             for pose, steps, avoided, travel in seg["trail"]:
-                self._store(pose, end, self.nearest(*pose), seg["proto"], seg["steps"] - steps,
-                            seg["avoided"] - avoided, travel)
+                k = self._performed(seg, pose, end)[0] if c.explore == "random" else seg["proto"]
+                self._store(pose, end, self.nearest(*pose), k, seg["steps"] - steps, seg["avoided"] - avoided, travel)
         i = self._store(seg["start"], end, seg["neuron"], seg["proto"], seg["steps"], seg["avoided"], seg["travel"])
         r, done = self._online_reward(i)
         j2 = self.nearest(*end)
@@ -496,8 +536,10 @@ class SomQTD(SomQ):
         self.proto_q[j, k] = target if self.proto_n[j, k] == 0 else somq_rl.td_update(
             self.proto_q[j, k], target, c.beta)
         self.proto_n[j, k] += 1
-        self.proto_a[j, k] = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before,
-                                                 c.wa_rate)
+        wa = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before, c.wa_rate)
+        if c.action_space == "heading":  # a direction stays a unit vector
+            wa = wa / max(float(np.hypot(*wa)), 1e-9)
+        self.proto_a[j, k] = wa
 
     def _store(self, start, end, neuron: int, proto: int, steps: int, avoided: int, travel: float) -> int:
         i = int(self.seg_count[0] % self.config.buffer)

@@ -370,3 +370,44 @@ def test_centred_shuffle_is_the_shuffled_rewards_minus_their_mean():
     rc, _ = centred.relabelled((0.2, 0.0))
     assert abs(r.mean()) > 0.1  # control: the plain shuffle keeps the true rewards' mean
     assert rc.mean() == pytest.approx(0.0, abs=1e-9) and rc == pytest.approx(r - r.mean())
+
+
+DIRECTIONS = tuple((round(math.cos(k * math.pi / 4), 4), round(math.sin(k * math.pi / 4), 4)) for k in range(8))
+
+
+def test_a_direction_of_travel_is_steered_along():
+    m = SomQ(variant(SOMQ, "dir", action_space="heading", weight_d=0.0, proto_actions=DIRECTIONS), seed=0,
+             bounds=BOUNDS)
+    ahead = m._along((1.0, 0.0), 0.0, 0.0, 0.0)
+    left = m._along((0.0, 1.0), 0.0, 0.0, 0.0)
+    assert ahead == pytest.approx((0.6, 0.6))  # facing it: straight at heading_speed
+    assert left[1] > left[0] and left[0] + left[1] == pytest.approx(0.0)  # 90 deg off: a turn in place, leftward
+    assert m._along((0.0, 0.0), 0.0, 0.0, 0.0) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("heading, k", [(math.pi / 2, 2), (math.pi, 4)])
+def test_random_exploration_labels_each_segment_by_its_direction_of_travel(heading, k):
+    # explore = random: whatever a_rand commands, a segment is a sample of the direction it really went
+    m = SomQ(variant(SOMQ, "rnd", action_space="heading", weight_d=0.0, proto_actions=DIRECTIONS,
+                     explore="random", intra_segment=False), seed=0, bounds=BOUNDS)
+    for i in range(60):  # the world moves the robot 4 mm a step along ``heading``
+        res = m.act(Percept(0.004 * i * math.cos(heading), 0.004 * i * math.sin(heading), 0.0, 0.2, 0.0, False,
+                            5, 5, "learn"))
+        assert SOMQ.a_low <= res.action[0] <= SOMQ.a_high  # the performed action is a_rand
+    assert m.stored > 1
+    assert set(m.seg_cell[:m.stored, 1].tolist()) == {k}
+
+
+def test_frontier_values_at_test_bound_the_closed_world_values_from_above():
+    base = variant(SOMQ, "closed", explore="utility")
+    values = {}
+    for frontier in (False, True):
+        m = SomQ(variant(base, f"f{frontier}", test_frontier=frontier), seed=3, bounds=BOUNDS)
+        _drive(m, (0.2, 0.0), 300)
+        m.reset_episode()
+        m.act(Percept(0.0, 0.0, 0.0, 0.25, 0.0, False, 5, 5, "test"))
+        tried = m.proto_n > 0
+        values[frontier] = np.where(tried, m.proto_q, 0.0)
+    # untried successors count at their initial utility: the max over more pairs, so no utility falls
+    assert (values[True] >= values[False] - 1e-6).all()
+    assert (values[True] > values[False] + 1e-3).any()  # and some rise: the option changes the values
