@@ -21,6 +21,7 @@ from khepera.services.somq import plan as somq_plan
 from khepera.services.somq.avoidance import AvoidanceGate
 from khepera.services.somq.config import CONFIGS, GRAPH, PAPER, SomQConfig, variant  # noqa: F401  (re-exported)
 from khepera.services.somq.store import MapFileError, load_map, save_map  # noqa: F401
+from khepera.services.somq.aligned import aligned_empty
 from khepera.services.somq.policy import Percept
 
 P, D, G, A, Q = slice(0, 2), slice(2, 4), slice(4, 6), slice(6, 8), 8
@@ -93,12 +94,16 @@ class SomQ:
                              + [0.0, 0.0, config.weight_q])
         used = np.flatnonzero(self._sel)
         self._span_cols = (int(used[0]), int(used[-1]) + 1) if used.size else (0, N_WEIGHTS)
+        lo, hi = self._span_cols
+        self._sel_span = self._sel[lo:hi].copy()
+        self._diff, self._tile, self._dist = aligned_empty((n, hi - lo)), aligned_empty((n, hi - lo)), aligned_empty(n)
+        self._tables: dict[tuple[int, bool, bool], tuple] = {}  # (neuron, kohonen, q) -> _update_table
         self._plan_key = None
         self.reset_episode()
 
     def _initial_weights(self, n: int) -> np.ndarray:
         c, u = self.config, self.rng.uniform
-        w = np.empty((n, N_WEIGHTS))
+        w = aligned_empty((n, N_WEIGHTS))
         w[:, P], w[:, G] = u(0, 1, (n, 2)), u(0, 1, (n, 2))
         ang = u(-math.pi, math.pi, n)
         w[:, 2], w[:, 3] = np.cos(ang), np.sin(ang)
@@ -129,21 +134,39 @@ class SomQ:
     # ---------------------------------------------------------------- evaluation
     def distances(self, probe: np.ndarray) -> np.ndarray:
         """d_j = sum_c w_c (probe_c - W_jc)^2; inactive neurons are infinitely far."""
+        return self._distances_into(probe).copy()
+
+    def _distances_into(self, probe: np.ndarray, tiled: np.ndarray | None = None) -> np.ndarray:
+        """``distances`` in a buffer (overwritten by the next search). ``tiled``: ``_tiled(probe)``, so the
+        subtraction needs no broadcast (numpy's costliest step here); the same values either way."""
         lo, hi = self._span_cols
-        diff = self.weights[:, lo:hi] - probe[lo:hi]
-        d = (diff * diff) @ self._sel[lo:hi]
+        diff, d = self._diff, self._dist
+        w = self.weights if hi - lo == N_WEIGHTS else self.weights[:, lo:hi]
+        np.subtract(w, probe[lo:hi] if tiled is None else tiled, out=diff)
+        np.multiply(diff, diff, out=diff)
+        np.dot(diff, self._sel_span, out=d)  # the same BLAS product as ``@``
         if self.config.growth != "none":
-            d += self._far
+            np.add(d, self._far, out=d)
         return d
+
+    def _tiled(self, probe: np.ndarray) -> np.ndarray:
+        """The probe's searched components on every row (a buffer, valid until the next call): for a step
+        that searches the same probe twice (the paper's rule: Wq' before the update, the winner after)."""
+        lo, hi = self._span_cols
+        np.copyto(self._tile, probe[lo:hi])
+        return self._tile
 
     def refresh_active(self) -> None:
         """Recompute the +inf distance offset of inactive neurons (after ``active`` changed)."""
         self._far = np.where(self.active, 0.0, np.inf)
 
-    def winner(self, probe: np.ndarray) -> int:
-        if self.config.growth != "none" and not self.active.any():
+    def winner(self, probe: np.ndarray, tiled: np.ndarray | None = None) -> int:
+        """argmin_j of ``distances`` (-1: a growing map with no active neuron); ``tiled``: ``_tiled(probe)``."""
+        d = self._distances_into(probe, tiled)
+        k = int(d.argmin())
+        if not d[k] < math.inf and self.config.growth != "none" and not self.active.any():
             return -1
-        return int(self.distances(probe).argmin())
+        return k
 
     # ---------------------------------------------------------------- reward
     def reward(self, s: np.ndarray, s2: np.ndarray) -> float:
@@ -167,13 +190,14 @@ class SomQ:
         if phase not in ("learn", "test"):
             raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
         s = self.situation(x, y, theta, gx, gy)
+        tiled = self._tiled(s) if self.config.planning == "none" else None  # searched twice when learning
         r = 0.0
         if self._pending is not None:
             r = self.reward(self._pending[0], s)
             if phase == "learn":
-                self._learn(s, r)
+                self._learn(s, r, tiled)
         self.discounted_return = self.config.gamma * self.discounted_return + r
-        j = self.winner(s)
+        j = self.winner(s, tiled)
         avoiding = self._avoiding(near, avoid_left, avoid_right) and (
             phase == "learn" or self.config.avoid_in_test)
         if not avoiding and self._gate.hold and phase == "test":
@@ -259,25 +283,26 @@ class SomQ:
         return somq_plan.steer(x, y, theta, *target, c.steer_speed, c.steer_gain, c.steer_power)
 
     # ---------------------------------------------------------------- learning
-    def _learn(self, s2: np.ndarray, r: float) -> None:
-        """Fig. 3: Wq' from the probe (p', d', g, q = 1), then Kohonen on (p, d, g, a) and the Q rule on Wq."""
+    def _learn(self, s2: np.ndarray, r: float, tiled: np.ndarray | None = None) -> None:
+        """Fig. 3: Wq' from the probe (p', d', g, q = 1), then Kohonen on (p, d, g, a) and the Q rule on Wq.
+        ``tiled``: ``_tiled(s2)`` for the search of Wq'."""
         c = self.config
         s, a, j, near = self._pending
         x = s.copy()
         x[A] = a
         if c.update_target == "performed":
             j = self._nearest_performed(x)
-        k = self.winner(s2) if c.planning == "none" else -1
+        k = self.winner(s2, tiled) if c.planning == "none" else -1
         q_next = float(self.weights[k, Q]) if k >= 0 else 0.0
         recruited = self._recruit_if_far(x, j) if c.growth == "rce" else -1
         if recruited >= 0:
             j = recruited
+            if c.planning == "none":
+                self._q_update(j, r, q_next)
         elif j < 0:
             return
-        else:
-            self._kohonen(j, x)
-        if c.planning == "none":
-            self._q_update(j, r, q_next)
+        else:  # Kohonen on (p, d, g, a) and the Q rule on Wq in one move
+            self._update(j, x, r + c.gamma * q_next if c.planning == "none" else None)
         self.visits[j] += 1
         self.near_hits[j] += near
         if self._last_neuron >= 0 and self._last_neuron != j:
@@ -307,21 +332,53 @@ class SomQ:
         return j
 
     def _kohonen(self, j: int, x: np.ndarray) -> None:
-        c = self.config
-        factor = 1.0
-        if c.eta_schedule == "visits":
-            factor = max(c.eta_min / c.eta_winner, 1.0 / (1.0 + self.visits[j]))
-        w = self.weights
-        w[j, :Q] += c.eta_winner * factor * (x[:Q] - w[j, :Q])
-        nb = self._nb[j]
-        if nb.size:
-            w[nb, :Q] += c.eta_neighbour * factor * (x[:Q] - w[nb, :Q])
+        """W += eta (x - W) on (p, d, g, a): eta_winner at j, eta_neighbour at its grid neighbours."""
+        self._update(j, x, None)
 
     def _q_update(self, j: int, r: float, q_next: float) -> None:
         """Wq += beta (r + gamma Wq' - Wq), for the winner and (q_neighbours) its neighbours."""
+        self._update(j, np.zeros(N_WEIGHTS), r + self.config.gamma * q_next, kohonen=False)
+
+    def _update(self, j: int, x: np.ndarray, q_target: float | None, kohonen: bool = True) -> None:
+        """W += rate (target - W) on the entries of ``_update_table``: the Kohonen move toward ``x`` on
+        (p, d, g, a) and (``q_target`` given) the Q rule toward it on Wq. One gather, three in-place
+        operations and one scatter; each entry is rounded as ``w += rate * (x - w)`` entry by entry."""
         c = self.config
-        idx = self._nbw[j] if c.q_neighbours else j
-        self.weights[idx, Q] += c.beta * (r + c.gamma * q_next - self.weights[idx, Q])
+        key = (j, kohonen, q_target is not None)
+        table = self._tables.get(key)
+        if table is None:
+            table = self._tables[key] = self._update_table(*key)
+        flat, cols, k_rate, q_rate, rate, q_from = table
+        if kohonen and c.eta_schedule == "visits":
+            factor = max(c.eta_min / c.eta_winner, 1.0 / (1.0 + self.visits[j]))
+            rate = k_rate * factor + q_rate
+        target = x.take(cols)
+        if q_target is not None:
+            target[q_from:] = q_target
+        w = self.weights.take(flat)
+        np.subtract(target, w, out=target)
+        np.multiply(target, rate, out=target)
+        np.add(w, target, out=w)
+        self.weights.put(flat, w)
+
+    def _update_table(self, j: int, kohonen: bool, q: bool) -> tuple:
+        """Flat weight indices, their columns, Kohonen rates, Q rates, their sum, and where the Wq entries
+        start, for an update at j."""
+        c = self.config
+        flat, k_rate, q_rate = [], [], []
+        if kohonen:
+            rows = self._nbw[j]  # the winner first, then its neighbours
+            flat.append((rows[:, None] * N_WEIGHTS + np.arange(Q)).ravel())
+            k_rate.append(np.repeat([c.eta_winner] + [c.eta_neighbour] * (rows.size - 1), Q))
+            q_rate.append(np.zeros(rows.size * Q))
+        if q:
+            rows = self._nbw[j] if c.q_neighbours else np.array([j], dtype=np.intp)
+            flat.append(rows * N_WEIGHTS + Q)
+            k_rate.append(np.zeros(rows.size))
+            q_rate.append(np.full(rows.size, c.beta))
+        q_from = flat[0].size if kohonen else 0
+        flat, k_rate, q_rate = (np.concatenate(p) for p in (flat, k_rate, q_rate))
+        return flat, flat % N_WEIGHTS, k_rate, q_rate, k_rate + q_rate, q_from
 
     # ---------------------------------------------------------------- replay
     def plan(self, goal) -> None:

@@ -41,8 +41,10 @@ def _in_turns(fns: dict, n: int, rounds: int = 5) -> dict[str, float]:
 def learner_step_benchmark(steps: int = 2000, seed: int = 0, config: SomQConfig = PAPER) -> dict:
     """{ours_act_us, ours_core_us, minisom_us, ratio_core_vs_minisom, ...} for the learner of ``config``.
 
-    core: the map's winner and update of one step: for the paper's rule winner + Kohonen + Q rule, for the
-    td rule (``somq``) the visit of the neuron nearest in (p, d) (winner, recruit or running-mean move).
+    core: the map's winner and update of one step as ``act`` does them: for the paper's rule ``_learn``
+    (``paper``: the next state's winner for Wq', Kohonen and Q rule on the previous winner; ``graph``:
+    recruit or Kohonen) and the new winner; for the td rule (``somq``) the visit of the neuron nearest in
+    (p, d) (winner, recruit or running-mean move).
     act: the whole learning step. A growing map (``graph``, ``somq``) is first grown over the same poses.
     """
     rng = np.random.default_rng(seed)
@@ -58,12 +60,15 @@ def learner_step_benchmark(steps: int = 2000, seed: int = 0, config: SomQConfig 
             act(i)
     probes = [m.situation(x, y, th, 0.25, 0.25) for x, y, th in poses]
 
-    def paper_core(i):
-        j = m.winner(probes[i])
-        x = probes[i].copy()
-        x[6:8] = 0.2
-        m._kohonen(j, x)
-        m._q_update(j, 1.0, float(m.weights[m.winner(probes[i - 1]), 8]))
+    actions = rng.uniform(config.a_low, config.a_high, (steps, 2))
+    last = [m.winner(probes[-1])]  # the winner of the previous step: the neuron its transition updates
+
+    def paper_core(i):  # SomQ.act's map work in the learning phase: _learn (for the paper's rule the next
+        # state's winner, Kohonen and the Q rule), then the winner of the new situation (the next transition's)
+        tiled = m._tiled(probes[i]) if config.planning == "none" else None
+        m._pending = (probes[i - 1], actions[i], last[0], 0.0)
+        m._learn(probes[i], 1.0, tiled)
+        last[0] = m.winner(probes[i], tiled)
 
     def td_core(i):  # the td learner's own map step
         m._visit(probes[i], *poses[i])
