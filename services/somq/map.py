@@ -81,6 +81,7 @@ class SomQ:
             raise ValueError(f"SomQ: empty bounds {bounds}")
         self._lo = np.array([xmin, ymin])
         self._span = np.array([xmax - xmin, ymax - ymin])
+        self._span_xy = (float(self._span[0]), float(self._span[1]))
         n = config.size
         self.weights = self._initial_weights(n)
         self.visits = np.zeros(n, dtype=np.int64)
@@ -96,7 +97,7 @@ class SomQ:
         self._span_cols = (int(used[0]), int(used[-1]) + 1) if used.size else (0, N_WEIGHTS)
         lo, hi = self._span_cols
         self._sel_span = self._sel[lo:hi].copy()
-        self._diff, self._tile, self._dist = aligned_empty((n, hi - lo)), aligned_empty((n, hi - lo)), aligned_empty(n)
+        self._diff, self._tile, self._dist = aligned_empty((n, N_WEIGHTS)), aligned_empty((n, N_WEIGHTS)), aligned_empty(n)
         self._tables: dict[tuple[int, bool, bool], tuple] = {}  # (neuron, kohonen, q) -> _update_table
         self._plan_key = None
         self.reset_episode()
@@ -137,23 +138,22 @@ class SomQ:
         return self._distances_into(probe).copy()
 
     def _distances_into(self, probe: np.ndarray, tiled: np.ndarray | None = None) -> np.ndarray:
-        """``distances`` in a buffer (overwritten by the next search). ``tiled``: ``_tiled(probe)``, so the
-        subtraction needs no broadcast (numpy's costliest step here); the same values either way."""
+        """``distances`` in a buffer (overwritten by the next search), the same values. ``tiled``:
+        ``_tiled(probe)`` when the caller has it: the subtraction of a probe repeated on every row needs
+        no broadcast (numpy's costliest operation on this map)."""
         lo, hi = self._span_cols
         diff, d = self._diff, self._dist
-        w = self.weights if hi - lo == N_WEIGHTS else self.weights[:, lo:hi]
-        np.subtract(w, probe[lo:hi] if tiled is None else tiled, out=diff)
+        np.subtract(self.weights, self._tiled(probe) if tiled is None else tiled, out=diff)
         np.multiply(diff, diff, out=diff)
-        np.dot(diff, self._sel_span, out=d)  # the same BLAS product as ``@``
+        np.dot(diff if hi - lo == N_WEIGHTS else diff[:, lo:hi], self._sel_span, out=d)  # BLAS, as ``@``
         if self.config.growth != "none":
             np.add(d, self._far, out=d)
         return d
 
     def _tiled(self, probe: np.ndarray) -> np.ndarray:
-        """The probe's searched components on every row (a buffer, valid until the next call): for a step
-        that searches the same probe twice (the paper's rule: Wq' before the update, the winner after)."""
-        lo, hi = self._span_cols
-        np.copyto(self._tile, probe[lo:hi])
+        """The probe on every row (a buffer, valid until the next call): a step searches it once or twice
+        (the paper's rule: Wq' before the update, the winner after)."""
+        np.copyto(self._tile, probe)
         return self._tile
 
     def refresh_active(self) -> None:
@@ -190,7 +190,7 @@ class SomQ:
         if phase not in ("learn", "test"):
             raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
         s = self.situation(x, y, theta, gx, gy)
-        tiled = self._tiled(s) if self.config.planning == "none" else None  # searched twice when learning
+        tiled = self._tiled(s)  # for the winner searches of this step
         r = 0.0
         if self._pending is not None:
             r = self.reward(self._pending[0], s)
@@ -319,8 +319,9 @@ class SomQ:
 
     def _recruit_if_far(self, x: np.ndarray, j: int) -> int:
         """RCE-like growth: a free neuron takes the situation when its winner ``j`` is beyond grow_radius."""
-        if j >= 0:
-            dx, dy = (self.weights[j, P] - x[P]) * self._span
+        if j >= 0:  # in Python floats: the same IEEE operations as numpy's, without numpy's per-call cost
+            w, (sx, sy) = self.weights, self._span_xy
+            dx, dy = (float(w[j, 0]) - float(x[0])) * sx, (float(w[j, 1]) - float(x[1])) * sy
             if dx * dx + dy * dy <= self.config.grow_radius ** 2 or self.active.all():
                 return -1
         j = int(np.flatnonzero(~self.active)[0])
@@ -351,7 +352,7 @@ class SomQ:
         flat, cols, k_rate, q_rate, rate, q_from = table
         if kohonen and c.eta_schedule == "visits":
             factor = max(c.eta_min / c.eta_winner, 1.0 / (1.0 + self.visits[j]))
-            rate = k_rate * factor + q_rate
+            rate = k_rate * factor if q_target is None else k_rate * factor + q_rate
         target = x.take(cols)
         if q_target is not None:
             target[q_from:] = q_target

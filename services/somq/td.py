@@ -26,6 +26,7 @@ point and no path search decides the action. Rules: ``somq_rl``.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -33,6 +34,7 @@ import numpy as np
 from khepera.services.somq import rules as somq_rl
 from khepera.services.somq.map import RULES, DEFAULT_BOUNDS, A, G, P, Q, SomQ, StepResult
 from khepera.services.somq.policy import Percept
+from khepera.services.somq.winner_search import WinnerSearch
 
 
 class SomQTD(SomQ):
@@ -104,28 +106,51 @@ class SomQTD(SomQ):
         dd = (cs[:, None] - self.weights[None, :, 2]) ** 2 + (sn[:, None] - self.weights[None, :, 3]) ** 2
         return dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
 
+    @functools.cached_property
+    def _pd_search(self) -> WinnerSearch:
+        """``_metric`` as a weighted squared distance on the situation: (p, d) of ``situation`` with the
+        workspace span over the recruitment radius as the position weight (the tolerance covers the
+        metre-scale rounding of ``_metric``)."""
+        c = self.config
+        kp = (self._span / c.grow_radius) ** 2
+        weights = np.concatenate([kp, [c.weight_d / c.heading_radius ** 2] * 2, np.zeros(5)])
+        return WinnerSearch(c.size, weights, extra=float(np.sum(kp * (self._lo / self._span) ** 2)))
+
     def _visit(self, s: np.ndarray, x, y, theta) -> int:
         """Kohonen step of the map on the situation: recruit a neuron if none is within the radii, else move
         the winner (running mean, no neighbourhood). Returns the neuron."""
-        d = self._metric(x, y, theta)
-        j = int(np.argmin(d))
-        if (not np.isfinite(d[j]) or d[j] > 1.0) and not self.active.all():
+        j, dj = self._visit_winner(s, x, y, theta)
+        if (not np.isfinite(dj) or dj > 1.0) and not self.active.all():
             j = int(np.flatnonzero(~self.active)[0])
             self.weights[j, :6] = s[:6]
             self.active[j] = True
             self._far[j] = 0.0
-        elif np.isfinite(d[j]):
+        elif np.isfinite(dj):
             self._kohonen(j, s)
         else:
             return -1
         self.visits[j] += 1
         return j
 
+    def _visit_winner(self, s: np.ndarray, x, y, theta) -> tuple[int, float]:
+        """argmin of ``_metric`` and its value, or a value on the same side of the radius (1) as it."""
+        search = self._pd_search
+        j = search.argmin(self.weights, s, self._far)
+        if j is None:  # a near tie or no active neuron: the metric itself decides
+            d = self._metric(x, y, theta)
+            j = int(np.argmin(d))
+            return j, float(d[j])
+        dj = search.distance(j)
+        if abs(dj - 1.0) <= search.tol:  # too close to the radius for the fast estimate
+            dj = float(self._metric(x, y, theta)[j])
+        return j, dj
+
     def _kohonen(self, j: int, x: np.ndarray) -> None:
         """Running mean of p, d, g (Wa and Wq are the prototypes' business)."""
         c = self.config
         eta = max(c.eta_min, 1.0 / (1.0 + self.visits[j]))
-        self.weights[j, :6] += eta * (x[:6] - self.weights[j, :6])
+        row = self.weights[j, :6]
+        row += eta * (x[:6] - row)
 
     # ------------------------------------------------------------------ values
     def _reward_args(self):

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from khepera.services.somq.aligned import aligned_empty
+
 REL_TOL = 1e-12  # relative band: rounding of a 9-term double sum is about 1e-15 of its terms
 
 
@@ -30,10 +32,10 @@ class WinnerSearch:
         self.s = np.ascontiguousarray(s, dtype=float)
         self._m2s = -2.0 * self.s  # exact: a power of two
         self._v = np.empty(self.s.size)
-        self._sq = np.empty((n, self.s.size))
-        self._norm = np.empty(n)
-        self._e = np.empty(n)
-        self._band = np.empty(n, dtype=bool)
+        self._sq = aligned_empty((n, self.s.size))
+        self._norm = aligned_empty(n)
+        self._e = aligned_empty(n)
+        self._band = aligned_empty(n, dtype=bool)
         self._extra = float(extra)
         self.xx = 0.0  # ||x||^2_s of the last probe
         self.tol = 0.0  # the band of the last search

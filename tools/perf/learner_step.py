@@ -65,7 +65,7 @@ def learner_step_benchmark(steps: int = 2000, seed: int = 0, config: SomQConfig 
 
     def paper_core(i):  # SomQ.act's map work in the learning phase: _learn (for the paper's rule the next
         # state's winner, Kohonen and the Q rule), then the winner of the new situation (the next transition's)
-        tiled = m._tiled(probes[i]) if config.planning == "none" else None
+        tiled = m._tiled(probes[i])
         m._pending = (probes[i - 1], actions[i], last[0], 0.0)
         m._learn(probes[i], 1.0, tiled)
         last[0] = m.winner(probes[i], tiled)
