@@ -345,13 +345,15 @@ class SomQ:
         (p, d, g, a) and (``q_target`` given) the Q rule toward it on Wq. One gather, three in-place
         operations and one scatter; each entry is rounded as ``w += rate * (x - w)`` entry by entry."""
         c = self.config
+        if kohonen and q_target is None and not self._nb[j].size:  # one row: a view is cheaper than a gather
+            return self._kohonen_row(j, x)
         key = (j, kohonen, q_target is not None)
         table = self._tables.get(key)
         if table is None:
             table = self._tables[key] = self._update_table(*key)
         flat, cols, k_rate, q_rate, rate, q_from = table
         if kohonen and c.eta_schedule == "visits":
-            factor = max(c.eta_min / c.eta_winner, 1.0 / (1.0 + self.visits[j]))
+            factor = self._eta_factor(j)
             rate = k_rate * factor if q_target is None else k_rate * factor + q_rate
         target = x.take(cols)
         if q_target is not None:
@@ -361,6 +363,18 @@ class SomQ:
         np.multiply(target, rate, out=target)
         np.add(w, target, out=w)
         self.weights.put(flat, w)
+
+    def _kohonen_row(self, j: int, x: np.ndarray) -> None:
+        """Kohonen on the winner alone (no neighbourhood): W_j += eta_winner factor (x - W_j) on (p, d, g, a)."""
+        row = self.weights[j, :Q]
+        row += self.config.eta_winner * self._eta_factor(j) * (x[:Q] - row)
+
+    def _eta_factor(self, j: int) -> float:
+        """The Kohonen rates' scale at neuron j: 1, or (eta_schedule = visits) 1 / (1 + visits), floored."""
+        c = self.config
+        if c.eta_schedule != "visits":
+            return 1.0
+        return max(c.eta_min / c.eta_winner, 1.0 / (1.0 + self.visits[j]))
 
     def _update_table(self, j: int, kohonen: bool, q: bool) -> tuple:
         """Flat weight indices, their columns, Kohonen rates, Q rates, their sum, and where the Wq entries

@@ -105,6 +105,20 @@ def test_the_fused_update_is_kohonen_then_the_q_rule_bit_for_bit(options):
         assert np.array_equal(m.weights, want)
 
 
+@pytest.mark.parametrize("options", [{}, {"eta_schedule": "visits"}, {"neighbourhood": "none"},
+                                     {"neighbourhood": "none", "eta_schedule": "visits"}], ids=str)
+def test_kohonen_alone_leaves_wq_and_matches_the_reference_bit_for_bit(options):
+    rng = np.random.default_rng(6)
+    m = random_map(variant(PAPER, "k", **options), 3)
+    m.visits[:] = rng.integers(0, 60, len(m.visits))
+    for j in (0, 17, 255):
+        x = rng.uniform(-1, 1, 9)
+        want = reference_learn_update(m, j, x, 0.0, 0.0)
+        want[:, 8] = m.weights[:, 8]  # no Q rule
+        m._kohonen(j, x)
+        assert np.array_equal(m.weights, want)
+
+
 def test_the_learning_phase_moves_the_map_as_the_reference_does():
     """Whole steps: a learner driven through act() against the reference update applied to a copy."""
     from khepera.services.somq.policy import Percept
