@@ -143,7 +143,10 @@ class SomQ:
         no broadcast (numpy's costliest operation on this map)."""
         lo, hi = self._span_cols
         diff, d = self._diff, self._dist
-        np.subtract(self.weights, self._tiled(probe) if tiled is None else tiled, out=diff)
+        if tiled is None:  # tile into the difference buffer itself (``_tiled``'s buffer stays the caller's)
+            np.copyto(diff, probe)
+            tiled = diff
+        np.subtract(self.weights, tiled, out=diff)
         np.multiply(diff, diff, out=diff)
         np.dot(diff if hi - lo == N_WEIGHTS else diff[:, lo:hi], self._sel_span, out=d)  # BLAS, as ``@``
         if self.config.growth != "none":
@@ -151,8 +154,8 @@ class SomQ:
         return d
 
     def _tiled(self, probe: np.ndarray) -> np.ndarray:
-        """The probe on every row (a buffer, valid until the next call): a step searches it once or twice
-        (the paper's rule: Wq' before the update, the winner after)."""
+        """The probe on every row (a buffer, valid until the next call; only ``act`` tiles): a step searches
+        it once or twice (the paper's rule: Wq' before the update, the winner after)."""
         np.copyto(self._tile, probe)
         return self._tile
 

@@ -53,7 +53,9 @@ def test_distances_and_winner_are_the_straightforward_formulas_bit_for_bit(confi
             ref = reference_distances(m, probe)
             assert np.array_equal(m.distances(probe), ref)
             assert m.winner(probe) == int(np.argmin(ref))
-            assert m.winner(probe, m._tiled(probe)) == int(np.argmin(ref))
+            tiled = m._tiled(probe)
+            assert m.winner(random_probe(m, rng)) >= 0 or config.growth != "none"  # another search between
+            assert m.winner(probe, tiled) == int(np.argmin(ref))
 
 
 def test_an_exact_tie_goes_to_the_first_neuron_as_before():
