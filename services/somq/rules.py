@@ -163,10 +163,11 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
         weight = np.ones(len(cell))
     total = np.bincount(cell, weights=weight, minlength=n * k).reshape(n, k)
     inv = 1.0 / np.maximum(total, 1e-300)
+    disc = np.where(done, 0.0, np.power(gamma, steps))  # td_target's discount, the same every sweep
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
         v = best_values(q, tried, untried_value, backup)
-        target = td_target(rewards, done, steps, gamma, v[nxt])
+        target = rewards + disc * v[nxt]  # td_target (v is finite, so a terminal segment adds exactly 0)
         mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * inv
         new = np.where(tried, mean, q)
         change = float(np.abs(new - q).max())

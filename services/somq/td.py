@@ -95,17 +95,24 @@ class SomQTD(SomQ):
         return j if np.isfinite(d[j]) else -1
 
     def _assign(self, poses: np.ndarray) -> np.ndarray:
-        """Nearest active neuron of each pose (T, 3), vectorised."""
-        return np.argmin(self._metric_all(poses), axis=1)
+        """Nearest active neuron of each pose (T, 3), vectorised over the active neurons only (the same
+        argmin as over all of them: inactive ones are at infinity, and the order of the rest is kept)."""
+        cols = np.flatnonzero(self.active)
+        if not cols.size:
+            return np.zeros(len(poses), dtype=np.int64)
+        return cols[np.argmin(self._metric_all(poses, cols), axis=1)]
 
-    def _metric_all(self, poses: np.ndarray) -> np.ndarray:
-        """(T, N) squared (p, d) distances of poses to every neuron in recruitment radii (inactive: inf)."""
+    def _metric_all(self, poses: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
+        """(T, N) squared (p, d) distances of poses to every neuron (or to the neurons ``cols``) in
+        recruitment radii (inactive: inf)."""
         c = self.config
-        pos = self.weights[:, P] * self._span + self._lo
+        w = self.weights if cols is None else self.weights[cols]
+        far = self._far if cols is None else self._far[cols]
+        pos = w[:, P] * self._span + self._lo
         dp = ((poses[:, None, 0] - pos[None, :, 0]) ** 2 + (poses[:, None, 1] - pos[None, :, 1]) ** 2)
         cs, sn = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        dd = (cs[:, None] - self.weights[None, :, 2]) ** 2 + (sn[:, None] - self.weights[None, :, 3]) ** 2
-        return dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + self._far[None, :]
+        dd = (cs[:, None] - w[None, :, 2]) ** 2 + (sn[:, None] - w[None, :, 3]) ** 2
+        return dp / c.grow_radius ** 2 + dd * (c.weight_d / c.heading_radius ** 2) + far[None, :]
 
     @functools.cached_property
     def _pd_search(self) -> WinnerSearch:
