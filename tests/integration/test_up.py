@@ -85,3 +85,20 @@ def test_bad_endpoints_are_usage_errors():
     for args in (["router", "--listen", "nonsense"], ["ps", "--connect", "127.0.0.1:7447"]):
         code, out = Proc(args).wait()
         assert code == 2 and "not a zenoh endpoint" in out and "Traceback" not in out
+
+
+@pytest.mark.parametrize("mode", ["peer", "client"])
+def test_up_keeps_the_mode_it_is_given(mode):
+    # --mode peer: the services are zenoh peers, so they link to each other (and to a peer that joins) directly,
+    # the router only introducing them; the default, client, links every service to the router alone (control)
+    up, endpoint = start_up("--mode", mode, "odometry", "obstacles")
+    try:
+        with Bus(ZenohOptions(mode="peer", connect=(endpoint,), listen=("tcp/127.0.0.1:0",))) as bus:
+            assert wait_until(lambda: len(bus.alive_services(timeout=0.5)) == 2, 20.0)
+            peers = lambda: list(bus.session.info.peers_zid())  # noqa: E731
+            if mode == "peer":
+                assert wait_until(lambda: len(peers()) >= 2, 20.0), f"direct peer links: {peers()}"
+            else:
+                assert not wait_until(lambda: peers(), 3.0), f"a client service linked to a peer: {peers()}"
+    finally:
+        up.stop()

@@ -97,7 +97,7 @@ def start_stack(specs: list[ServiceSpec], zopts: ZenohOptions, *, restart: bool,
     router = ServiceSpec("router", "router", [], zenoh=False)
     launcher = Launcher([router, *specs], zopts, restart=restart, log_level=log_level)
     endpoint = start_router(launcher, router, router_port)
-    launcher.zopts = dataclasses.replace(zopts, connect=(endpoint,), mode="client")  # the services connect there
+    launcher.zopts = dataclasses.replace(zopts, connect=(endpoint,))  # the services connect there, in their mode
     return launcher, endpoint
 
 

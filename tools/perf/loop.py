@@ -43,9 +43,14 @@ def in_process_steps_per_s(steps: int, arena: str = "paper", config: str = "grap
     return steps / (time.perf_counter() - t0)
 
 
-def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "graph") -> tuple[float, dict[str, float]]:
+def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "graph",
+                            mode: str = "client") -> tuple[float, dict[str, float]]:
     """Steps per second of the loop through the processes, and each process's CPU time per step [s]
-    (user + system from ``/proc``, over the whole phase): where the time of a step goes."""
+    (user + system from ``/proc``, over the whole phase): where the time of a step goes.
+
+    ``mode``: the services' zenoh mode, as ``khepera up --mode`` gives it: ``client`` (every message through
+    the router, which enforces an access policy) or ``peer`` (the router only introduces them; data goes
+    peer to peer, so a router's access policy does not apply to it)."""
     from khepera.services.node.runtime import Bus
     from khepera.tools.cli.demo import call_ok, wait_alive
     from khepera.tools.perf.fleet import cpu_seconds
@@ -54,7 +59,8 @@ def distributed_steps_per_s(steps: int, arena: str = "paper", config: str = "gra
     specs = [ServiceSpec("sim", "sim", ["--arena", arena]), ServiceSpec("odometry", "odometry"),
              ServiceSpec("obstacles", "obstacles"), ServiceSpec("goals", "goals", ["--arena", arena]),
              ServiceSpec("learner", "learner", ["--config", config, "--wait", "--learn-steps", str(steps)])]
-    launcher, endpoint = start_stack(specs, ZenohOptions(), restart=False, log_level="warning", router_port=0)
+    launcher, endpoint = start_stack(specs, ZenohOptions(mode=mode), restart=False, log_level="warning",
+                                     router_port=0)
     stamps: list[float] = []
     done = threading.Event()
 
@@ -84,6 +90,7 @@ def measure(quick: bool = False) -> list[dict]:
     steps = 300 if quick else 1000
     local = in_process_steps_per_s(steps)
     dist, cpu = distributed_steps_per_s(steps)
+    peers, peer_cpu = distributed_steps_per_s(steps, mode="peer")
     overhead = 1.0 / dist - 1.0 / local  # [s] per step
     total = sum(cpu.values())
     where = ", ".join(f"{name} {t * 1e6:.0f}" for name, t in sorted(cpu.items(), key=lambda kv: -kv[1]))
@@ -92,6 +99,9 @@ def measure(quick: bool = False) -> list[dict]:
          "note": f"us per step: {where}; baseline: one process's wall time per step"},
         {"figure": "control loop, separate processes", "value": dist, "baseline": local, "unit": "step/s",
          "note": f"{steps} lockstep steps; baseline: the same cores in one process"},
+        {"figure": "control loop, services as peers", "value": peers, "baseline": local, "unit": "step/s",
+         "note": f"khepera up --mode peer: no router hop (router {peer_cpu.get('router', 0.0) * 1e6:.0f} us a step); "
+                 "a router's access policy does not apply between peers"},
         {"figure": "per-step overhead / serial cycle", "value": overhead * 1e3, "baseline": SERIAL_CYCLE * 1e3,
          "unit": "ms", "note": "distribution cost per step vs N + H + D at 38400 baud 8N2"},
     ]
