@@ -32,6 +32,7 @@ from typing import Any
 
 from khepera import protocol as P
 from khepera.protocol.codec import checked, to_dict
+from khepera.protocol.compiled import compiled
 
 from khepera.services.node.core import Core, LogLimiter, ServiceError
 
@@ -41,9 +42,10 @@ Tap = Callable[[P.Message, str], None]  # (message, name of the publishing core)
 
 def stamped(msg: P.Message, seq: int) -> P.Message:
     """``msg`` with ``seq``, validated as the runner's encode validates it (raises ProtocolError)."""
-    data = dict(vars(msg))  # the field values; checked() accepts tuples where the wire has lists
+    data = dict(vars(msg))  # the field values; the validators accept tuples where the wire has lists
     data["seq"] = seq
-    return type(msg)(**checked(type(msg), data))
+    c = compiled(type(msg))
+    return c.build(c.values(data))  # as from_dict builds it: without __init__ where that is safe
 
 
 class InProcessBus:
