@@ -93,7 +93,7 @@ class SomQConfig:
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
-    explore: Literal["utility", "novelty", "random"] = "utility"  # random: the paper's a_rand every step, each segment a sample of the prototype nearest what it did  # learning: choose by the task utilities, or "novelty": by reward-free exploration values
+    explore: Literal["utility", "novelty", "random"] = "utility"  # learning: choose by the task utilities; "novelty": by reward-free exploration values; "random": the paper's a_rand every step, each segment a sample of the prototype nearest what it did
     explore_value: float = 1.0  # explore = novelty: an untried prototype's exploration value (R-max style)
     explore_steps: int = 0  # explore = novelty: only for the first this many learning steps, then utility (0: all)
     explore_mix: float = 1.0  # explore = novelty: probability that a decision uses the novelty values

@@ -396,9 +396,8 @@ class SomQTD(SomQ):
                 return -1, (0.0, 0.0)
             k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
             a = self.proto_a[j, k]
-            seg = self._segment = {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
-                                   "value": float(self.proto_q[j, k]), "steps": 0, "avoided": 0,
-                                   "travel": self._travel, "trail": [], "by_avoidance": False}
+            seg = self._segment = self._new_segment(j, x, y, theta, proto=k, action=(float(a[0]), float(a[1])),
+                                                    value=float(self.proto_q[j, k]))
         return seg["neuron"], seg["action"]
 
     def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
@@ -461,7 +460,7 @@ class SomQTD(SomQ):
             else:  # folded: avoidance steps belong to the segment that led to them
                 close = reached or (not avoiding and boundary) or seg["steps"] >= c.fold_steps
             if close:
-                self._close(self._as_prototype(seg) if seg["by_avoidance"] else seg, (x, y, theta))
+                self._close(seg, (x, y, theta))
                 seg = self._segment = None
                 if reached:
                     self._switch_goal()
@@ -485,18 +484,17 @@ class SomQTD(SomQ):
             return j, (float(a[0]), float(a[1]))
         return j, seg["action"]
 
-    def _open_avoidance(self, j: int, x, y, theta) -> dict:
-        """A segment driven by the avoidance vehicle (avoid_segments): its actions are summed while it lasts."""
-        return {"start": (x, y, theta), "neuron": j, "steps": 0, "avoided": 0, "travel": self._travel,
-                "trail": [], "by_avoidance": True, "sum": np.zeros(2), "n": 0}
+    def _new_segment(self, j: int, x, y, theta, **fields) -> dict:
+        """A segment opened at neuron j; ``proto = -1``: its prototype is known only when it ends (``_labelled``),
+        from what was performed (its actions are summed while it lasts)."""
+        return {"start": (x, y, theta), "neuron": j, "proto": -1, "action": (0.0, 0.0), "value": 0.0, "steps": 0,
+                "avoided": 0, "travel": self._travel, "trail": [], "by_avoidance": False, "sum": np.zeros(2),
+                "n": 0, **fields}
 
-    def _as_prototype(self, seg: dict) -> dict:
-        """An avoidance segment as an experienced sample of the prototype nearest its mean action."""
-        j = seg["neuron"]
-        mean = seg["sum"] / max(seg["n"], 1)
-        k = int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1)))
-        value = float(self._values(j, optimistic=True)[k])
-        return {**seg, "proto": k, "action": (float(mean[0]), float(mean[1])), "value": value}
+    def _open_avoidance(self, j: int, x, y, theta) -> dict:
+        """A segment driven by the avoidance vehicle (avoid_segments): a sample of the prototype nearest what it
+        did."""
+        return self._new_segment(j, x, y, theta, by_avoidance=True)
 
     def _switch_goal(self) -> None:
         """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
@@ -507,9 +505,7 @@ class SomQTD(SomQ):
         """Choose a prototype at neuron j (epsilon-greedy, optimistic untried) and its noisy performed action."""
         c = self.config
         if c.explore == "random":  # the prototype is known when the segment ends (_labelled)
-            return {"start": (x, y, theta), "neuron": j, "proto": -1, "action": (0.0, 0.0), "value": 0.0,
-                    "steps": 0, "avoided": 0, "travel": self._travel, "trail": [], "by_avoidance": False,
-                    "sum": np.zeros(2), "n": 0}
+            return self._new_segment(j, x, y, theta)
         values = self._values(j, optimistic=True)
         if self._novelty_now():  # reward-free: toward the nearest untried prototype
             values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
@@ -520,9 +516,7 @@ class SomQTD(SomQ):
         else:
             k = int(self.rng.choice(np.flatnonzero(values >= values.max() - 1e-9)))
         a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
-        return {"start": (x, y, theta), "neuron": j, "proto": k, "action": (float(a[0]), float(a[1])),
-                "value": float(values[k]), "steps": 0, "avoided": 0, "travel": self._travel,
-                "trail": [], "by_avoidance": False}
+        return self._new_segment(j, x, y, theta, proto=k, action=(float(a[0]), float(a[1])), value=float(values[k]))
 
     def _novelty_now(self) -> bool:
         """explore = novelty: whether this decision chooses by the reward-free exploration values."""
@@ -532,8 +526,9 @@ class SomQTD(SomQ):
         return c.explore_mix >= 1.0 or self.rng.random() < c.explore_mix
 
     def _performed(self, seg: dict, start, end) -> tuple[int, np.ndarray]:
-        """explore = random: the prototype a stretch of the segment was a sample of, and the action it
-        performed: its direction of travel (heading), or the mean wheel speeds of the segment (wheels)."""
+        """The prototype a stretch of a segment without a chosen one (explore = random, avoidance segments)
+        was a sample of, and the action it performed: its direction of travel (heading), or the mean wheel
+        speeds of the segment (wheels)."""
         j = seg["neuron"]
         if self.config.action_space == "heading":
             d = np.array([end[0] - start[0], end[1] - start[1]])
