@@ -58,6 +58,7 @@ class LearnerConfig:
     bounds: tuple[float, float, float, float] = DEFAULT_BOUNDS  # [m] odometry-frame workspace, for scaling
     source: str = "learner"
     wait: bool = False  # start halted: act only once srv/phase starts a phase
+    stop_at_goal: bool = False  # test phase: stop after the command for an observation within the goal's tolerance
     map_period: float = 1.0  # [s] wall time between learner/map messages (0: never)
     # SomQConfig options laid over the named configuration (a [somq] table, --set somq.beta=0.5)
     somq: tuple[tuple[str, object], ...] = field(default=(), metadata={"table": SomQConfig})
@@ -73,6 +74,11 @@ def somq_config_of(config: LearnerConfig) -> SomQConfig:
         return base
     name = str(changes.pop("name", "")) or base.name + "+" + ",".join(f"{k}={v}" for k, v in sorted(changes.items()))
     return variant(base, name, **changes)
+
+
+def _within(odom: Odometry, goal: Goal) -> bool:
+    """The goal manager's rule (services/goals.py): the odometry pose within the goal's tolerance."""
+    return math.hypot(odom.x - goal.x, odom.y - goal.y) < goal.tolerance
 
 
 class LearnerCore(Core):
@@ -143,9 +149,9 @@ class LearnerCore(Core):
         self.goal = goal
         if changed:
             self.somq.reset_episode()
-        if goal.status == "reached" and self.phase == "test":
+        if goal.status == "reached" and self.phase == "test" and goal.stamp <= self.last_stamp:
             return self._halt(goal.stamp)
-        return []
+        return []  # a verdict on an observation not acted on yet: _act acts on it, then stops
 
     def _budget(self) -> int:
         return self.config.learn_steps if self.phase == "learn" else self.config.test_steps
@@ -155,7 +161,14 @@ class LearnerCore(Core):
         if self.halted or goal is None or goal.status == "cancelled":
             return []
         if goal.status == "reached" and self.phase == "test":
-            return self._halt(odom.stamp)
+            if abs(odom.stamp - goal.stamp) > 1e-6:
+                return self._halt(odom.stamp)
+            return self._step(odom, obst, goal) + self._halt(odom.stamp)  # the observation the verdict judged
+        if self.phase == "test" and self.config.stop_at_goal and _within(odom, goal):
+            return self._step(odom, obst, goal) + self._halt(odom.stamp)
+        return self._step(odom, obst, goal)
+
+    def _step(self, odom: Odometry, obst: Obstacle, goal: Goal) -> list[Message]:
         res = self.somq.act(Percept(odom.x, odom.y, odom.theta, goal.x, goal.y, obst.near, obst.avoid_left,
                             obst.avoid_right, self.phase))
         q = res.q if math.isfinite(res.q) else 0.0

@@ -118,10 +118,38 @@ def test_cancelled_goal_makes_it_idle_until_a_new_goal():
 def test_goal_reached_in_test_stops_the_wheels_once():
     bus = learner(phase="test")
     observe(bus, 1.0)
-    out = bus.send(goal(status="reached", stamp=1.5))
-    assert len(out) == 1 and is_stop(out[0]) and out[0].stamp == 1.5
+    out = bus.send(goal(status="reached", stamp=1.0))  # the verdict on the observation just acted on
+    assert len(out) == 1 and is_stop(out[0]) and out[0].stamp == 1.0
     assert bus.send(goal(status="reached", stamp=2.5)) == []  # latched republish: no second stop
     assert observe(bus, 3.0) == [] and bus.core.stats()["halted"] is True
+
+
+def _commands(order):
+    """The wheel commands of a test run whose goal manager judges the observation at 2.0 reached, with the
+    verdict delivered in ``order`` among that observation's two messages."""
+    bus = learner(phase="test")
+    observe(bus, 1.0)
+    for msg in order:
+        bus.send(msg)
+    observe(bus, 3.0)
+    return [(m.stamp, m.left, m.right) for m in bus.of_type(WheelCommand)]
+
+
+def test_the_stop_does_not_depend_on_whether_the_verdict_or_the_observation_comes_first():
+    verdict = goal(status="reached", stamp=2.0)
+    after = _commands([odo(2.0), obst(2.0), verdict])  # the usual order: the learner acts, then hears the verdict
+    between = _commands([odo(2.0), verdict, obst(2.0)])  # the verdict overtakes the obstacle message
+    before = _commands([verdict, odo(2.0), obst(2.0)])  # ... or both
+    assert after == between == before
+    assert len(after) == 3 and after[1][0] == 2.0 and (after[2][1], after[2][2]) == (0, 0)  # acted on 2.0, stopped
+
+
+def test_a_republished_verdict_with_a_later_stamp_stops_at_the_next_observation():
+    bus = learner(phase="test")
+    observe(bus, 1.0)
+    assert bus.send(goal(status="reached", stamp=50.0)) == []  # stamped later than any observation acted on
+    out = observe(bus, 2.0)
+    assert len(out) == 1 and is_stop(out[0]) and bus.core.stats()["halted"] is True
 
 
 def test_goal_reached_while_learning_does_not_stop():
@@ -407,3 +435,15 @@ def test_a_map_of_another_configuration_is_refused_at_start(tmp_path):
     bus.call(SaveRequest())
     with pytest.raises(MapFileError):
         LearnerCore(LearnerConfig(algorithm="paper", map_path=path))
+
+
+def test_stop_at_goal_stops_after_the_command_for_the_first_observation_within_tolerance():
+    for stop_at_goal in (True, False):  # off: the control, which goes on acting
+        bus = learner(phase="test", stop_at_goal=stop_at_goal)  # goal (0.3, 0), tolerance 0.03, no verdict sent
+        observe(bus, 1.0, x=0.25)
+        observe(bus, 2.0, x=0.275)  # 2.5 cm away, within tolerance: acted on, then stopped
+        observe(bus, 3.0, x=0.28)
+        stamps = [c.stamp for c in bus.of_type(WheelCommand)]
+        assert [s.stamp for s in bus.of_type(LearnerStep)] == ([1.0, 2.0] if stop_at_goal else [1.0, 2.0, 3.0])
+        assert stamps == ([1.0, 2.0, 2.0] if stop_at_goal else [1.0, 2.0, 3.0])
+        assert bus.core.stats()["halted"] is stop_at_goal

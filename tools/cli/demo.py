@@ -26,6 +26,7 @@ from khepera.services.somq.config import CONFIGS, decides
 from khepera.tools.launcher import ServiceSpec
 
 SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
+CONTROL_PERIOD = 0.1  # [s] simulated time per wheel command (the lockstep sim's default)
 
 
 @dataclass
@@ -59,6 +60,7 @@ def stack_specs(arena: str, config: str, seed: int, learn: int, test: int, out: 
         ServiceSpec("goals", "goals", ["--arena", arena, "--at-goal", "stop"]),
         ServiceSpec("learner", "learner", ["--config", config, "--seed", str(seed), "--learn-steps", str(learn),
                                            "--test-steps", str(test), "--map", str(out / "map.npz"), "--wait",
+                                           "--stop-at-goal",
                                            f"--bounds={b}"]),
         ServiceSpec("recorder", "record", [str(out / "run.mcap"), "--arena", arena, "--foxglove"]),
     ]
@@ -104,9 +106,20 @@ def run_phase(watch: Watch, phase: str, budget: int, failed) -> None:
                 raise click.ClickException(f"no learner step for 30 s in the {phase} phase")
 
 
+def wait_applied(watch: Watch, stamp: float, failed, timeout: float = 30.0) -> None:
+    """Until the sim has published an observation stamped ``stamp`` or later (its commands up to then applied)."""
+    deadline = time.monotonic() + timeout
+    while not any(p.stamp >= stamp - 1e-6 for _, p in watch.poses[-4:]):
+        if failed() or time.monotonic() > deadline:
+            raise click.ClickException("the sim did not apply the learner's last commands")
+        time.sleep(0.05)
+
+
 def _drive(bus, watch: Watch, goal_xy, learn: int, test: int, failed) -> None:
     call_ok(bus, P.PhaseRequest(phase="learn"))
     run_phase(watch, "learn", learn, failed)
+    # the last learning command and the stop after it reach the sim before the reset does (two control periods)
+    wait_applied(watch, watch.steps["learn"][-1].stamp + 2 * CONTROL_PERIOD, failed)
     call_ok(bus, P.ResetRequest(), servers=2)  # sim back at the start; odometry origin back to (0, 0)
     watch.phase = "test"
     call_ok(bus, P.GoalRequest(x=goal_xy[0], y=goal_xy[1]))

@@ -171,14 +171,18 @@ def goals(zopts, params, goal, goals_file, arena, random_goals, seed, tolerance,
 @click.option("--bounds", default=None, metavar="XMIN,YMIN,XMAX,YMAX",
               help="Workspace in the odometry frame [m], for scaling the map's inputs [-0.3,-0.3,0.3,0.3].")
 @click.option("--wait", is_flag=True, help="Do not act until srv/phase starts a phase.")
+@click.option("--stop-at-goal", is_flag=True,
+              help="Test phase: stop once the odometry is within the goal's tolerance, without waiting for the goal "
+                   "manager (a lockstep run then does not depend on its speed).")
 def learner(zopts, params, somq_config, map_path, map_dir, phase, learn_steps, test_steps, seed,
-            autosave_period, bounds, wait) -> None:
+            autosave_period, bounds, wait, stop_at_goal) -> None:
     """Learn paths with the SOM-Q map: odometry, obstacle and goal in; cmd/wheels and learner/step out."""
     from khepera.services.learner import LearnerConfig, LearnerCore, somq_config_of
     from khepera.services.somq.store import MapFileError
 
     given = {"algorithm": somq_config, "map_path": map_path, "map_dir": map_dir, "phase": phase, "learn_steps": learn_steps,
              "test_steps": test_steps, "seed": seed, "autosave_period": autosave_period, "wait": wait or None,
+             "stop_at_goal": stop_at_goal or None,
              "bounds": _floats(bounds, 4, "--bounds") if bounds else None}
     config = effective(LearnerConfig, params, check=somq_config_of, **given)
     try:
