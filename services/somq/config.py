@@ -98,6 +98,8 @@ class SomQConfig:
     explore_steps: int = 0  # explore = novelty: only for the first this many learning steps, then utility (0: all)
     explore_mix: float = 1.0  # explore = novelty: probability that a decision uses the novelty values
     explore_gamma: float = 0.98  # explore = novelty: discount per step of the exploration values
+    frontier: float = 0.0  # explore = novelty: an untried pair is worth explore_value x (distance of its predicted end from the map's neurons / (frontier x grow_radius)), clipped to [frontier_floor, 1]; 0: off
+    frontier_floor: float = 0.2  # frontier: the least an untried pair is worth (as a fraction of explore_value)
     count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: Literal["none", "shuffle", "zero"] = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation

@@ -178,14 +178,38 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
 
 
 def novelty_values(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, steps: np.ndarray, gamma: float,
-                   untried_value: float, sweeps: int, tol: float) -> tuple[np.ndarray, int]:
+                   untried_value, sweeps: int, tol: float) -> tuple[np.ndarray, int]:
     """Reward-free exploration values: an untried (neuron, prototype) pair is worth ``untried_value``, a tried
     one ``gamma^n`` times the best value of the neuron its segments reach (the replay with reward 0 and no
     terminal state), so each is the discounted nearness of the closest untried pair along experienced
     transitions (R-max with a known model). Uses no reward and no goal: the same in every ablation."""
     zeros = np.zeros(len(cell))
-    untried = np.full(q.shape[0], float(untried_value))
+    untried = np.asarray(untried_value, dtype=float)  # a constant, or (N, K) per pair (frontier_values)
+    untried = np.full(q.shape[0], float(untried)) if untried.ndim == 0 else untried
     return replay(q, cell, nxt, zeros, zeros.astype(bool), steps, gamma, untried, sweeps, tol)
+
+
+def predicted_ends(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, steps: int, metres_per_unit: float,
+                   wheel_base: float, directions: bool = False) -> np.ndarray:
+    """(N, K, 2) where each neuron's prototypes would take the robot in ``steps`` steps from the neuron's own
+    (p, d): its wheel speeds through the robot's kinematics (an arc), or, with ``directions``, a run at
+    ``metres_per_unit`` per step along the prototype's direction of travel."""
+    if directions:
+        return pos[:, None, :] + actions * (metres_per_unit * steps)
+    v = 0.5 * (actions[..., 0] + actions[..., 1]) * metres_per_unit  # [m / step]  (N, K)
+    w = (actions[..., 1] - actions[..., 0]) * metres_per_unit / wheel_base  # [rad / step]
+    mid = heading[:, None] + 0.5 * w * steps
+    return np.stack([pos[:, 0, None] + v * steps * np.cos(mid), pos[:, 1, None] + v * steps * np.sin(mid)], axis=-1)
+
+
+def frontier_values(ends: np.ndarray, known: np.ndarray, radius: float, floor: float) -> np.ndarray:
+    """(N, K) reward-free, goal-free value of untried prototypes: how far their predicted end (``ends``) lies
+    from every known position (``known`` (M, 2), the active neurons), in ``radius`` units, clipped to
+    [floor, 1]: a prototype that would lead into space the map does not cover yet is worth the most."""
+    if not len(known):
+        return np.ones(ends.shape[:2])
+    d2 = ((ends[:, :, None, :] - known[None, None, :, :]) ** 2).sum(axis=-1).min(axis=-1)
+    return np.clip(np.sqrt(d2) / radius, floor, 1.0)
 
 
 def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: float) -> np.ndarray:

@@ -59,6 +59,7 @@ class SomQTD(SomQ):
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
+        self._untried_novelty = c.explore_value  # explore = novelty: the untried pairs' value of the last replay
         self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
 
     @property
@@ -273,8 +274,9 @@ class SomQTD(SomQ):
             nxt = np.concatenate([nxt, i_nxt])
         r, done = self.relabelled(goal, *seg, at=(start_n, nxt))
         if optimistic and c.explore == "novelty":
+            self._untried_novelty = self._novelty_of_untried()
             self.explore_q, _ = somq_rl.novelty_values(self.explore_q, cell, nxt, seg[2], c.explore_gamma,
-                                                       c.explore_value, c.replay_sweeps, c.replay_tol)
+                                                       self._untried_novelty, c.replay_sweeps, c.replay_tol)
         untried = self._optimism(goal) if optimistic else None
         if c.q_kernel > 0 and im is None:
             d = self._metric_all(seg[0])
@@ -294,6 +296,21 @@ class SomQTD(SomQ):
         self._values_for = (tuple(goal), optimistic)
         self._write_rows(goal)
         return sweeps
+
+    def _novelty_of_untried(self):
+        """explore = novelty: an untried pair's exploration value, ``explore_value`` everywhere, or with
+        ``frontier`` that times how far the prototype would lead from the space the map covers (no reward, no
+        goal: the same in every ablation)."""
+        c = self.config
+        if c.frontier <= 0:
+            return c.explore_value
+        pos = self.weights[:, P] * self._span + self._lo
+        heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
+        directions = c.action_space == "heading"  # a direction of travel is driven at heading_speed
+        speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
+        ends = somq_rl.predicted_ends(pos, heading, self.proto_a, c.hold_steps, speed, c.wheel_base, directions)
+        return c.explore_value * somq_rl.frontier_values(ends, pos[self.active], c.frontier * c.grow_radius,
+                                                         c.frontier_floor)
 
     def _write_rows(self, goal) -> None:
         """Each neuron's 9-weight row: goal g, best tried prototype's action Wa and utility Wq."""
@@ -508,7 +525,8 @@ class SomQTD(SomQ):
             return self._new_segment(j, x, y, theta)
         values = self._values(j, optimistic=True)
         if self._novelty_now():  # reward-free: toward the nearest untried prototype
-            values = np.where(self.proto_n[j] > 0, self.explore_q[j], c.explore_value)
+            untried = self._untried_novelty if np.ndim(self._untried_novelty) == 0 else self._untried_novelty[j]
+            values = np.where(self.proto_n[j] > 0, self.explore_q[j], untried)
         if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
             values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:

@@ -330,6 +330,47 @@ def test_novelty_values_are_the_discounted_nearness_of_the_closest_untried_proto
     assert np.allclose(out, zero_r)  # it is the TD replay with reward 0 and untried prototypes worth 1
 
 
+def test_predicted_ends_follow_the_kinematics_of_each_prototype():
+    pos, heading = np.array([[0.1, 0.0]]), np.array([math.pi / 2])  # at (0.1, 0), facing +y
+    actions = np.array([[[1.0, 1.0], [-0.5, 0.5], [0.0, 0.0]]])  # straight, a spin, stand still
+    ends = somq_rl.predicted_ends(pos, heading, actions, steps=10, metres_per_unit=0.008, wheel_base=0.053)
+    assert ends[0, 0] == pytest.approx([0.1, 0.08])  # 10 steps of 8 mm along +y
+    assert ends[0, 1] == pytest.approx([0.1, 0.0]) and ends[0, 2] == pytest.approx([0.1, 0.0])  # no travel
+    dirs = np.array([[[0.0, -1.0], [0.6, 0.8]]])  # directions of travel (action_space = heading)
+    ends = somq_rl.predicted_ends(pos, heading, dirs, 10, 0.005, 0.053, directions=True)
+    assert ends[0, 0] == pytest.approx([0.1, -0.05]) and ends[0, 1] == pytest.approx([0.13, 0.04])
+
+
+def test_frontier_values_prefer_prototypes_that_lead_out_of_the_mapped_space():
+    known = np.array([[0.0, 0.0], [0.03, 0.0]])
+    ends = np.array([[[0.0, 0.0], [0.03, 0.06], [0.0, -0.015], [0.5, 0.5]]])  # on a neuron, 6 cm, 1.5 cm, far
+    v = somq_rl.frontier_values(ends, known, radius=0.06, floor=0.2)
+    assert v[0].tolist() == pytest.approx([0.2, 1.0, 0.25, 1.0])  # clipped to [floor, 1] in radius units
+    assert somq_rl.frontier_values(ends, known[:0], 0.06, 0.2).tolist() == [[1.0] * 4]  # an empty map: all new
+
+
+def test_novelty_values_take_a_value_per_untried_pair():
+    q = np.zeros((2, 2))
+    cell, nxt, steps = np.array([0]), np.array([1]), np.array([2])  # (0, 0) leads to neuron 1
+    untried = np.array([[1.0, 1.0], [0.25, 0.5]])  # neuron 1's prototypes lead to space of different novelty
+    out, _ = somq_rl.novelty_values(q, cell, nxt, steps, 0.9, untried, 200, 1e-12)
+    assert out[0, 0] == pytest.approx(0.81 * 0.5)  # the best untried pair of the neuron it reaches
+    flat, _ = somq_rl.novelty_values(q, cell, nxt, steps, 0.9, 1.0, 200, 1e-12)
+    assert flat[0, 0] == pytest.approx(0.81)  # control: one value everywhere
+
+
+def test_frontier_exploration_is_the_same_in_every_reward_ablation_and_differs_from_the_plain_novelty():
+    runs = {}
+    for name in ("somq", "somq-shuffled", "somq-zero"):
+        m = SomQ(variant(CONFIGS[name], name + "-f", frontier=2.0), seed=5, bounds=BOUNDS)
+        _drive(m, (0.2, 0.0), 300)
+        runs[name] = m.seg_cell[:m.stored].copy()
+    assert np.array_equal(runs["somq"], runs["somq-shuffled"]) and np.array_equal(runs["somq"], runs["somq-zero"])
+    plain = SomQ(SOMQ, seed=5, bounds=BOUNDS)  # control: the constant novelty explores otherwise
+    _drive(plain, (0.2, 0.0), 300)
+    assert not np.array_equal(plain.seg_cell[:plain.stored], runs["somq"])
+
+
 def test_novelty_exploration_is_the_same_in_every_reward_ablation():
     # explore = novelty chooses by reward-free values: somq and its ablations visit the same places
     traces = []
