@@ -447,3 +447,24 @@ def test_stop_at_goal_stops_after_the_command_for_the_first_observation_within_t
         assert [s.stamp for s in bus.of_type(LearnerStep)] == ([1.0, 2.0] if stop_at_goal else [1.0, 2.0, 3.0])
         assert stamps == ([1.0, 2.0, 2.0] if stop_at_goal else [1.0, 2.0, 3.0])
         assert bus.core.stats()["halted"] is stop_at_goal
+
+
+def test_stop_at_goal_uses_both_coordinates_and_a_strict_tolerance():
+    bus = learner(goal(x=0.5, y=0.25), phase="test", stop_at_goal=True)  # 0.5 and 0.25: exact binary fractions
+    observe(bus, 1.0, x=0.5, y=0.0)  # x on the goal, 25 cm off in y
+    observe(bus, 2.0, x=0.5, y=-0.25)  # ... and on the other side
+    assert bus.core.stats()["halted"] is False
+    strict = learner(Goal(stamp=0.0, id=0, x=0.5, y=0.25, tolerance=0.25, status="active"), phase="test",
+                     stop_at_goal=True)
+    observe(strict, 1.0, x=0.5, y=0.0)  # exactly the tolerance away: not within it (the goal manager's "<")
+    assert strict.core.stats()["halted"] is False
+    observe(strict, 2.0, x=0.5, y=0.01)
+    assert strict.core.stats()["halted"] is True
+
+
+def test_a_verdict_stamped_between_two_observations_stops_at_the_next_one_without_acting():
+    bus = learner(phase="test")
+    observe(bus, 1.0)
+    assert bus.send(goal(status="reached", stamp=1.5)) == []  # later than the last observation acted on
+    out = observe(bus, 2.0)  # not the observation it judged: no command for it, only the stop
+    assert len(out) == 1 and is_stop(out[0]) and [s.stamp for s in bus.of_type(LearnerStep)] == [1.0]

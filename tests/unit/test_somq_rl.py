@@ -336,14 +336,23 @@ def test_predicted_ends_follow_the_kinematics_of_each_prototype():
     ends = somq_rl.predicted_ends(pos, heading, actions, steps=10, metres_per_unit=0.008, wheel_base=0.053)
     assert ends[0, 0] == pytest.approx([0.1, 0.08])  # 10 steps of 8 mm along +y
     assert ends[0, 1] == pytest.approx([0.1, 0.0]) and ends[0, 2] == pytest.approx([0.1, 0.0])  # no travel
+    # an arc: within 2 mm of the exact chord of a circle (wheel speeds 0.4 / 0.6, 20 steps, heading 0.3 rad)
+    start = np.array([[0.05, -0.02]])
+    ends = somq_rl.predicted_ends(start, np.array([0.3]), np.array([[[0.4, 0.6]]]), 20, 0.008, 0.053)
+    v, w = 0.5 * 1.0 * 0.008, 0.2 * 0.008 / 0.053
+    turn, radius = 20 * w, v / w
+    chord = 2 * radius * math.sin(turn / 2)
+    exact = start[0] + chord * np.array([math.cos(0.3 + turn / 2), math.sin(0.3 + turn / 2)])
+    assert np.hypot(*(ends[0, 0] - exact)) < 0.002 and np.hypot(*(exact - start[0])) > 0.07
     dirs = np.array([[[0.0, -1.0], [0.6, 0.8]]])  # directions of travel (action_space = heading)
     ends = somq_rl.predicted_ends(pos, heading, dirs, 10, 0.005, 0.053, directions=True)
     assert ends[0, 0] == pytest.approx([0.1, -0.05]) and ends[0, 1] == pytest.approx([0.13, 0.04])
 
 
 def test_frontier_values_prefer_prototypes_that_lead_out_of_the_mapped_space():
-    known = np.array([[0.0, 0.0], [0.03, 0.0]])
-    ends = np.array([[[0.0, 0.0], [0.03, 0.06], [0.0, -0.015], [0.5, 0.5]]])  # on a neuron, 6 cm, 1.5 cm, far
+    at = np.array([0.1, 0.2])  # the map's two neurons, away from the origin
+    known = at + np.array([[0.0, 0.0], [0.03, 0.0]])
+    ends = at + np.array([[[0.0, 0.0], [0.03, 0.06], [0.0, -0.015], [0.5, 0.5]]])  # on a neuron, 6 cm, 1.5 cm, far
     v = somq_rl.frontier_values(ends, known, radius=0.06, floor=0.2)
     assert v[0].tolist() == pytest.approx([0.2, 1.0, 0.25, 1.0])  # clipped to [floor, 1] in radius units
     assert somq_rl.frontier_values(ends, known[:0], 0.06, 0.2).tolist() == [[1.0] * 4]  # an empty map: all new
