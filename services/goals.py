@@ -56,6 +56,11 @@ AT_GOAL = ("next", "stop", "continue")
 MAX_CONTACTS_PER_POSE = 100  # a larger rise of SimPose.collisions between two poses is forged or broken: ignored
 
 
+def within(x: float, y: float, goal: Goal) -> bool:
+    """The rule that decides a goal is reached: the pose (odometry frame) strictly within its tolerance."""
+    return math.hypot(x - goal.x, y - goal.y) < goal.tolerance
+
+
 @dataclass(frozen=True)
 class GoalConfig:
     tolerance: float = 0.03  # [m] reached when the odometry pose is closer than this
@@ -200,7 +205,7 @@ class GoalCore(Core):
         if last is not None:
             step = math.hypot(pose[0] - last[0], pose[1] - last[1])
             self.attempt.path_length += step if step <= self.config.max_path_step else 0.0
-        if math.hypot(pose[0] - self.goal.x, pose[1] - self.goal.y) < self.goal.tolerance:
+        if within(pose[0], pose[1], self.goal):
             self._reached()
         elif self.config.timeout_steps and self.attempt.steps >= self.config.timeout_steps:
             self._timed_out()

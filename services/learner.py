@@ -37,6 +37,7 @@ from khepera.services.somq.policy import Percept
 
 from khepera.services.node.core import Core, ServiceError
 from khepera.services.learner_map import MapThrottle, map_message
+from khepera.services.goals import within
 from khepera.services.map_paths import map_dir_of, resolve_map_file
 from khepera.services.somq.map import CONFIGS, DEFAULT_BOUNDS, SomQ, SomQConfig, variant
 from khepera.services.somq.store import MapFileError
@@ -74,11 +75,6 @@ def somq_config_of(config: LearnerConfig) -> SomQConfig:
         return base
     name = str(changes.pop("name", "")) or base.name + "+" + ",".join(f"{k}={v}" for k, v in sorted(changes.items()))
     return variant(base, name, **changes)
-
-
-def _within(odom: Odometry, goal: Goal) -> bool:
-    """The goal manager's rule (services/goals.py): the odometry pose within the goal's tolerance."""
-    return math.hypot(odom.x - goal.x, odom.y - goal.y) < goal.tolerance
 
 
 class LearnerCore(Core):
@@ -164,7 +160,7 @@ class LearnerCore(Core):
             if abs(odom.stamp - goal.stamp) > 1e-6:
                 return self._halt(odom.stamp)
             return self._step(odom, obst, goal) + self._halt(odom.stamp)  # the observation the verdict judged
-        if self.phase == "test" and self.config.stop_at_goal and _within(odom, goal):
+        if self.phase == "test" and self.config.stop_at_goal and within(odom.x, odom.y, goal):
             return self._step(odom, obst, goal) + self._halt(odom.stamp)
         return self._step(odom, obst, goal)
 

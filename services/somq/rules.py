@@ -79,12 +79,8 @@ def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, 
                      step_cost: float, goal_reward: float, goal_radius: float, shaping: bool) -> np.ndarray:
     """(N, K) optimistic utility of each neuron's untried prototypes: drive the prototype's own wheel speeds
     for ``steps`` steps (the robot's kinematics, as its odometry computes them), then a straight run."""
-    v = 0.5 * (actions[..., 0] + actions[..., 1]) * metres_per_unit  # [m / step]  (N, K)
-    w = (actions[..., 1] - actions[..., 0]) * metres_per_unit / wheel_base  # [rad / step]
-    mid = heading[:, None] + 0.5 * w * steps
-    ex = pos[:, 0, None] + v * steps * np.cos(mid)
-    ey = pos[:, 1, None] + v * steps * np.sin(mid)
-    d = np.hypot(ex - goal[0], ey - goal[1])
+    ends = predicted_ends(pos, heading, actions, steps, metres_per_unit, wheel_base)
+    d = np.hypot(ends[..., 0] - goal[0], ends[..., 1] - goal[1])
     t = np.maximum(0.0, d - goal_radius) / top_step
     g, gn = np.power(gamma, t), gamma ** steps
     run = g * goal_reward - step_cost * (1.0 - g) / (1.0 - gamma)

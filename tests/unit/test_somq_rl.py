@@ -461,3 +461,15 @@ def test_frontier_values_at_test_bound_the_closed_world_values_from_above():
     # untried successors count at their initial utility: the max over more pairs, so no utility falls
     assert (values[True] >= values[False] - 1e-6).all()
     assert (values[True] > values[False] + 1e-3).any()  # and some rise: the option changes the values
+
+
+def test_heading_optimism_of_a_prototype_that_ends_on_the_goal():
+    pos, heading = np.array([[0.02, 0.05]]), np.array([0.0])
+    actions = np.array([[[1.0, 1.0]]])  # straight on: 10 steps of 8 mm end at (0.10, 0.05), on the goal
+    args = dict(steps=10, metres_per_unit=0.008, wheel_base=0.053, gamma=0.9, step_length=0.01, top_step=0.005,
+                step_cost=0.1, goal_reward=10.0, goal_radius=0.02)
+    plain = somq_rl.heading_optimism(pos, heading, actions, (0.10, 0.05), shaping=False, **args)
+    g = 0.9 ** 10
+    assert plain[0, 0] == pytest.approx(-0.1 * (1 - g) / 0.1 + g * 10.0)  # the steps' cost, then the goal
+    shaped = somq_rl.heading_optimism(pos, heading, actions, (0.10, 0.05), shaping=True, **args)
+    assert shaped[0, 0] - plain[0, 0] == pytest.approx(0.08 / 0.01)  # - Phi(s): the distance in step lengths
