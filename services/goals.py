@@ -13,7 +13,8 @@ one from fixed points (``--goal X,Y``, a goal file read by ``load_goals``),
 space of the sim arena, ``arena.random_free_point``, moved to the odometry
 frame with ``to_start_frame``), so the core stays pure. ``srv/goal`` replaces the goal at any time.
 
-Episodes: one per attempt at a goal, counted in odometry updates, with the
+Episodes: one per attempt at a goal, counted in odometry updates (the same
+observation again, with the same stamp, is not one more), with the
 odometry path length and the sim's contacts (``SimPose.collisions`` deltas; 0
 without a sim). An attempt ends when the pose is within ``tolerance`` of the
 goal (``reached``, success), after ``timeout_steps`` (``timeout``), when the
@@ -167,6 +168,7 @@ class GoalCore(Core):
         self.counts = {"goals": 0, "episodes": 0, "successes": 0, "failures": 0, "implausible_contacts": 0}
         self._pending: list[Message] = []
         self._last_pose: Point | None = None
+        self._last_stamp: float | None = None  # of the last odometry: a repeated stamp is not a step
         self._sim_collisions: int | None = None
         self._last_republish: float | None = None
         self._next_goal()
@@ -198,10 +200,11 @@ class GoalCore(Core):
 
     def _on_odometry(self, msg: Odometry) -> None:
         pose, last = (msg.x, msg.y), self._last_pose
-        self._last_pose = pose
+        repeat = msg.stamp == self._last_stamp  # the same observation again (a lockstep sim's idle republish)
+        self._last_pose, self._last_stamp = pose, msg.stamp
         if self.attempt is None:
             return
-        self.attempt.steps += 1
+        self.attempt.steps += not repeat
         if last is not None:
             step = math.hypot(pose[0] - last[0], pose[1] - last[1])
             self.attempt.path_length += step if step <= self.config.max_path_step else 0.0

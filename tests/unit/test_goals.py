@@ -191,3 +191,32 @@ def test_config_checked(bad):
 def test_to_start_frame():
     assert to_start_frame((0.04, 0.14), (0.04, 0.04, math.pi / 2)) == pytest.approx((0.1, 0.0))
     assert to_start_frame((0.26, 0.26), (0.04, 0.04, 0.0)) == pytest.approx((0.22, 0.22))
+
+
+def test_a_repeated_observation_is_not_a_step():
+    # the lockstep sim republishes its last observation (same stamp) while idle, e.g. after srv/reset
+    counts = []
+    for repeat in (True, False):  # False: the control, a new observation each time
+        bus = bus_with((0.5, 0.0), timeout_steps=3)
+        bus.send(odo(0.0, 0.0, stamp=1.0))
+        for k in range(3):
+            bus.send(odo(0.0, 0.0, stamp=1.0 if repeat else 1.1 + 0.1 * k))
+        counts.append(bus.core.attempt.steps if bus.core.attempt else None)
+    assert counts == [1, None]  # the control timed out after 3 steps (the attempt closed)
+
+
+def test_a_repeat_before_the_first_learner_step_of_a_phase_leaves_the_attempt_empty():
+    # the demo's order race: the repeated observation after srv/reset reaches the goal manager before or after
+    # the learner's first test step; either way the test attempt counts the same steps, and no learn attempt closes
+    for order in ("repeat first", "step first"):
+        bus = bus_with((0.5, 0.0))
+        walk_to(bus, 0.2)  # learning: the last observation at stamp 1.0
+        bus.send(step("learn", 1.0))
+        bus.call(GoalRequest(x=0.5, y=0.0))  # a new attempt at the goal (srv/goal after srv/reset)
+        msgs = [odo(0.0, 0.0, stamp=1.0), step("test", 1.0)]
+        for msg in msgs if order == "repeat first" else msgs[::-1]:
+            bus.send(msg)
+        walk_to(bus, 0.5, n=5, stamp=1.0)
+        episodes = bus.of_type(Episode)
+        assert [(e.phase, e.steps, e.reason) for e in episodes[-1:]] == [("test", 5, "reached")], order
+        assert all(e.reason != "phase" for e in episodes), order

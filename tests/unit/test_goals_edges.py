@@ -88,12 +88,12 @@ def test_stats_without_and_with_a_goal():
 def test_counters_count_each_goal_episode_and_outcome():
     bus = bus_with((0.5, 0.0), (0.5, 0.0), (0.0, 0.5), timeout_steps=30)
     walk_to(bus, 0.5)  # reached
-    for _ in range(30):  # the second goal is already reached: reached again at once
-        bus.send(odo(0.5, 0.0))
+    for k in range(30):  # the second goal is already reached: reached again at once
+        bus.send(odo(0.5, 0.0, stamp=2.0 + 0.1 * k))
         if bus.core.goal.id == 2:
             break
-    for _ in range(30):  # the third times out
-        bus.send(odo(0.5, 0.0))
+    for k in range(30):  # the third times out
+        bus.send(odo(0.5, 0.0, stamp=10.0 + 0.1 * k))
     stats = bus.core.stats()
     assert (stats["goals"], stats["episodes"], stats["successes"], stats["failures"]) == (3, 3, 2, 1)
 
