@@ -26,3 +26,13 @@ def test_the_demo_reaches_the_goal_and_records_what_foxglove_reads(tmp_path):
     assert counts.get("json", 0) > 5000 and counts.get("msgpack", 0) == 0, counts
     topics = _foxglove_topics(str(out / "run.mcap"))
     assert {"foxglove.PoseInFrame", "foxglove.SceneUpdate"} <= set(topics.values()), topics
+
+
+def test_a_demo_whose_learner_refuses_its_map_says_why_even_with_quiet_services(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "map.npz").write_bytes(b"not a map")  # e.g. left in the run directory by another configuration
+    proc = subprocess.run([sys.executable, "-m", "khepera.tools.cli.cli", "demo", "-o", str(out), "--router-port", "0",
+                           "--quiet-services"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert "refusing the map" in proc.stderr and "a service exited" in proc.stderr, proc.stderr[-3000:]

@@ -233,6 +233,10 @@ def command(arena, somq_config, learn_steps, test_steps, seed, out_dir, router_p
             failed = lambda: stop.is_set() or launcher.check() is not None  # noqa: E731
             wait_alive(bus, SERVICES, failed=failed)
             _drive(bus, watch, to_frame(a.start, a.goal), learn_steps, test_steps, failed)
+    except click.ClickException:
+        if quiet_services:  # the services' logs were held back: their last lines say why one exited
+            click.echo("\n".join(launcher.out.getvalue().splitlines()[-20:]), err=True)
+        raise
     finally:
         launcher.stop()
     summary = summarise(watch, a, a.goal_tolerance)
