@@ -77,7 +77,7 @@ class SomQConfig:
     steer_power: float = 2.0  # test phase: forward speed scales with cos(heading error) ** steer_power
     # ---- the somq learner (rule = "td", services/somq/td.py and somq_rl.py); unused by paper and graph
     rule: Literal["paper", "td"] = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
-    action_space: Literal["wheels", "heading"] = "wheels"  # heading: a prototype's Wa is a direction of travel (unit 2-vector, odometry frame), driven by pursuit steering along it
+    action_space: Literal["wheels", "heading", "goal_heading"] = "wheels"  # heading: a prototype's Wa is a direction of travel (unit 2-vector, odometry frame), driven by pursuit steering along it; goal_heading: the same in the frame of the bearing to the pursued goal ((1, 0): toward it)
     heading_speed: float = 0.6  # action_space = heading: normalised forward speed along the direction
     heading_gain: float = 1.2  # action_space = heading: normalised turn per rad of heading error
     proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes

@@ -24,6 +24,8 @@ turns such segments into rewards and utilities:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -206,6 +208,12 @@ def frontier_values(ends: np.ndarray, known: np.ndarray, radius: float, floor: f
         return np.ones(ends.shape[:2])
     d2 = ((ends[:, :, None, :] - known[None, None, :, :]) ** 2).sum(axis=-1).min(axis=-1)
     return np.clip(np.sqrt(d2) / radius, floor, 1.0)
+
+
+def rotate(direction, angle: float) -> np.ndarray:
+    """A 2-vector turned by ``angle`` [rad] (counter-clockwise)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * direction[0] - s * direction[1], s * direction[0] + c * direction[1]])
 
 
 def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: float) -> np.ndarray:

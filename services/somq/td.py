@@ -349,8 +349,8 @@ class SomQTD(SomQ):
             j, a = self._learn_step(x, y, theta, avoiding, (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale))
         else:
             j, a = self._test_td_step(x, y, theta, avoiding) if c.test_td else self._test_step(x, y, theta)
-        if c.action_space == "heading" and (phase == "test" or c.explore != "random"):
-            a = self._along(a, x, y, theta)  # a learned direction of travel, steered along
+        if c.action_space != "wheels" and (phase == "test" or c.explore != "random"):
+            a = self._along(self._world(a, x, y), x, y, theta)  # a learned direction of travel, steered along
         if avoiding:
             a = (avoid_left / c.wheel_scale, avoid_right / c.wheel_scale)
         elif c.repulsion > 0:  # the Braitenberg vehicle's deviation from its free cruise, added to Wa
@@ -362,6 +362,16 @@ class SomQTD(SomQ):
         q = float(self.weights[j, Q]) if j >= 0 else float("nan")
         left, right = (self._wheel(v) for v in a)
         return StepResult(left, right, r, q, j, (float(a[0]), float(a[1])), avoiding, self.discounted_return)
+
+    def _bearing(self, x, y) -> float:
+        """[rad] odometry-frame bearing from (x, y) to the pursued goal."""
+        return math.atan2(self._pursued[1] - y, self._pursued[0] - x)
+
+    def _world(self, direction, x, y):
+        """A prototype's direction in the odometry frame (goal_heading: it is given relative to the goal's bearing)."""
+        if self.config.action_space != "goal_heading":
+            return direction
+        return somq_rl.rotate(direction, self._bearing(x, y))
 
     def _along(self, direction, x, y, theta) -> tuple[float, float]:
         """Wheel speeds that turn the robot toward a direction of travel (odometry frame) and drive along it:
@@ -548,10 +558,12 @@ class SomQTD(SomQ):
         was a sample of, and the action it performed: its direction of travel (heading), or the mean wheel
         speeds of the segment (wheels)."""
         j = seg["neuron"]
-        if self.config.action_space == "heading":
+        if self.config.action_space != "wheels":
             d = np.array([end[0] - start[0], end[1] - start[1]])
             norm = float(np.hypot(*d))
             d = d / norm if norm > 1e-4 else np.array([math.cos(end[2]), math.sin(end[2])])
+            if self.config.action_space == "goal_heading":
+                d = somq_rl.rotate(d, -self._bearing(start[0], start[1]))
             return int(np.argmax(self.proto_a[j] @ d)), d
         mean = seg["sum"] / max(seg["n"], 1)
         return int(np.argmin(np.sum((self.proto_a[j] - mean) ** 2, axis=1))), mean
@@ -582,7 +594,7 @@ class SomQTD(SomQ):
             self.proto_q[j, k], target, c.beta)
         self.proto_n[j, k] += 1
         wa = somq_rl.pull_action(self.proto_a[j, k], np.asarray(seg["action"]), target - before, c.wa_rate)
-        if c.action_space == "heading":  # a direction stays a unit vector
+        if c.action_space != "wheels":  # a direction stays a unit vector
             wa = wa / max(float(np.hypot(*wa)), 1e-9)
         self.proto_a[j, k] = wa
 

@@ -448,6 +448,32 @@ def test_random_exploration_labels_each_segment_by_its_direction_of_travel(headi
     assert set(m.seg_cell[:m.stored, 1].tolist()) == {k}
 
 
+def test_a_goal_relative_direction_turns_with_the_bearing_to_the_goal():
+    assert somq_rl.rotate((1.0, 0.0), math.pi / 2) == pytest.approx([0.0, 1.0])
+    commands = {}
+    for space in ("goal_heading", "heading"):  # heading: the control, the same Wa in the odometry frame
+        m = SomQ(variant(SOMQ, space, action_space=space, weight_d=0.0, proto_actions=DIRECTIONS), seed=0,
+                 bounds=BOUNDS)
+        m.active[0], m._far[0], m.proto_n[0, 0] = True, 0.0, 1  # one neuron at the robot: "toward" (1, 0) tried
+        m.weights[0, :4] = [*((np.zeros(2) - m._lo) / m._span), 1.0, 0.0]
+        res = m.act(Percept(0.0, 0.0, 0.0, 0.0, 0.2, False, 5, 5, "test"))  # the goal 20 cm to the robot's left
+        commands[space] = (res.left, res.right)
+    left, right = commands["goal_heading"]
+    assert right > left and left + right == 0  # 90 deg off the goal's bearing: a turn in place toward it
+    assert commands["heading"][0] == commands["heading"][1] > 0  # control: straight on along +x
+
+
+def test_a_goal_relative_segment_is_labelled_in_the_goal_frame():
+    # explore = random, goal_heading: travel along +x with the goal at +y is "90 deg right of the goal's bearing"
+    m = SomQ(variant(SOMQ, "rel", action_space="goal_heading", weight_d=0.0, proto_actions=DIRECTIONS,
+                     explore="random", intra_segment=False, learn_goals="task"), seed=0, bounds=BOUNDS)
+    for i in range(60):
+        m.act(Percept(0.004 * i, 0.0, 0.0, 0.0, 0.25, False, 5, 5, "learn"))
+    assert m.stored > 1
+    first = m.seg_cell[0, 1]  # from (0, 0) the goal is straight left: the travel is -90 deg from it (index 6)
+    assert first == 6 and set(m.seg_cell[:m.stored, 1].tolist()) == {5, 6}  # later the goal falls behind: -135 deg
+
+
 def test_frontier_values_at_test_bound_the_closed_world_values_from_above():
     base = variant(SOMQ, "closed", explore="utility")
     values = {}
