@@ -128,6 +128,7 @@ class SomQConfig:
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
     test_frontier: bool = False  # test: the replay keeps untried pairs at their initial utility in the successors' max (the act still picks a tried prototype)
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
+    test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: Literal["nearest", "soft", "probe"] = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k

@@ -289,8 +289,11 @@ class SomQTD(SomQ):
             self._values_for = (tuple(goal), optimistic)
             self._write_rows(goal)
             return sweeps
-        self.proto_q, sweeps = somq_rl.replay(self.proto_q, cell, nxt, r, done, seg[2], c.gamma,
-                                              untried, c.replay_sweeps, c.replay_tol, weight, c.backup)
+        horizon = c.test_horizon if not optimistic and c.test_horizon > 0 else 0
+        start = np.zeros_like(self.proto_q) if horizon else self.proto_q  # test_horizon: from the initial utilities
+        self.proto_q, sweeps = somq_rl.replay(start, cell, nxt, r, done, seg[2], c.gamma, untried,
+                                              horizon or c.replay_sweeps, 0.0 if horizon else c.replay_tol,
+                                              weight, c.backup)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         self.proto_n = counts  # pairs without samples now are untried: their stale utilities are not used
         self._values_for = (tuple(goal), optimistic)

@@ -499,3 +499,22 @@ def test_heading_optimism_of_a_prototype_that_ends_on_the_goal():
     assert plain[0, 0] == pytest.approx(-0.1 * (1 - g) / 0.1 + g * 10.0)  # the steps' cost, then the goal
     shaped = somq_rl.heading_optimism(pos, heading, actions, (0.10, 0.05), shaping=True, **args)
     assert shaped[0, 0] - plain[0, 0] == pytest.approx(0.08 / 0.01)  # - Phi(s): the distance in step lengths
+
+
+@pytest.mark.parametrize("horizon", [1, 0])
+def test_a_test_horizon_of_one_sweep_gives_each_pair_its_mean_segment_reward(horizon):
+    m = SomQ(variant(SOMQ, f"h{horizon}", test_horizon=horizon), seed=2, bounds=BOUNDS)
+    _drive(m, (0.2, 0.0), 300)
+    m.reset_episode()
+    m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))  # the test replay for the goal
+    t, k = m.stored, m.proto_q.shape[1]
+    start_n, nxt = m._assign(m.seg_start[:t]), m._assign(m.seg_end[:t])
+    cell = start_n * k + m.seg_cell[:t, 1]
+    r, _ = m.relabelled((0.2, 0.0), m.seg_start[:t], m.seg_end[:t], m.seg_steps[:t], m.seg_avoided[:t],
+                        at=(start_n, nxt))
+    w = np.exp(-m.seg_travel[:t] / SOMQ.trust_length)
+    total = np.bincount(cell, weights=w, minlength=m.proto_q.size)
+    mean = np.bincount(cell, weights=r * w, minlength=m.proto_q.size) / np.maximum(total, 1e-300)
+    tried = total > 0
+    one_sweep = np.allclose(m.proto_q.ravel()[tried], mean[tried])
+    assert one_sweep is (horizon == 1)  # control (0): converged values bootstrap from their successors
