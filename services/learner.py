@@ -156,12 +156,12 @@ class LearnerCore(Core):
         goal = self.goal
         if self.halted or goal is None or goal.status == "cancelled":
             return []
-        if goal.status == "reached" and self.phase == "test":
+        judged = goal.status == "reached" and self.phase == "test"
+        if judged:
             if abs(odom.stamp - goal.stamp) > 1e-6:
                 return self._halt(odom.stamp)
-            return self._step(odom, obst, goal) + self._halt(odom.stamp)  # the observation the verdict judged
-        if self.phase == "test" and self.config.stop_at_goal and within(odom.x, odom.y, goal):
-            return self._step(odom, obst, goal) + self._halt(odom.stamp)
+        if judged or (self.phase == "test" and self.config.stop_at_goal and within(odom.x, odom.y, goal)):
+            return self._step(odom, obst, goal) + self._halt(odom.stamp)  # the last command: for this observation
         return self._step(odom, obst, goal)
 
     def _step(self, odom: Odometry, obst: Obstacle, goal: Goal) -> list[Message]:

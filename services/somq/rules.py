@@ -24,8 +24,6 @@ turns such segments into rewards and utilities:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 
@@ -210,10 +208,11 @@ def frontier_values(ends: np.ndarray, known: np.ndarray, radius: float, floor: f
     return np.clip(np.sqrt(d2) / radius, floor, 1.0)
 
 
-def rotate(direction, angle: float) -> np.ndarray:
-    """A 2-vector turned by ``angle`` [rad] (counter-clockwise)."""
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([c * direction[0] - s * direction[1], s * direction[0] + c * direction[1]])
+def rotate(direction, angle) -> np.ndarray:
+    """2-vectors (..., 2) turned by ``angle`` [rad] (counter-clockwise; broadcast over the leading axes)."""
+    d = np.asarray(direction, dtype=float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * d[..., 0] - s * d[..., 1], s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
 def pull_action(wa: np.ndarray, performed: np.ndarray, td_error: float, rate: float) -> np.ndarray:

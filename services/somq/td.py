@@ -59,7 +59,7 @@ class SomQTD(SomQ):
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
-        self._untried_novelty = c.explore_value  # explore = novelty: the untried pairs' value of the last replay
+        self._untried_novelty = np.full((n, k), c.explore_value)  # explore = novelty: untried pairs' values (last replay)
         self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
 
     @property
@@ -306,12 +306,16 @@ class SomQTD(SomQ):
         goal: the same in every ablation)."""
         c = self.config
         if c.frontier <= 0:
-            return c.explore_value
+            return np.full(self.proto_q.shape, c.explore_value)
         pos = self.weights[:, P] * self._span + self._lo
         heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
-        directions = c.action_space == "heading"  # a direction of travel is driven at heading_speed
+        directions = c.action_space != "wheels"  # a direction of travel is driven at heading_speed
         speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
-        ends = somq_rl.predicted_ends(pos, heading, self.proto_a, c.hold_steps, speed, c.wheel_base, directions)
+        actions = self.proto_a
+        if c.action_space == "goal_heading":  # each neuron's directions turned by its bearing to the pursued goal
+            bearing = np.arctan2(self._pursued[1] - pos[:, 1], self._pursued[0] - pos[:, 0])
+            actions = somq_rl.rotate(actions, bearing[:, None])
+        ends = somq_rl.predicted_ends(pos, heading, actions, c.hold_steps, speed, c.wheel_base, directions)
         return c.explore_value * somq_rl.frontier_values(ends, pos[self.active], c.frontier * c.grow_radius,
                                                          c.frontier_floor)
 
@@ -538,8 +542,7 @@ class SomQTD(SomQ):
             return self._new_segment(j, x, y, theta)
         values = self._values(j, optimistic=True)
         if self._novelty_now():  # reward-free: toward the nearest untried prototype
-            untried = self._untried_novelty if np.ndim(self._untried_novelty) == 0 else self._untried_novelty[j]
-            values = np.where(self.proto_n[j] > 0, self.explore_q[j], untried)
+            values = np.where(self.proto_n[j] > 0, self.explore_q[j], self._untried_novelty[j])
         if c.count_bonus > 0:  # directed exploration: prototypes tried less often here are worth more
             values = values + c.count_bonus / np.sqrt(1.0 + self.proto_n[j])
         if self.rng.random() < c.epsilon:

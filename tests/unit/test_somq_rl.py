@@ -518,3 +518,24 @@ def test_a_test_horizon_of_one_sweep_gives_each_pair_its_mean_segment_reward(hor
     tried = total > 0
     one_sweep = np.allclose(m.proto_q.ravel()[tried], mean[tried])
     assert one_sweep is (horizon == 1)  # control (0): converged values bootstrap from their successors
+
+
+def test_frontier_turns_goal_relative_directions_by_each_neurons_bearing():
+    m = SomQ(variant(SOMQ, "fg", action_space="goal_heading", weight_d=0.0, proto_actions=DIRECTIONS, frontier=1.0),
+             seed=0, bounds=BOUNDS)
+    reach = SOMQ.heading_speed * SOMQ.metres_per_unit * SOMQ.hold_steps  # [m] one held direction
+    for i, xy in enumerate(((0.0, 0.0), (0.0, reach))):  # a neuron at the robot, one where "toward" leads
+        m.active[i], m._far[i] = True, 0.0
+        m.weights[i, :4] = [*((np.array(xy) - m._lo) / m._span), 1.0, 0.0]
+    m._pursued = (0.0, 0.2)  # the goal straight along +y
+    values = m._novelty_of_untried()
+    assert values[0, 0] == pytest.approx(SOMQ.frontier_floor)  # "toward" (1, 0) ends on the second neuron
+    assert values[0, 4] == pytest.approx(1.0)  # "away" ends in unmapped space
+
+
+def test_rotate_turns_vectors_counter_clockwise_and_broadcasts():
+    d = np.array([[0.6, 0.8], [1.0, -2.0]])
+    angle = np.array([0.3, -1.1])
+    z = (d[:, 0] + 1j * d[:, 1]) * np.exp(1j * angle)  # the same rotation as complex numbers
+    assert somq_rl.rotate(d, angle) == pytest.approx(np.stack([z.real, z.imag], axis=1))
+    assert somq_rl.rotate(d, 0.5).shape == (2, 2)  # one angle for every vector

@@ -26,7 +26,6 @@ from khepera.services.somq.config import CONFIGS, decides
 from khepera.tools.launcher import ServiceSpec
 
 SERVICES = ("sim", "odometry", "obstacles", "goals", "learner", "recorder")
-CONTROL_PERIOD = 0.1  # [s] simulated time per wheel command (the lockstep sim's default)
 
 
 @dataclass
@@ -118,8 +117,10 @@ def wait_applied(watch: Watch, stamp: float, failed, timeout: float = 30.0) -> N
 def _drive(bus, watch: Watch, goal_xy, learn: int, test: int, failed) -> None:
     call_ok(bus, P.PhaseRequest(phase="learn"))
     run_phase(watch, "learn", learn, failed)
+    from khepera.sim.service import SimConfig
+
     # the last learning command and the stop after it reach the sim before the reset does (two control periods)
-    wait_applied(watch, watch.steps["learn"][-1].stamp + 2 * CONTROL_PERIOD, failed)
+    wait_applied(watch, watch.steps["learn"][-1].stamp + 2 * SimConfig.control_period, failed)
     call_ok(bus, P.ResetRequest(), servers=2)  # sim back at the start; odometry origin back to (0, 0)
     watch.phase = "test"
     call_ok(bus, P.GoalRequest(x=goal_xy[0], y=goal_xy[1]))
