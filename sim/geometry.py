@@ -132,6 +132,8 @@ class SegmentSet:
 class PolygonSet:
     """Many polygons for fast batched point-inside tests (even-odd rule per polygon)."""
 
+    FEW = 8  # up to this many points, each is tested against the polygons whose bounding box holds it
+
     def __init__(self, polygons):
         polys = [np.asarray(p, dtype=float).reshape(-1, 2) for p in polygons]
         self.n = len(polys)
@@ -142,8 +144,9 @@ class PolygonSet:
         self.xa, self.ya, self.xb, self.yb = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
         dy = self.yb - self.ya
         self.slope = np.where(dy != 0, (self.xb - self.xa) / np.where(dy != 0, dy, 1.0), 0.0)
-        ids = np.repeat(np.arange(self.n), [len(p) for p in polys])
-        self.onehot = (ids[:, None] == np.arange(self.n)).astype(float)  # (E, K)
+        self.starts = np.cumsum([0] + [len(p) for p in polys[:-1]])  # each polygon's first edge (edges contiguous)
+        self.ends = self.starts + np.array([len(p) for p in polys])
+        self.box = np.array([[p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()] for p in polys])
 
     def contains(self, px, py) -> np.ndarray:
         """True where a point (P,) lies inside any polygon -> (P,)."""
@@ -151,11 +154,24 @@ class PolygonSet:
         py = np.atleast_1d(np.asarray(py, dtype=float))
         if self.n == 0:
             return np.zeros(px.shape, dtype=bool)
+        if px.size <= self.FEW:  # a few points: only the polygons whose bounding box holds them
+            return np.array([self._contains_one(x, y) for x, y in zip(px, py)], dtype=bool)
         y = py[:, None]
         crosses = (self.ya > y) != (self.yb > y)
         xint = self.xa + (y - self.ya) * self.slope
-        hits = (crosses & (px[:, None] < xint)).astype(float) @ self.onehot
-        return (hits.astype(int) % 2 == 1).any(axis=1)
+        hits = np.add.reduceat((crosses & (px[:, None] < xint)).astype(np.int32), self.starts, axis=1)  # (P, K)
+        return (hits % 2 == 1).any(axis=1)
+
+
+    def _contains_one(self, x: float, y: float) -> bool:
+        b = self.box
+        for k in np.flatnonzero((b[:, 0] <= x) & (x <= b[:, 2]) & (b[:, 1] <= y) & (y <= b[:, 3])):
+            e = slice(self.starts[k], self.ends[k])
+            ya, yb = self.ya[e], self.yb[e]
+            crosses = (ya > y) != (yb > y)
+            if np.count_nonzero(crosses & (x < self.xa[e] + (y - ya) * self.slope[e])) % 2 == 1:
+                return True
+        return False
 
 
 def polygon_segments(poly: np.ndarray) -> np.ndarray:

@@ -69,3 +69,18 @@ def test_ir_cast_on_walls_in_reach_matches_the_full_cast(arena):
         d = ir.ranges(pose, walls) * ir._axis_mm
         full = ir.response(d) @ ir._w
         assert np.allclose(ir.clean(pose, walls), full, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("arena", ["maze", "paper", "u_trap"])
+def test_a_few_points_are_inside_exactly_where_the_batched_even_odd_test_says(arena):
+    polys = load_arena(arena)._polys
+    xmin, ymin, xmax, ymax = load_arena(arena).bounds
+    rng = np.random.default_rng(7)
+    px, py = rng.uniform(xmin, xmax, 400), rng.uniform(ymin, ymax, 400)
+    batched = polys.contains(px, py)  # more than FEW points: every polygon's edges at once
+    assert batched.any() and not batched.all()
+    one_by_one = np.array([polys.contains(x, y)[0] for x, y in zip(px, py)])  # the bounding-box path
+    assert np.array_equal(one_by_one, batched)
+    corners = polys.box[:, :2]  # on the polygons' own corners and edges the two paths agree too
+    assert np.array_equal(polys.contains(corners[:, 0], corners[:, 1]),
+                          np.array([polys.contains(x, y)[0] for x, y in corners]))
