@@ -11,6 +11,7 @@ measured effect is in ``docs/algorithm.md``.
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 from dataclasses import asdict, dataclass, replace
 from typing import Literal, get_args, get_origin, get_type_hints
@@ -103,6 +104,7 @@ class SomQConfig:
     count_bonus: float = 0.0  # learning: + count_bonus / sqrt(1 + tries) on a prototype's utility (0: off)
     reward_ablation: Literal["none", "shuffle", "zero"] = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
+    shuffle_optimism: bool = True  # reward_ablation = shuffle: the optimistic values of untried pairs are permuted too
     shuffle_centre: bool = False  # shuffle: the permuted rewards minus their mean (a control for the mean's effect)
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
     kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried
@@ -175,20 +177,30 @@ GRAPH = replace(
     test_action="successor", lookahead=0.06, chord_tolerance=0.005,
 )
 
+DIRECTIONS = tuple((round(math.cos(k * math.pi / 4), 4) + 0.0, round(math.sin(k * math.pi / 4), 4) + 0.0) for k in range(8))
+WHEEL_PROTOTYPES = SomQConfig.proto_actions  # the wheel-speed prototypes (action_space = "wheels")
+
 SOMQ = replace(
     PAPER, name="somq", rule="td",
-    # the map: neurons recruited in (p, d) where the robot goes, running-mean Kohonen moves
-    growth="rce", grow_radius=0.03, eta_schedule="visits", neighbourhood="none",
+    # the map: neurons recruited where the robot goes (position only: the action is a direction of travel, so
+    # the robot's heading is not part of the situation), running-mean Kohonen moves
+    growth="rce", grow_radius=0.03, eta_schedule="visits", neighbourhood="none", weight_d=0.0,
     # the TD rule: a long horizon so a detour is worth more than staying in a dead end
     gamma=0.995, beta=0.5, step_length=0.004, goal_radius=0.025,
     # early, held avoidance as for graph (the paper's near fires only at contact in this simulator)
     caution_turn=4.0, caution_sum=2.0, avoid_hold=4, avoid_in_test=True,
-    # exploration without a goal prior: an untried prototype is worth a constant (in the shaped utility, i.e.
-    # Q initialised to Phi; Wiewiora 2003): only the reward tells where the goal is
-    optimism="constant", optimism_value=0.0,
-    # learning chooses prototypes by reward-free exploration values (R-max on the experienced transitions): the
-    # experience gathered is the same with the reward shuffled or zeroed, so only the reward tells the ablations apart
-    explore="novelty",
+    # actions: 8 directions of travel (Wa, a unit vector in the odometry frame), held by a heading controller;
+    # the avoidance vehicle's stretches are samples of the direction it really went (not folded)
+    action_space="heading", proto_actions=DIRECTIONS, action_noise=0.3, avoid_segments=True,
+    # a direction is held until the winner changes or for 30 steps: the robot first turns toward it, and with a
+    # 12-step hold many segments ended in the neuron they began in (a turn in place, stored as a self-transition)
+    hold_steps=30,
+    # exploration: epsilon-greedy on the utilities; an untried direction is worth the return the robot's own
+    # reward gives a run along it and then straight to the goal (R-max style optimism); the shuffle ablation
+    # permutes these values as it permutes the rewards, the zero ablation zeroes them
+    explore="utility", optimism="heading",
+    # test: the paper's probe (p, d, g, q = 1): nearness traded against the neuron's utility
+    selection="probe", probe_q=3.0,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
@@ -201,7 +213,11 @@ def decides(config: SomQConfig) -> str:
     if config.rule == "td":
         ablation = {"none": "", "shuffle": " (rewards shuffled across segments: an ablation)",
                     "zero": " (reward 0: an ablation)"}[config.reward_ablation]
-        return ("Wa of the best TD-learned prototype of the neuron nearest the robot's (p, d), utilities from "
+        picked = {"probe": "the neuron the probe (p, d, g, q = 1) picks", "soft": "the neurons nearest the robot",
+                  "nearest": "the neuron nearest the robot's (p, d)"}[config.selection]
+        action = ("the direction of travel Wa (held by a heading controller)" if config.action_space != "wheels"
+                  else "the wheel speeds Wa")
+        return (f"{action} of the best TD-learned prototype of {picked}, utilities from "
                 f"TD replay of the robot's own segments{ablation}; Braitenberg avoidance when an obstacle is near")
     if config.test_action == "successor":
         return ("pursuit steering along a shortest path over the experienced transitions (no reward), "

@@ -76,10 +76,12 @@ def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, t
 
 def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, goal, steps: int,
                      metres_per_unit: float, wheel_base: float, gamma: float, step_length: float, top_step: float,
-                     step_cost: float, goal_reward: float, goal_radius: float, shaping: bool) -> np.ndarray:
+                     step_cost: float, goal_reward: float, goal_radius: float, shaping: bool,
+                     directions: bool = False) -> np.ndarray:
     """(N, K) optimistic utility of each neuron's untried prototypes: drive the prototype's own wheel speeds
-    for ``steps`` steps (the robot's kinematics, as its odometry computes them), then a straight run."""
-    ends = predicted_ends(pos, heading, actions, steps, metres_per_unit, wheel_base)
+    for ``steps`` steps (the robot's kinematics, as its odometry computes them; with ``directions``, a run
+    along its direction of travel), then a straight run."""
+    ends = predicted_ends(pos, heading, actions, steps, metres_per_unit, wheel_base, directions)
     d = np.hypot(ends[..., 0] - goal[0], ends[..., 1] - goal[1])
     t = np.maximum(0.0, d - goal_radius) / top_step
     g, gn = np.power(gamma, t), gamma ** steps

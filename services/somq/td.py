@@ -19,9 +19,11 @@ rewards recomputed for the goal being pursued (hindsight relabelling).
 
 Test phase: the stored segments are replayed once for the test goal
 (relabelled), untried prototypes no longer count; each step the action is
-``Wa`` of the best tried prototype of the neuron nearest the robot's (p, d),
-or the Braitenberg avoidance when an obstacle is near. No steering toward a
-point and no path search decides the action. Rules: ``somq_rl``.
+``Wa`` of the best tried prototype of the neuron the selection rule picks (the
+paper's probe (p, d, g, q = 1) in the default, or the nearest neuron) -- wheel
+speeds, or a direction of travel held by a heading controller -- or the
+Braitenberg avoidance when an obstacle is near. No steering toward a point and
+no path search decides the action. Rules: ``somq_rl``.
 """
 
 from __future__ import annotations
@@ -167,20 +169,56 @@ class SomQTD(SomQ):
         return dict(gamma=c.gamma, step_length=c.step_length, step_cost=c.step_cost, avoid_cost=c.avoid_cost,
                     goal_reward=c.goal_reward, goal_radius=c.goal_radius, shaping=c.shaping == "potential")
 
-    def _optimism(self, goal) -> np.ndarray:
+    def _optimism(self, goal, row: int | None = None) -> np.ndarray:
+        """Untried pairs' utilities of every neuron, or of neuron ``row`` only (the same values)."""
         c = self.config
-        pos = self.weights[:, P] * self._span + self._lo
+        if row is None:
+            return self._optimism_rows(goal, None)
+        if c.optimism == "heading" and c.reward_ablation == "shuffle":  # the permutation needs every row
+            return self._optimism_rows(goal, None)[row]
+        return self._optimism_rows(goal, np.array([row]))[0]
+
+    def _optimism_rows(self, goal, rows) -> np.ndarray:
+        c = self.config
+        w = self.weights if rows is None else self.weights[rows]
+        pos = w[:, P] * self._span + self._lo
         if c.optimism == "constant":  # no goal prior: the same value everywhere, for every goal and ablation
             return np.full(len(pos), c.optimism_value)
         if c.reward_ablation == "zero":
             return np.zeros(len(pos))
         if c.optimism == "heading":
-            heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
-            return somq_rl.heading_optimism(pos, heading, self.proto_a, goal, c.hold_steps, c.metres_per_unit,
-                                            c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
-                                            c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential")
+            heading = np.arctan2(w[:, 3], w[:, 2])
+            directions = c.action_space != "wheels"
+            speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
+            actions = self._world_all(pos) if rows is None else self._world_all(pos, rows)
+            v = somq_rl.heading_optimism(pos, heading, actions, goal, c.hold_steps, speed,
+                                         c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
+                                         c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
+                                         directions)
+            return v if rows is not None else self._ablate_optimism(v)
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
+
+    def _world_all(self, pos, rows=None) -> np.ndarray:
+        """Every neuron's prototypes (or those of ``rows``, at ``pos``) in the odometry frame (goal_heading:
+        turned by each neuron's bearing)."""
+        actions = self.proto_a if rows is None else self.proto_a[rows]
+        if self.config.action_space != "goal_heading":
+            return actions
+        bearing = np.arctan2(self._pursued[1] - pos[:, 1], self._pursued[0] - pos[:, 0])
+        return somq_rl.rotate(actions, bearing[:, None])
+
+    def _ablate_optimism(self, v: np.ndarray) -> np.ndarray:
+        """The shuffle ablation permutes the optimistic values (the reward predicted for untried pairs) over the
+        pairs, as it permutes the segments' rewards: no goal information reaches it outside the reward."""
+        if self.config.reward_ablation != "shuffle" or not self.config.shuffle_optimism:
+            return v
+        rows = np.flatnonzero(self.active)
+        block = v[rows].reshape(-1)
+        order = np.random.default_rng(self.config.shuffle_seed + block.size).permutation(block.size)
+        out = v.copy()
+        out[rows] = block[order].reshape(len(rows), -1)
+        return out
 
     def relabelled(self, goal, start=None, end=None, steps=None, avoided=None, at=None) -> tuple[np.ndarray, np.ndarray]:
         """Rewards and terminal flags of segments (default: every stored one) for ``goal`` [m], after the ablation.
@@ -311,11 +349,8 @@ class SomQTD(SomQ):
         heading = np.arctan2(self.weights[:, 3], self.weights[:, 2])
         directions = c.action_space != "wheels"  # a direction of travel is driven at heading_speed
         speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
-        actions = self.proto_a
-        if c.action_space == "goal_heading":  # each neuron's directions turned by its bearing to the pursued goal
-            bearing = np.arctan2(self._pursued[1] - pos[:, 1], self._pursued[0] - pos[:, 0])
-            actions = somq_rl.rotate(actions, bearing[:, None])
-        ends = somq_rl.predicted_ends(pos, heading, actions, c.hold_steps, speed, c.wheel_base, directions)
+        ends = somq_rl.predicted_ends(pos, heading, self._world_all(pos), c.hold_steps, speed, c.wheel_base,
+                                      directions)
         return c.explore_value * somq_rl.frontier_values(ends, pos[self.active], c.frontier * c.grow_radius,
                                                          c.frontier_floor)
 
@@ -333,7 +368,7 @@ class SomQTD(SomQ):
         """Utilities of neuron j's prototypes (untried: optimistic value, or -inf at test)."""
         tried = self.proto_n[j] > 0
         if optimistic:
-            untried = self._optimism(self._pursued)[j]
+            untried = self._optimism(self._pursued, j)
             return np.where(tried, self.proto_q[j], untried)
         return np.where(tried, self.proto_q[j], -np.inf)
 

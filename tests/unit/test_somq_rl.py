@@ -7,12 +7,20 @@ import numpy as np
 import pytest
 
 from khepera.services.somq import rules as somq_rl
+from khepera.services.somq.config import WHEEL_PROTOTYPES
 from khepera.services.somq.map import CONFIGS, SomQ, variant
 from khepera.services.somq.td import SomQTD
 from khepera.services.somq.policy import Percept
 
 BOUNDS = (-0.3, -0.3, 0.3, 0.3)  # [m]
-SOMQ = CONFIGS["somq"]
+DEFAULT = CONFIGS["somq"]
+# most rules below are checked on wheel-speed prototypes at (p, d) neurons, explored by reward-free novelty (the
+# default before directions of travel); the default's own path is checked at the end of this file
+SOMQ = variant(DEFAULT, "somq-wheels", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
+               action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant", selection="nearest",
+               hold_steps=12)
+ABLATIONS = {"somq": SOMQ, "somq-shuffled": variant(SOMQ, "somq-wheels-shuffled", reward_ablation="shuffle"),
+             "somq-zero": variant(SOMQ, "somq-wheels-zero", reward_ablation="zero")}
 KW = dict(gamma=0.9, step_length=0.01, step_cost=0.1, avoid_cost=0.5, goal_reward=10.0, goal_radius=0.02)
 
 
@@ -241,7 +249,7 @@ def test_heading_optimism_prefers_the_prototype_that_drives_toward_the_goal():
 
 
 def test_constant_optimism_is_the_same_at_every_neuron_for_every_goal_and_ablation():
-    for config in (SOMQ, CONFIGS["somq-shuffled"], CONFIGS["somq-zero"]):
+    for config in ABLATIONS.values():
         m = SomQ(config, seed=0, bounds=BOUNDS)
         assert config.optimism == "constant"
         for goal in ((0.2, 0.0), (-0.2, 0.1)):
@@ -371,7 +379,7 @@ def test_novelty_values_take_a_value_per_untried_pair():
 def test_frontier_exploration_is_the_same_in_every_reward_ablation_and_differs_from_the_plain_novelty():
     runs = {}
     for name in ("somq", "somq-shuffled", "somq-zero"):
-        m = SomQ(variant(CONFIGS[name], name + "-f", frontier=2.0), seed=5, bounds=BOUNDS)
+        m = SomQ(variant(ABLATIONS[name], name + "-f", frontier=2.0), seed=5, bounds=BOUNDS)
         _drive(m, (0.2, 0.0), 300)
         runs[name] = m.seg_cell[:m.stored].copy()
     assert np.array_equal(runs["somq"], runs["somq-shuffled"]) and np.array_equal(runs["somq"], runs["somq-zero"])
@@ -384,13 +392,13 @@ def test_novelty_exploration_is_the_same_in_every_reward_ablation():
     # explore = novelty chooses by reward-free values: somq and its ablations visit the same places
     traces = []
     for name in ("somq", "somq-shuffled", "somq-zero"):
-        m = SomQ(variant(CONFIGS[name], name + "-nov", explore="novelty"), seed=5, bounds=BOUNDS)
+        m = SomQ(variant(ABLATIONS[name], name + "-nov", explore="novelty"), seed=5, bounds=BOUNDS)
         _drive(m, (0.2, 0.0), 300)
         traces.append((m.seg_start[:m.stored].copy(), m.seg_cell[:m.stored].copy()))
     for start, cell in traces[1:]:
         assert np.array_equal(start, traces[0][0]) and np.array_equal(cell, traces[0][1])
     control = SomQ(variant(SOMQ, "u", explore="utility"), seed=5, bounds=BOUNDS)  # control: utility-driven
-    zero = SomQ(variant(CONFIGS["somq-zero"], "zu", explore="utility"), seed=5, bounds=BOUNDS)
+    zero = SomQ(variant(ABLATIONS["somq-zero"], "zu", explore="utility"), seed=5, bounds=BOUNDS)
     _drive(control, (0.2, 0.0), 300)
     _drive(zero, (0.2, 0.0), 300)
     assert not np.array_equal(control.seg_cell[:control.stored], zero.seg_cell[:zero.stored])
@@ -412,8 +420,8 @@ def test_probe_selection_trades_nearness_against_utility():
 
 
 def test_centred_shuffle_is_the_shuffled_rewards_minus_their_mean():
-    plain = SomQ(CONFIGS["somq-shuffled"], seed=4, bounds=BOUNDS)
-    centred = SomQ(variant(CONFIGS["somq-shuffled"], "c", shuffle_centre=True), seed=4, bounds=BOUNDS)
+    plain = SomQ(ABLATIONS["somq-shuffled"], seed=4, bounds=BOUNDS)
+    centred = SomQ(variant(ABLATIONS["somq-shuffled"], "c", shuffle_centre=True), seed=4, bounds=BOUNDS)
     for m in (plain, centred):
         _drive(m, (0.2, 0.0), 400)
     r, _ = plain.relabelled((0.2, 0.0))
@@ -539,3 +547,67 @@ def test_rotate_turns_vectors_counter_clockwise_and_broadcasts():
     z = (d[:, 0] + 1j * d[:, 1]) * np.exp(1j * angle)  # the same rotation as complex numbers
     assert somq_rl.rotate(d, angle) == pytest.approx(np.stack([z.real, z.imag], axis=1))
     assert somq_rl.rotate(d, 0.5).shape == (2, 2)  # one angle for every vector
+
+
+def test_heading_optimism_of_directions_runs_along_each_direction_then_straight():
+    pos, heading = np.array([[0.0, 0.0]]), np.array([0.0])
+    directions = np.array([[[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]])  # toward the goal, sideways, away
+    args = dict(gamma=0.9, step_length=0.01, top_step=0.005, step_cost=0.1, goal_reward=10.0, goal_radius=0.02,
+                shaping=False, directions=True)
+    v = somq_rl.heading_optimism(pos, heading, directions, (0.2, 0.0), 4, 0.005, 0.053, **args)
+    ends = [0.2 - 0.02, math.hypot(0.2, 0.02), 0.22]  # after 4 steps of 5 mm along each direction
+    for k, d in enumerate(ends):
+        t = (d - 0.02) / 0.005
+        run = 0.9 ** t * 10 - 0.1 * (1 - 0.9 ** t) / 0.1
+        assert v[0, k] == pytest.approx(-0.1 * (1 - 0.9 ** 4) / 0.1 + 0.9 ** 4 * run)
+    assert v[0, 0] > v[0, 1] > v[0, 2]
+    wheels = somq_rl.heading_optimism(pos, heading, directions, (0.2, 0.0), 4, 0.005, 0.053,
+                                      **{**args, "directions": False})
+    assert not np.allclose(wheels, v)  # control: read as wheel speeds the same numbers mean other motions
+
+
+def _heading_map(config):
+    m = SomQ(config, seed=0, bounds=BOUNDS)
+    m.active[:40] = True  # 40 neurons in use, spread over the workspace
+    rng = np.random.default_rng(3)
+    m.weights[:40, 0:2] = rng.uniform(0.1, 0.9, (40, 2))
+    return m
+
+
+def test_the_shuffle_ablation_permutes_the_optimism_over_the_neurons_in_use():
+    base = DEFAULT  # directions of travel, the goal-seeking optimism of a run along each
+    assert base.optimism == "heading" and base.action_space == "heading"
+    plain = _heading_map(base)._optimism((0.2, 0.0))
+    shuffled = _heading_map(variant(base, "hs", reward_ablation="shuffle"))._optimism((0.2, 0.0))
+    assert np.array_equal(np.sort(shuffled[:40].ravel()), np.sort(plain[:40].ravel()))  # the same values...
+    assert not np.array_equal(shuffled[:40], plain[:40])  # ...on other pairs
+    assert np.array_equal(shuffled[40:], plain[40:])  # unused neurons keep theirs
+    kept = _heading_map(variant(base, "hk", reward_ablation="shuffle", shuffle_optimism=False))._optimism((0.2, 0.0))
+    assert np.array_equal(kept, plain)  # control: the option off leaves the goal prior in the ablation
+    zero = _heading_map(variant(base, "hz", reward_ablation="zero"))._optimism((0.2, 0.0))
+    assert np.all(zero == 0.0)
+
+
+def test_the_default_drives_along_the_direction_of_the_best_tried_prototype_of_the_probed_neuron():
+    m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    assert isinstance(m, SomQTD) and DEFAULT.selection == "probe" and DEFAULT.action_space == "heading"
+    _drive(m, (0.2, 0.0), 400)
+    pose = (0.05, 0.02, 1.0)
+    res = m.act(Percept(*pose, 0.2, 0.0, False, 5, 5, "test"))
+    j = m.probe(*pose)
+    assert res.winner == j >= 0
+    k = int(np.argmax(np.where(m.proto_n[j] > 0, m.proto_q[j], -np.inf) + m._tie[j]))
+    direction = m.proto_a[j, k]
+    assert np.hypot(*direction) == pytest.approx(1.0)  # Wa is a unit direction of travel
+    want = m._along(direction, *pose)  # turned toward it and driven along it
+    assert res.action == pytest.approx(want)
+    assert (res.left, res.right) == (m._wheel(want[0]), m._wheel(want[1]))
+    other = m.proto_a[j, (k + 4) % 8]  # control: the opposite direction gives other wheel speeds
+    assert not np.allclose(m._along(other, *pose), want)
+    near = m.act(Percept(*pose, 0.2, 0.0, True, -3, 4, "test"))
+    assert near.avoiding and (near.left, near.right) == (-3, 4)  # Braitenberg avoidance when near
+
+
+def test_the_default_ablations_differ_from_the_default_only_in_the_reward():
+    for name, mode in (("somq-shuffled", "shuffle"), ("somq-zero", "zero")):
+        assert CONFIGS[name] == variant(DEFAULT, name, reward_ablation=mode)

@@ -13,7 +13,7 @@ import json
 
 import click
 
-from khepera.services.somq.config import GRAPH, PAPER, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO, variant
+from khepera.services.somq.config import GRAPH, PAPER, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO, WHEEL_PROTOTYPES, variant
 
 from khepera.tools.bench.bench import bench
 
@@ -34,30 +34,29 @@ WITHOUT = {  # graph with one option set back to the paper's reading (+: an alte
 }
 
 SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried instead)
+    "-directions (wheel-speed prototypes, (p, d) neurons)": dict(
+        action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0, action_noise=0.1),
+    "-optimism (untried worth a constant)": dict(optimism="constant"),
+    "-utility exploration (reward-free novelty values)": dict(explore="novelty", optimism="constant"),
+    "-avoidance stretches as samples (folded into the segment before)": dict(avoid_segments=False),
+    "-probe selection (the nearest neuron's best)": dict(selection="nearest"),
     "-shaping (terminal reward and costs only)": dict(shaping="none"),
     "-potential at the neurons (at the poses)": dict(potential_at="pose"),
     "-step cost 0.5 (0.1)": dict(step_cost=0.1),
     "-avoidance cost": dict(avoid_cost=0.0),
     "-start-goal alternation (task goal only)": dict(learn_goals="task"),
-    "-novelty exploration (choose by the utilities, untried worth a constant)": dict(explore="utility"),
-    "+goal-seeking optimism (untried: its Wa, then a straight run to the goal)": dict(explore="utility",
-                                                                                     optimism="heading"),
-    "+straight-line optimism (a straight run from the neuron)": dict(explore="utility", optimism="straight"),
-    "+count bonus 3 on the utilities": dict(explore="utility", count_bonus=3.0),
-    "+novelty for the first 300 steps, then the utilities": dict(explore_steps=300),
     "-intra-segment samples": dict(intra_segment=False),
     "-Wa pull and action noise": dict(wa_rate=0.0, action_noise=0.0),
     "-replay (online TD rule only)": dict(replay=False),
     "-long horizon (gamma 0.98)": dict(gamma=0.98),
     "-early avoidance (near only)": dict(caution_turn=0.0, caution_sum=-99.0, avoid_hold=0),
-    "+soft selection over 4 neurons": dict(selection="soft"),
-    "+probe selection (p, d, q = 1)": dict(selection="probe"),
-    "+Dyna motion model": dict(dyna_model=True),
-    "+test noise 0.15": dict(test_noise=0.15),
+    "-hold 30 steps (12)": dict(hold_steps=12),
+    "+explore by the paper's a_rand": dict(explore="random"),
     "+test hold 4 steps": dict(test_hold=4),
-    "+avoidance stretches as prototype samples": dict(avoid_segments=True),
     "+online TD rule in the test phase": dict(test_td=True),
-    "+repulsion 0.5": dict(repulsion=0.5),
+}
+SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
+    "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
 }
 
 PAPER_READINGS = {
@@ -72,6 +71,8 @@ PAPER_READINGS = {
 def somq_variants() -> dict:
     out = {"somq": SOMQ, "somq-shuffled": SOMQ_SHUFFLED, "somq-zero": SOMQ_ZERO}
     out.update({f"somq{k}": variant(SOMQ, f"somq{k}", **v) for k, v in SOMQ_WITHOUT.items()})
+    out.update({f"somq-shuffled{k}": variant(SOMQ_SHUFFLED, f"somq-shuffled{k}", **v)
+                for k, v in SHUFFLED_WITHOUT.items()})
     return out
 
 
