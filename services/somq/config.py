@@ -11,8 +11,8 @@ measured effect is in ``docs/algorithm.md``.
 from __future__ import annotations
 
 import hashlib
-import math
 import json
+import math
 from dataclasses import asdict, dataclass, replace
 from typing import Literal, get_args, get_origin, get_type_hints
 

@@ -190,8 +190,7 @@ class SomQTD(SomQ):
             heading = np.arctan2(w[:, 3], w[:, 2])
             directions = c.action_space != "wheels"
             speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
-            actions = self._world_all(pos) if rows is None else self._world_all(pos, rows)
-            v = somq_rl.heading_optimism(pos, heading, actions, goal, c.hold_steps, speed,
+            v = somq_rl.heading_optimism(pos, heading, self._world_all(pos, rows), goal, c.hold_steps, speed,
                                          c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
                                          c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
                                          directions)
