@@ -204,6 +204,11 @@ SOMQ = replace(
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
+# the first somq default (docs/algorithm.md 10.1-10.4): wheel-speed prototypes at (p, d) neurons, reward-free
+# novelty exploration; not registered, kept for the tests of its rules and for comparison
+FIRST_SOMQ = replace(SOMQ, name="somq-first", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
+                     action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant",
+                     selection="nearest", hold_steps=12)
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
 

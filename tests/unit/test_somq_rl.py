@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from khepera.services.somq import rules as somq_rl
-from khepera.services.somq.config import WHEEL_PROTOTYPES
+from khepera.services.somq.config import FIRST_SOMQ
 from khepera.services.somq.map import CONFIGS, SomQ, variant
 from khepera.services.somq.td import SomQTD
 from khepera.services.somq.policy import Percept
@@ -16,11 +16,9 @@ BOUNDS = (-0.3, -0.3, 0.3, 0.3)  # [m]
 DEFAULT = CONFIGS["somq"]
 # most rules below are checked on wheel-speed prototypes at (p, d) neurons, explored by reward-free novelty (the
 # default before directions of travel); the default's own path is checked at the end of this file
-SOMQ = variant(DEFAULT, "somq-wheels", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
-               action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant", selection="nearest",
-               hold_steps=12)
-ABLATIONS = {"somq": SOMQ, "somq-shuffled": variant(SOMQ, "somq-wheels-shuffled", reward_ablation="shuffle"),
-             "somq-zero": variant(SOMQ, "somq-wheels-zero", reward_ablation="zero")}
+SOMQ = FIRST_SOMQ
+ABLATIONS = {"somq": SOMQ, "somq-shuffled": variant(SOMQ, "somq-first-shuffled", reward_ablation="shuffle"),
+             "somq-zero": variant(SOMQ, "somq-first-zero", reward_ablation="zero")}
 KW = dict(gamma=0.9, step_length=0.01, step_cost=0.1, avoid_cost=0.5, goal_reward=10.0, goal_radius=0.02)
 
 
