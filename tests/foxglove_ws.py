@@ -58,13 +58,18 @@ def pose_in_frame(buf: bytes) -> tuple[str, float, float]:
     return f[2][0].decode(), pos.get(1, [0.0])[0], pos.get(2, [0.0])[0]
 
 
-async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str, dict], dict[str, list[bytes]]]:
-    """Advertised channels by topic, and the payloads received on ``topics`` within ``seconds``."""
+async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str, dict], dict[str, list[bytes]], str]:
+    """Advertised channels by topic, the payloads received on ``topics`` within ``seconds``, and how it ended.
+
+    It ends at the deadline (``"deadline"``), when every topic has 20 payloads (``"enough"``), or when the
+    server closes the connection or it fails (``"closed: ..."``), so a failing test can say which.
+    """
     import aiohttp
 
     channels: dict[str, dict] = {}
     got: dict[str, list[bytes]] = {t: [] for t in topics}
     subscribed: dict[int, str] = {}
+    ended = "deadline"
     async with aiohttp.ClientSession() as session:
         async with session.ws_connect(url, protocols=SUBPROTOCOLS) as ws:
             deadline = time.monotonic() + seconds
@@ -90,7 +95,9 @@ async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str,
                     if sid in subscribed:
                         got[subscribed[sid]].append(bytes(msg.data[13:]))
                 elif msg.type in (aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.ERROR):
+                    ended = f"closed: {msg.type.name} {ws.close_code} {ws.exception()!r}"
                     break
                 if all(len(v) >= 20 for v in got.values()):
+                    ended = "enough"
                     break
-    return channels, got
+    return channels, got, ended

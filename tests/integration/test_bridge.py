@@ -31,11 +31,11 @@ def test_bridge_streams_standard_foxglove_schemas_and_moving_poses():
     try:
         assert wait_for_port("127.0.0.1", ws, 30.0), "the bridge did not open its port"
         want = {"khepera/k1/viz/truth", "khepera/k1/viz/odometry", "khepera/k1/odometry"}
-        channels, got = asyncio.run(collect(f"ws://127.0.0.1:{ws}", want, 60.0))
+        channels, got, ended = asyncio.run(collect(f"ws://127.0.0.1:{ws}", want, 60.0))
         control = Proc(["bridge", "--connect", f"tcp/127.0.0.1:{router}", "--robot", "ghost", "--ws",
                         f"127.0.0.1:{ghost}"])
         assert wait_for_port("127.0.0.1", ghost, 30.0)
-        ghost_channels, _ = asyncio.run(collect(f"ws://127.0.0.1:{ghost}", set(), 3.0))
+        ghost_channels, _, _ = asyncio.run(collect(f"ws://127.0.0.1:{ghost}", set(), 3.0))
     finally:
         if control:
             control.stop()
@@ -47,7 +47,8 @@ def test_bridge_streams_standard_foxglove_schemas_and_moving_poses():
     assert odom["encoding"] == "json" and odom["schemaEncoding"] == "jsonschema"
     assert json.loads(odom["schema"])["title"] == "khepera.Odometry/1"
     truth = [pose_in_frame(b) for b in got["khepera/k1/viz/truth"]]
-    assert len(truth) >= 20 and {f for f, _, _ in truth} == {"arena"}
+    counts = {t: len(v) for t, v in got.items()}
+    assert len(truth) >= 20 and {f for f, _, _ in truth} == {"arena"}, (ended, counts, out[-3000:])
     assert math.dist(truth[0][1:], truth[-1][1:]) > 0.005, f"the pose did not move: {truth[0]} .. {truth[-1]}"
     assert {pose_in_frame(b)[0] for b in got["khepera/k1/viz/odometry"]} == {"odom"}
     assert "x" in json.loads(got["khepera/k1/odometry"][0])
