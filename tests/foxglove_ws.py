@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import struct
 import time
 from typing import Any
@@ -58,18 +59,36 @@ def pose_in_frame(buf: bytes) -> tuple[str, float, float]:
     return f[2][0].decode(), pos.get(1, [0.0])[0], pos.get(2, [0.0])[0]
 
 
+UNKNOWN = re.compile(r"Unknown channel ID: (\d+)")
+
+
 async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str, dict], dict[str, list[bytes]], str]:
     """Advertised channels by topic, the payloads received on ``topics`` within ``seconds``, and how it ended.
 
     It ends at the deadline (``"deadline"``), when every topic has 20 payloads (``"enough"``), or when the
-    server closes the connection or it fails (``"closed: ..."``), so a failing test can say which.
+    server closes the connection or it fails (``"closed: ..."``); the server's status messages follow, so a
+    failing test can say which. A subscription the server answers with "Unknown channel ID" is sent again:
+    foxglove-sdk can advertise a channel created while a client is connected an instant before that
+    client's subscription to it is accepted (docs/foxglove.md).
     """
     import aiohttp
 
     channels: dict[str, dict] = {}
+    by_id: dict[int, str] = {}
     got: dict[str, list[bytes]] = {t: [] for t in topics}
     subscribed: dict[int, str] = {}
     ended = "deadline"
+    status: list[str] = []
+
+    async def subscribe(ws, ids: list[int]) -> None:
+        subs = []
+        for cid in ids:
+            sid = len(subscribed) + 1
+            subscribed[sid] = by_id[cid]
+            subs.append({"id": sid, "channelId": cid})
+        if subs:
+            await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
     async with aiohttp.ClientSession() as session:
         async with session.ws_connect(url, protocols=SUBPROTOCOLS) as ws:
             deadline = time.monotonic() + seconds
@@ -81,15 +100,16 @@ async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str,
                 if msg.type == aiohttp.WSMsgType.TEXT:
                     data = json.loads(msg.data)
                     if data.get("op") == "advertise":
-                        subs = []
                         for ch in data["channels"]:
                             channels[ch["topic"]] = ch
-                            if ch["topic"] in topics:
-                                sid = len(subscribed) + 1
-                                subscribed[sid] = ch["topic"]
-                                subs.append({"id": sid, "channelId": ch["id"]})
-                        if subs:
-                            await ws.send_str(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                            by_id[ch["id"]] = ch["topic"]
+                        await subscribe(ws, [ch["id"] for ch in data["channels"] if ch["topic"] in topics])
+                    elif data.get("op") == "status":
+                        status.append(data.get("message", ""))
+                        unknown = UNKNOWN.search(data.get("message", ""))
+                        if unknown and int(unknown.group(1)) in by_id and len(status) < 100:
+                            await asyncio.sleep(0.05)
+                            await subscribe(ws, [int(unknown.group(1))])
                 elif msg.type == aiohttp.WSMsgType.BINARY and msg.data[0] == 1:
                     sid = struct.unpack_from("<I", msg.data, 1)[0]
                     if sid in subscribed:
@@ -100,4 +120,4 @@ async def collect(url: str, topics: set[str], seconds: float) -> tuple[dict[str,
                 if all(len(v) >= 20 for v in got.values()):
                     ended = "enough"
                     break
-    return channels, got, ended
+    return channels, got, f"{ended}; server status messages: {status[:20]}"

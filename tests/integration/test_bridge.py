@@ -46,9 +46,12 @@ def test_bridge_streams_standard_foxglove_schemas_and_moving_poses():
     odom = channels["khepera/k1/odometry"]
     assert odom["encoding"] == "json" and odom["schemaEncoding"] == "jsonschema"
     assert json.loads(odom["schema"])["title"] == "khepera.Odometry/1"
-    truth = [pose_in_frame(b) for b in got["khepera/k1/viz/truth"]]
     counts = {t: len(v) for t, v in got.items()}
-    assert len(truth) >= 20 and {f for f, _, _ in truth} == {"arena"}, (ended, counts, out[-3000:])
+    if min(counts.values()) < 20:
+        print(ended, counts, out[-3000:], sep="\n")
+    assert min(counts.values()) >= 20, counts
+    truth = [pose_in_frame(b) for b in got["khepera/k1/viz/truth"]]
+    assert {f for f, _, _ in truth} == {"arena"}
     assert math.dist(truth[0][1:], truth[-1][1:]) > 0.005, f"the pose did not move: {truth[0]} .. {truth[-1]}"
     assert {pose_in_frame(b)[0] for b in got["khepera/k1/viz/odometry"]} == {"odom"}
     assert "x" in json.loads(got["khepera/k1/odometry"][0])
