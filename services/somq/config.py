@@ -129,6 +129,7 @@ class SomQConfig:
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
     test_frontier: bool = False  # test: the replay keeps untried pairs at their initial utility in the successors' max (the act still picks a tried prototype)
+    test_untried: float = 0.0  # test: when the goal lies farther than this many grow_radius from every experienced neuron, untried prototypes count at their optimistic value (0: never)
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
@@ -201,6 +202,9 @@ SOMQ = replace(
     explore="utility", optimism="heading",
     # test: the paper's probe (p, d, g, q = 1): nearness traded against the neuron's utility
     selection="probe", probe_q=3.0,
+    # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
+    # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
+    test_untried=2.0,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
@@ -208,7 +212,7 @@ SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
 # novelty exploration; not registered, kept for the tests of its rules and for comparison
 FIRST_SOMQ = replace(SOMQ, name="somq-first", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
                      action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant",
-                     selection="nearest", hold_steps=12)
+                     selection="nearest", hold_steps=12, test_untried=0.0)
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
 

@@ -363,11 +363,12 @@ class SomQTD(SomQ):
         self.weights[:, A] = self.proto_a[rows, best]
         self.weights[:, Q] = np.where(tried.any(axis=1), self.proto_q[rows, best], 0.0)
 
-    def _values(self, j: int, optimistic: bool) -> np.ndarray:
-        """Utilities of neuron j's prototypes (untried: optimistic value, or -inf at test)."""
+    def _values(self, j: int, optimistic: bool, goal=None) -> np.ndarray:
+        """Utilities of neuron j's prototypes (untried: optimistic value for ``goal``, default the pursued one,
+        or -inf)."""
         tried = self.proto_n[j] > 0
         if optimistic:
-            untried = self._optimism(self._pursued, j)
+            untried = self._optimism(self._pursued if goal is None else goal, j)
             return np.where(tried, self.proto_q[j], untried)
         return np.where(tried, self.proto_q[j], -np.inf)
 
@@ -475,11 +476,25 @@ class SomQTD(SomQ):
         j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
-        k = int(np.argmax(self._values(j, optimistic=False) + self._tie[j]))
+        values = self._values(j, optimistic=self._goal_unmapped(), goal=self._task_goal)
+        k = int(np.argmax(values + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
         return j, (float(a[0]), float(a[1]))
+
+    def _goal_unmapped(self) -> bool:
+        """test_untried: the test goal lies farther than ``test_untried`` recruitment radii from every neuron
+        with experience, so untried directions count at their optimistic value (the map must be left)."""
+        c = self.config
+        if c.test_untried <= 0:
+            return False
+        tried = self.proto_n.sum(axis=1) > 0
+        if not tried.any():
+            return True
+        pos = self.weights[tried][:, P] * self._span + self._lo
+        gap = np.hypot(pos[:, 0] - self._task_goal[0], pos[:, 1] - self._task_goal[1]).min()
+        return bool(gap > c.test_untried * c.grow_radius)
 
     def probe(self, x, y, theta) -> int:
         """The paper's probe (p, d, g, q = 1) over experienced neurons: (p, d) distance plus

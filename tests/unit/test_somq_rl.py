@@ -609,3 +609,34 @@ def test_the_default_drives_along_the_direction_of_the_best_tried_prototype_of_t
 def test_the_default_ablations_differ_from_the_default_only_in_the_reward():
     for name, mode in (("somq-shuffled", "shuffle"), ("somq-zero", "zero")):
         assert CONFIGS[name] == variant(DEFAULT, name, reward_ablation=mode)
+
+
+def _untried_choice(m, pose, goal):
+    """(neuron, prototype) the default's test step picks when untried prototypes count at their optimism."""
+    j = m.probe(*pose)
+    values = np.where(m.proto_n[j] > 0, m.proto_q[j], m._optimism(goal, j))
+    return j, int(np.argmax(values + m._tie[j]))
+
+
+def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_value_at_test():
+    assert DEFAULT.test_untried == 2.0
+    pose, far, mapped = (0.05, 0.02, 1.0), (-0.25, 0.25), (0.2, 0.0)
+    m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    _drive(m, mapped, 400)
+    experienced = m.weights[m.proto_n.sum(axis=1) > 0][:, 0:2] * m._span + m._lo
+    gaps = {g: np.hypot(*(experienced - g).T).min() for g in (far, mapped)}
+    assert gaps[far] > 2 * DEFAULT.grow_radius >= gaps[mapped]  # off the map / on it
+    res = m.act(Percept(*pose, *far, False, 5, 5, "test"))
+    j, k = _untried_choice(m, pose, far)
+    assert res.winner == j and m.proto_n[j, k] == 0  # an untried direction wins on its optimistic value...
+    assert res.action == pytest.approx(m._along(m.proto_a[j, k], *pose))
+    tried_only = SomQ(variant(DEFAULT, "t0", test_untried=0.0), seed=3, bounds=BOUNDS)  # control: the option off
+    _drive(tried_only, mapped, 400)
+    off = tried_only.act(Percept(*pose, *far, False, 5, 5, "test"))
+    best = int(np.argmax(np.where(tried_only.proto_n[j] > 0, tried_only.proto_q[j], -np.inf) + tried_only._tie[j]))
+    assert tried_only.proto_n[j, best] > 0 and off.action == pytest.approx(tried_only._along(tried_only.proto_a[j, best], *pose))
+    assert not np.allclose(off.action, res.action)
+    on_map = m.act(Percept(*pose, *mapped, False, 5, 5, "test"))  # a goal on the map: tried directions only
+    j2 = m.probe(*pose)
+    k2 = int(np.argmax(np.where(m.proto_n[j2] > 0, m.proto_q[j2], -np.inf) + m._tie[j2]))
+    assert on_map.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
