@@ -91,12 +91,20 @@ class World:
 
     # ---- state -----------------------------------------------------------
     def reset(self, pose=None, *, keep_counters: bool = False) -> Observation:
-        """Place the robot (None = arena start), stop it; returns an observation."""
+        """Place the robot (None = arena start), stop it; returns an observation.
+
+        With ``keep_counters`` (``srv/reset`` on a running sim) the clock moves on by one tick (``time``; the
+        simulated motion is unchanged), so the observation after the reset has a stamp of its own: receivers
+        pair the sim's messages by stamp (the learner pairs ``odometry`` with ``obstacle``), and a pose from
+        before the reset, under the same stamp as the readings after it, was paired with them."""
         self.set_pose(*(pose if pose is not None else self.arena.start))
+        if keep_counters:
+            self._reset_time += self.dt
         self._speeds = (0, 0)
         self._in_contact = False
         if not keep_counters:
             self.ticks = 0
+            self._reset_time = 0.0  # [s] the clock's advance over resets (time = ticks * dt + this)
             self.collisions = 0
             self._enc = [0.0, 0.0]  # [pulse] motor rotation, fractional while blocked
         self._touched = False
@@ -104,7 +112,7 @@ class World:
 
     @property
     def time(self) -> float:
-        return self.ticks * self.dt  # [s]
+        return self.ticks * self.dt + self._reset_time  # [s]
 
     @property
     def pose(self) -> tuple[float, float, float]:

@@ -226,8 +226,11 @@ def decides(config: SomQConfig) -> str:
                   "nearest": "the neuron nearest the robot's (p, d)"}[config.selection]
         action = ("the direction of travel Wa (held by a heading controller)" if config.action_space != "wheels"
                   else "the wheel speeds Wa")
+        off_map = ("; for a goal off the map, untried prototypes count at their optimistic value"
+                   if config.test_untried > 0 else "")
         return (f"{action} of the best TD-learned prototype of {picked}, utilities from "
-                f"TD replay of the robot's own segments{ablation}; Braitenberg avoidance when an obstacle is near")
+                f"TD replay of the robot's own segments{ablation}{off_map}; Braitenberg avoidance when an obstacle is "
+                f"near")
     if config.test_action == "successor":
         return ("pursuit steering along a shortest path over the experienced transitions (no reward), "
                 "plus the reactive avoidance layer")
