@@ -181,3 +181,20 @@ def test_cli_curve_writes_table_json_and_png(tmp_path):
     assert {(r["policy"], r["learn_steps"]) for r in data["rows"]} == {(p, n) for p in ("graph", "tabq")
                                                                        for n in (0, 100, 200)}
     assert (tmp_path / "bench_curve.png").stat().st_size > 0 and "100 steps" in out.stdout
+
+
+def test_the_first_test_step_sees_the_start_pose_not_the_last_learning_pose(monkeypatch):
+    from khepera.services.somq.td import SomQTD
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import run_learning, run_test
+
+    seen = []
+    act = SomQTD.act
+    monkeypatch.setattr(SomQTD, "act", lambda self, p: (seen.append(p), act(self, p))[1])
+    stack = build_stack(Task("fixed", "wall", "somq", 0, 200, 5, None))
+    run_learning(stack, 200)
+    last_learn = next(p for p in reversed(seen) if p.phase == "learn")
+    assert (last_learn.x, last_learn.y) != (0.0, 0.0)  # control: learning ended away from the start
+    run_test(stack, stack.arena.goal, 5)
+    first_test = next(p for p in seen if p.phase == "test")
+    assert (first_test.x, first_test.y, first_test.theta) == (0.0, 0.0, 0.0)  # odometry origin: the start

@@ -127,3 +127,16 @@ def test_long_full_speed_runs_stay_inside():
         obs = w.step(*rng.integers(-127, 128, 2), duration=0.3)
         assert arena.clearance(*obs.pose[:2]) >= R - 1e-9
     assert w.collisions > 0
+
+
+def test_a_reset_of_a_running_sim_gives_its_observation_a_stamp_of_its_own():
+    w = World(load_arena("paper"), seed=1)
+    before = w.step(10, 10)
+    ticks = w.ticks
+    after = w.reset(keep_counters=True)  # srv/reset: the robot back at the start, the clock going on
+    assert after.pose == load_arena("paper").start and after.pose != before.pose
+    assert after.time == pytest.approx(before.time + w.dt) and after.time > before.time  # paired by stamp
+    assert w.ticks == ticks  # the simulated motion does not move on
+    again = w.step(10, 10)
+    assert again.time == pytest.approx(after.time + w.control_period)
+    assert w.reset().time == 0  # control: a fresh reset starts the clock again
