@@ -66,6 +66,8 @@ class ResetRequest(Request):
         "Place the simulated robot (arena frame; no pose = the arena's start) and reset the odometry origin"
         " to the robot's pose. Served by the sim and the odometry: query it with target ALL. All or nothing:"
         " Bus.call first sends it with check=true, and only when every server accepts sends it for real."
+        " The sim's clock moves on by one 10-ms tick at a reset, so the observation after it has a stamp of its"
+        " own (receivers pair the sim's messages by stamp)."
     )
     x: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)
     y: float = spec("float", "arena position (with use_pose)", default=0.0, **_XY)

@@ -78,6 +78,7 @@ class SomQTD(SomQ):
         self._prev_xy = None
         self._was_avoiding = False
         self._test_held = None  # (neuron, action, steps left) of the test_hold option
+        self._off_map = (None, False)  # test_untried: ((goal, segments stored), whether the goal lies off the map)
         self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
 
     # ------------------------------------------------------------------ the map
@@ -476,7 +477,10 @@ class SomQTD(SomQ):
         j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
-        values = self._values(j, optimistic=self._goal_unmapped(), goal=self._task_goal)
+        key = (self._task_goal, int(self.seg_count[0]))  # the map changes only with new segments: once per goal
+        if self._off_map[0] != key:
+            self._off_map = (key, self._goal_unmapped())
+        values = self._values(j, optimistic=self._off_map[1], goal=self._task_goal)
         k = int(np.argmax(values + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
