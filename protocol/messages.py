@@ -95,6 +95,9 @@ class Obstacle(Message):
     back_sum: int = spec("int", "sum of sensors 6-7", unit="Khepera IR units", lo=0, hi=2 * 1023)
     avoid_left: int = spec("int", "avoidance controller, left wheel", unit="pulses / 10 ms", lo=-WHEEL_WIRE_LIMIT, hi=WHEEL_WIRE_LIMIT)
     avoid_right: int = spec("int", "avoidance controller, right wheel", unit="pulses / 10 ms", lo=-WHEEL_WIRE_LIMIT, hi=WHEEL_WIRE_LIMIT)
+    proximity: tuple[int, ...] = spec("int[]", "the 8 readings the sums were taken from, in the order of"
+                                      " sensors/proximity (empty: not forwarded)", unit="Khepera IR units", lo=0,
+                                      hi=1023, default=())
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -166,7 +166,7 @@ class LearnerCore(Core):
 
     def _step(self, odom: Odometry, obst: Obstacle, goal: Goal) -> list[Message]:
         res = self.somq.act(Percept(odom.x, odom.y, odom.theta, goal.x, goal.y, obst.near, obst.avoid_left,
-                            obst.avoid_right, self.phase))
+                            obst.avoid_right, self.phase, obst.proximity))
         q = res.q if math.isfinite(res.q) else 0.0
         step = LearnerStep(stamp=odom.stamp, phase=self.phase, step=self.step, reward=float(res.reward), q=q,
                            winner=int(res.winner), action=tuple(res.action), avoiding=bool(res.avoiding),

@@ -179,6 +179,7 @@ class ObstacleCore(Core):
         self.near_count += near
         return [Obstacle(
             stamp=msg.stamp, near=near, front_sum=front_sum, back_sum=back_sum, avoid_left=left, avoid_right=right,
+            proximity=tuple(msg.values),
         )]
 
     def stats(self) -> dict:

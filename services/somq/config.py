@@ -129,6 +129,11 @@ class SomQConfig:
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
     test_frontier: bool = False  # test: the replay keeps untried pairs at their initial utility in the successors' max (the act still picks a tried prototype)
+    freespace: bool = False  # learning: the optimism's runs stop before the walls the IR has sensed and go around them to the goal (services/somq/freespace.py)
+    freespace_cell: float = 0.02  # [m] the sensed-wall grid's cell
+    freespace_inflate: float = 0.02  # [m] cells this close to a sensed surface are blocked (the robot's radius is 0.0275)
+    freespace_every: int = 10  # [steps] the distances follow the sensed walls this often (each update is a new distance grid)
+    freespace_level: float = 250.0  # [IR units] a reading at least this high marks a surface (about 33 mm)
     test_untried: float = 0.0  # test: when the goal lies farther than this many grow_radius from every experienced neuron, untried prototypes count at their optimistic value (0: never)
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)

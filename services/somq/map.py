@@ -189,7 +189,7 @@ class SomQ:
 
     # ---------------------------------------------------------------- the step
     def act(self, p: Percept) -> StepResult:
-        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
+        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p[:9]
         if phase not in ("learn", "test"):
             raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
         s = self.situation(x, y, theta, gx, gy)

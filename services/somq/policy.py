@@ -24,6 +24,7 @@ class Percept(NamedTuple):
     avoid_left: int  # [Khepera speed units] the Braitenberg vehicle's wheel speeds
     avoid_right: int
     phase: Phase  # "learn" or "test"
+    proximity: tuple = ()  # the 8 IR readings the obstacle detector saw (empty when it does not forward them)
 
 
 class Policy(Protocol):

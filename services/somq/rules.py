@@ -77,12 +77,16 @@ def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, t
 def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, goal, steps: int,
                      metres_per_unit: float, wheel_base: float, gamma: float, step_length: float, top_step: float,
                      step_cost: float, goal_reward: float, goal_radius: float, shaping: bool,
-                     directions: bool = False) -> np.ndarray:
+                     directions: bool = False, freespace=None) -> np.ndarray:
     """(N, K) optimistic utility of each neuron's untried prototypes: drive the prototype's own wheel speeds
     for ``steps`` steps (the robot's kinematics, as its odometry computes them; with ``directions``, a run
-    along its direction of travel), then a straight run."""
+    along its direction of travel), then a straight run. With ``freespace`` (a ``FreespaceMap``) the first run
+    stops before the walls the IR has sensed and the second goes around them (unknown space counts as free)."""
     ends = predicted_ends(pos, heading, actions, steps, metres_per_unit, wheel_base, directions)
-    d = np.hypot(ends[..., 0] - goal[0], ends[..., 1] - goal[1])
+    if freespace is None:
+        d = np.hypot(ends[..., 0] - goal[0], ends[..., 1] - goal[1])
+    else:
+        d = freespace.distances(freespace.clipped(pos, ends), goal)
     t = np.maximum(0.0, d - goal_radius) / top_step
     g, gn = np.power(gamma, t), gamma ** steps
     run = g * goal_reward - step_cost * (1.0 - g) / (1.0 - gamma)

@@ -37,6 +37,7 @@ from khepera.services.somq import plan as somq_plan
 from khepera.services.somq import rules as somq_rl
 from khepera.services.somq.map import RULES, DEFAULT_BOUNDS, A, G, P, Q, SomQ, StepResult
 from khepera.services.somq.policy import Percept
+from khepera.services.somq.freespace import FreespaceMap
 from khepera.services.somq.winner_search import WinnerSearch
 
 
@@ -63,6 +64,9 @@ class SomQTD(SomQ):
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
         self._untried_novelty = np.full((n, k), c.explore_value)  # explore = novelty: untried pairs' values (last replay)
         self._tie = somq_rl.tie_break(n, k)  # exact ties at test: a fixed scrambled order, not "forward first"
+        self.freespace = (FreespaceMap(self.bounds, c.freespace_cell, c.freespace_inflate, c.freespace_level)
+                          if c.freespace else None)  # the walls the IR has sensed (kept across episodes)
+        self._phase = "learn"
 
     @property
     def stored(self) -> int:
@@ -191,10 +195,11 @@ class SomQTD(SomQ):
             heading = np.arctan2(w[:, 3], w[:, 2])
             directions = c.action_space != "wheels"
             speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
+            walls = self.freespace if self._phase == "learn" else None  # no path search at test
             v = somq_rl.heading_optimism(pos, heading, self._world_all(pos, rows), goal, c.hold_steps, speed,
                                          c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
                                          c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
-                                         directions)
+                                         directions, walls)
             return v if rows is not None else self._ablate_optimism(v)
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
@@ -375,11 +380,16 @@ class SomQTD(SomQ):
 
     # ------------------------------------------------------------------ the step
     def act(self, p: Percept) -> StepResult:
-        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
+        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p[:9]
         if phase not in ("learn", "test"):
             raise ValueError(f"SomQ.act: phase {phase!r} is not 'learn' or 'test'")
         c = self.config
         goal = (float(gx), float(gy))
+        self._phase = phase
+        if self.freespace is not None and phase == "learn":
+            self.freespace.sense(x, y, theta, p.proximity)
+            if self._steps % c.freespace_every == 0:
+                self.freespace.commit()
         if self._task_goal != goal:
             self._task_goal = self._pursued = goal
         r = self._step_reward(x, y)

@@ -131,6 +131,7 @@ def test_core_publishes_one_obstacle_per_proximity():
     first, second = bus.of_type(Obstacle)
     assert (first.stamp, first.near, first.front_sum) == (1.5, True, 3600)
     assert (second.stamp, second.near, second.avoid_left, second.avoid_right) == (1.6, False, 5, 5)
+    assert first.proximity == (600,) * 6 + (0, 0) and second.proximity == tuple(CLEAR)  # the readings, forwarded
     for msg in (first, second):
         validate(msg)
     assert bus.core.stats()["readings"] == 2 and bus.core.stats()["near"] == 1

@@ -640,3 +640,28 @@ def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_va
     j2 = m.probe(*pose)
     k2 = int(np.argmax(np.where(m.proto_n[j2] > 0, m.proto_q[j2], -np.inf) + m._tie[j2]))
     assert on_map.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
+
+
+def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_only():
+    """freespace: the IR readings the learner is given block cells; an untried direction toward the goal
+    through a sensed wall is worth less than before, one along the wall is not; at test the map is not used."""
+    fs = variant(DEFAULT, "fs", freespace=True)
+    goal = (0.2, 0.0)
+    m, plain = SomQ(fs, seed=3, bounds=BOUNDS), SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    for learner in (m, plain):
+        learner.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))  # a neuron at the origin, nothing sensed
+    j = m.nearest(0.0, 0.0, 0.0)
+    row = np.array([j])
+    assert m._optimism_rows(goal, row) == pytest.approx(plain._optimism_rows(goal, row))  # control: no wall yet
+    east = int(np.argmax(m.proto_a[j] @ np.array([1.0, 0.0])))
+    north = int(np.argmax(m.proto_a[j] @ np.array([0.0, 1.0])))
+    for y in np.arange(-0.2, 0.2001, 0.01):  # a wall at x = 0.1 between the neuron and the goal
+        m.act(Percept(0.05, float(y), 0.0, *goal, False, 5, 5, "learn", (0, 0, 600, 600, 0, 0, 0, 0)))
+    m.freespace.commit()
+    with_wall, without = m._optimism_rows(goal, row)[0], plain._optimism_rows(goal, row)[0]
+    assert with_wall[east] < without[east] - 1.0  # through the wall: no longer the straight run
+    assert with_wall[north] < without[north]  # every way now goes round...
+    assert with_wall[north] - with_wall[east] > without[north] - without[east]  # ...but along it is now the better
+    m._phase = "test"  # at test no path search: the straight-line optimism (test_untried uses it)
+    assert m._optimism_rows(goal, row)[0] == pytest.approx(without)
+    assert DEFAULT.freespace is False  # the default does not use it (docs/algorithm.md 10.0)

@@ -83,7 +83,7 @@ class TabularQ:
         return i, j, h
 
     def act(self, p: Percept) -> StepResult:
-        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
+        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p[:9]
         s, dist = self.state(x, y, theta), math.hypot(gx - x, gy - y)
         r = 0.0
         if self._prev is not None:
@@ -141,7 +141,7 @@ class PurePursuit:
         self._i = 0
 
     def act(self, p: Percept) -> StepResult:
-        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p
+        x, y, theta, gx, gy, near, avoid_left, avoid_right, phase = p[:9]
         if self._goal != (gx, gy):
             self._choose(gx, gy)
         if near and self.avoid:
