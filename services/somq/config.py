@@ -129,9 +129,10 @@ class SomQConfig:
     imagine_near: float = 0.0  # dyna_model: only from neurons whose avoidance rate is at most this
     test_caution: bool = True  # test: the early (caution) avoidance too; False: only when near (and the hold)
     test_frontier: bool = False  # test: the replay keeps untried pairs at their initial utility in the successors' max (the act still picks a tried prototype)
-    freespace: bool = False  # learning: the optimism's runs stop before the walls the IR has sensed and go around them to the goal (services/somq/freespace.py)
+    freespace: bool = False  # learning: the optimism's runs stop before the walls the IR has sensed and go around them to the goal; the robot's own cells count as free (services/somq/freespace.py)
     freespace_cell: float = 0.02  # [m] the sensed-wall grid's cell
     freespace_inflate: float = 0.02  # [m] cells this close to a sensed surface are blocked (the robot's radius is 0.0275)
+    freespace_probe: bool = False  # test, with freespace: the probe picks among the neurons no sensed wall hides from the robot
     freespace_every: int = 10  # [steps] the distances follow the sensed walls this often (each update is a new distance grid)
     freespace_level: float = 250.0  # [IR units] a reading at least this high marks a surface (about 33 mm)
     test_untried: float = 0.0  # test: when the goal lies farther than this many grow_radius from every experienced neuron, untried prototypes count at their optimistic value (0: never)
@@ -229,6 +230,8 @@ def decides(config: SomQConfig) -> str:
                     "zero": " (reward 0: an ablation)"}[config.reward_ablation]
         picked = {"probe": "the neuron the probe (p, d, g, q = 1) picks", "soft": "the neurons nearest the robot",
                   "nearest": "the neuron nearest the robot's (p, d)"}[config.selection]
+        if config.selection == "probe" and config.freespace and config.freespace_probe:
+            picked += " among those no sensed wall hides"
         action = ("the direction of travel Wa (held by a heading controller)" if config.action_space != "wheels"
                   else "the wheel speeds Wa")
         off_map = ("; for a goal off the map, untried prototypes count at their optimistic value"

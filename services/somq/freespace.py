@@ -55,7 +55,8 @@ class FreespaceMap:
         self.lo = np.array([xmin - margin, ymin - margin])
         self.shape = (int(math.ceil((xmax - xmin + 2 * margin) / cell)) + 1,
                       int(math.ceil((ymax - ymin + 2 * margin) / cell)) + 1)
-        self.blocked = np.zeros(self.shape, dtype=bool)
+        self.blocked = np.zeros(self.shape, dtype=bool)  # near a surface the IR saw
+        self.visited = np.zeros(self.shape, dtype=bool)  # the robot's centre has been there: free, whatever the IR said
         r = int(math.floor(inflate / cell + 1e-9))
         di, dj = np.mgrid[-r:r + 1, -r:r + 1]
         keep = np.hypot(di, dj) * cell <= inflate + 1e-9
@@ -70,20 +71,32 @@ class FreespaceMap:
         return np.floor((pts - self.lo) / self.cell).astype(np.int64)
 
     def sense(self, x: float, y: float, theta: float, values) -> int:
-        """Mark the cells around every surface the reading sees; returns how many cells became blocked."""
+        """Mark the robot's own cell free and the cells around every surface the reading sees blocked; returns
+        how many cells became blocked or were found free again."""
+        i, j = self._cells(np.array([x, y]))
+        cleared = 0
+        if 0 <= i < self.shape[0] and 0 <= j < self.shape[1] and not self.visited[i, j]:
+            self.visited[i, j] = True
+            cleared = int(self.blocked[i, j])
+            self.pending += cleared
         if len(values) != K.N_SENSORS or max(values) < self.level:
-            return 0
+            return cleared
         pts = hit_points(x, y, theta, values, self.level)
         if not len(pts):
             return 0
         cells = (self._cells(pts)[:, None, :] + self._disk[None, :, :]).reshape(-1, 2)
         inside = (cells[:, 0] >= 0) & (cells[:, 1] >= 0) & (cells[:, 0] < self.shape[0]) & (cells[:, 1] < self.shape[1])
         ci, cj = cells[inside, 0], cells[inside, 1]
-        new = int((~self.blocked[ci, cj]).sum())
-        if new:
-            self.blocked[ci, cj] = True
-            self.pending += new
-        return new
+        fresh = ~self.blocked[ci, cj]
+        new = int((fresh & ~self.visited[ci, cj]).sum())
+        self.blocked[ci, cj] = True
+        self.pending += new
+        return new + cleared
+
+    @property
+    def walls(self) -> np.ndarray:
+        """Cells the robot's centre cannot enter as far as it knows: near a sensed surface and never visited."""
+        return self.blocked & ~self.visited
 
     def commit(self) -> bool:
         """Let the distances follow the cells blocked since the last commit (a new distance grid is computed when
@@ -101,7 +114,7 @@ class FreespaceMap:
         if self._field is not None and self._field[0] == key and self._field[1] == self.version:
             return self._field[2]
         gi, gj = np.clip(self._cells(np.array([key]))[0], 0, np.array(self.shape) - 1)
-        free = ~self.blocked
+        free = ~self.walls
         free[gi, gj] = True
         n0, n1 = self.shape
         pad = np.full((n0 + 2, n1 + 2), np.inf)
@@ -132,6 +145,14 @@ class FreespaceMap:
         around = grid[cells[..., 0], cells[..., 1]] / OCTILE
         return np.where(np.isfinite(around), np.maximum(straight, around - self.cell), straight)
 
+    def visible(self, x: float, y: float, points: np.ndarray, samples: int = 8) -> np.ndarray:
+        """(M,) whether the straight line from (x, y) to each point crosses no blocked cell."""
+        if not self.version or not len(points):
+            return np.ones(len(points), dtype=bool)
+        start = np.array([[x, y]])
+        ends = self.clipped(start, np.asarray(points, dtype=float)[None, :, :], samples)[0]
+        return np.hypot(*(ends - points).T) < 1e-9
+
     def clipped(self, starts: np.ndarray, ends: np.ndarray, samples: int = 6) -> np.ndarray:
         """Each run from ``starts`` (N, 2) to ``ends`` (N, K, 2) stopped at the last point before a blocked cell
         (the start's own cell does not count: a neuron may sit beside a wall)."""
@@ -147,7 +168,7 @@ class FreespaceMap:
         cj = np.clip(cells[..., 1], 0, self.shape[1] - 1)
         start_cell = self._cells(starts)[:, None, None, :]
         own = (cells == start_cell).all(axis=-1)
-        hit = inside & self.blocked[ci, cj] & ~own
+        hit = inside & self.walls[ci, cj] & ~own
         first = np.where(hit.any(axis=-1), hit.argmax(axis=-1), samples)  # (N, K): samples before the first hit
         frac = (first / samples)[..., None]
         return starts[:, None, :] + (ends - starts[:, None, :]) * frac

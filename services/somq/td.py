@@ -517,6 +517,12 @@ class SomQTD(SomQ):
         tried = self.proto_n.sum(axis=1) > 0
         if not tried.any():
             return -1
+        if self.freespace is not None and self.config.freespace_probe:  # not a neuron behind a sensed wall
+            pos = self.weights[:, P] * self._span + self._lo
+            seen = tried.copy()
+            seen[tried] = self.freespace.visible(x, y, pos[tried])
+            if seen.any():
+                tried = seen
         q = self.weights[:, Q]
         lo, hi = q[tried].min(), q[tried].max()
         scaled = (q - lo) / (hi - lo) if hi > lo else np.ones_like(q)

@@ -89,3 +89,24 @@ def test_a_goal_walled_in_falls_back_to_the_straight_line():
     assert np.isinf(grid[i, j])  # the ring is closed: no way in on the grid
     d = m.distances(np.array([[-0.1, 0.0]]), (0.2, 0.0))
     assert d == pytest.approx([0.3])  # the grid says nothing, the straight line stands
+
+
+def test_where_the_robot_has_been_is_free_whatever_the_ir_said():
+    m = FreespaceMap(BOUNDS)
+    wall_at(m, 0.1, -0.2, 0.2)
+    goal = (0.2, 0.0)
+    start = np.array([[0.0, 0.0]])
+    assert m.distances(start, goal)[0] > 0.4  # the wall is in the way
+    for x in np.arange(0.0, 0.2001, 0.005):  # the robot drives through it: the readings were wrong there
+        m.sense(float(x), 0.0, 0.0, (0,) * 8)
+    assert m.commit()
+    assert m.distances(start, goal)[0] == pytest.approx(0.2)  # the way it drove is open
+    assert m.walls.sum() < m.blocked.sum()  # the rest of the wall stays
+
+
+def test_a_point_behind_a_sensed_wall_is_hidden_and_one_beside_it_is_visible():
+    m = FreespaceMap(BOUNDS)
+    assert m.visible(0.0, 0.0, np.array([[0.2, 0.0]])).all()  # nothing sensed: everything visible
+    wall_at(m, 0.1, -0.2, 0.2)
+    seen = m.visible(0.0, 0.0, np.array([[0.2, 0.0], [0.0, 0.1], [0.05, -0.1]]))
+    assert seen.tolist() == [False, True, True]

@@ -468,3 +468,15 @@ def test_a_verdict_stamped_between_two_observations_stops_at_the_next_one_withou
     assert bus.send(goal(status="reached", stamp=1.5)) == []  # later than the last observation acted on
     out = observe(bus, 2.0)  # not the observation it judged: no command for it, only the stop
     assert len(out) == 1 and is_stop(out[0]) and [s.stamp for s in bus.of_type(LearnerStep)] == [1.0]
+
+
+def test_the_ir_readings_of_an_obstacle_message_reach_the_policys_wall_map():
+    bus = learner(algorithm="somq", somq=(("freespace", True),), learn_steps=50)
+    m = bus.core.somq
+    bus.send(odo(1.0))
+    bus.send(Obstacle(stamp=1.0, near=False, front_sum=1200, back_sum=0, avoid_left=3, avoid_right=3,
+                      proximity=(0, 0, 600, 600, 0, 0, 0, 0)))
+    assert m.freespace.blocked.any()  # the two front readings marked a surface ahead
+    blocked = int(m.freespace.blocked.sum())
+    observe(bus, 2.0)  # an obstacle message without readings (an outside detector): nothing more is marked
+    assert int(m.freespace.blocked.sum()) == blocked

@@ -665,3 +665,24 @@ def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_
     m._phase = "test"  # at test no path search: the straight-line optimism (test_untried uses it)
     assert m._optimism_rows(goal, row)[0] == pytest.approx(without)
     assert DEFAULT.freespace is False  # the default does not use it (docs/algorithm.md 10.0)
+
+
+@pytest.mark.parametrize("filtered", [True, False])
+def test_the_probe_skips_a_neuron_behind_a_sensed_wall_with_freespace_probe(filtered):
+    from khepera.services.somq.map import P, Q
+    m = SomQ(variant(DEFAULT, "fsp", freespace=True, freespace_probe=filtered), seed=3, bounds=BOUNDS)
+    m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "learn"))
+    m.proto_n[:] = 0
+    near, behind = 1, 2
+    for j, pos, q in ((near, (0.0, 0.07), 0.0), (behind, (0.07, 0.0), 1.0)):  # equally near; behind has the utility
+        m.weights[j, P] = (np.array(pos) - m._lo) / m._span
+        m.weights[j, Q] = q
+        m.active[j], m._far[j] = True, 0.0  # as a recruitment leaves it
+        m.proto_n[j, 0] = 1
+    assert m.probe(0.0, 0.0, 0.0) == behind  # nothing sensed yet: the higher utility wins
+    for y in np.arange(-0.1, 0.1001, 0.01):  # a wall at x = 0.045, between the robot and ``behind``
+        m.freespace.sense(0.045 - 0.02 - 0.0245, float(y), 0.0, (0, 0, 450, 450, 0, 0, 0, 0))
+    m.freespace.commit()
+    assert m.probe(0.0, 0.0, 0.0) == (near if filtered else behind)
+    from khepera.services.somq.config import decides
+    assert ("no sensed wall hides" in decides(m.config)) == filtered  # the demo's summary names the rule
