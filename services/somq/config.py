@@ -211,6 +211,9 @@ SOMQ = replace(
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
     # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
     test_untried=2.0,
+    # the walls the IR has sensed: the optimism's runs stop at them and go round them to the goal (unknown space
+    # counts as free), in learning only; at test the probe picks among the neurons no sensed wall hides
+    freespace=True, freespace_probe=True,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
@@ -218,7 +221,7 @@ SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
 # novelty exploration; not registered, kept for the tests of its rules and for comparison
 FIRST_SOMQ = replace(SOMQ, name="somq-first", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
                      action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant",
-                     selection="nearest", hold_steps=12, test_untried=0.0)
+                     selection="nearest", hold_steps=12, test_untried=0.0, freespace=False, freespace_probe=False)
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
 

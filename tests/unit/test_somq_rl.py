@@ -645,9 +645,10 @@ def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_va
 def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_only():
     """freespace: the IR readings the learner is given block cells; an untried direction toward the goal
     through a sensed wall is worth less than before, one along the wall is not; at test the map is not used."""
-    fs = variant(DEFAULT, "fs", freespace=True)
+    assert DEFAULT.freespace  # the default uses it (docs/algorithm.md 10.0)
     goal = (0.2, 0.0)
-    m, plain = SomQ(fs, seed=3, bounds=BOUNDS), SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    m, plain = SomQ(DEFAULT, seed=3, bounds=BOUNDS), SomQ(variant(DEFAULT, "straight", freespace=False), seed=3,
+                                                           bounds=BOUNDS)
     for learner in (m, plain):
         learner.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))  # a neuron at the origin, nothing sensed
     j = m.nearest(0.0, 0.0, 0.0)
@@ -664,7 +665,6 @@ def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_
     assert with_wall[north] - with_wall[east] > without[north] - without[east]  # ...but along it is now the better
     m._phase = "test"  # at test no path search: the straight-line optimism (test_untried uses it)
     assert m._optimism_rows(goal, row)[0] == pytest.approx(without)
-    assert DEFAULT.freespace is False  # the default does not use it (docs/algorithm.md 10.0)
 
 
 @pytest.mark.parametrize("filtered", [True, False])

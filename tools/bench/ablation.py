@@ -52,6 +52,8 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "-early avoidance (near only)": dict(caution_turn=0.0, caution_sum=-99.0, avoid_hold=0),
     "-hold 30 steps (12)": dict(hold_steps=12),
     "-optimism at test for a goal off the map (tried directions only)": dict(test_untried=0.0),
+    "-sensed walls in the optimism and the probe (straight line, every neuron)": dict(freespace=False),
+    "-probe among the neurons no sensed wall hides (every neuron)": dict(freespace_probe=False),
     "+explore by the paper's a_rand": dict(explore="random"),
     "+test hold 4 steps": dict(test_hold=4),
     "+online TD rule in the test phase": dict(test_td=True),
