@@ -70,6 +70,11 @@ class FreespaceMap:
     def _cells(self, pts: np.ndarray) -> np.ndarray:
         return np.floor((pts - self.lo) / self.cell).astype(np.int64)
 
+    def _inside(self, cells: np.ndarray) -> np.ndarray:
+        """Whether each cell index (..., 2) lies on the grid."""
+        return ((cells[..., 0] >= 0) & (cells[..., 1] >= 0) & (cells[..., 0] < self.shape[0])
+                & (cells[..., 1] < self.shape[1]))
+
     def sense(self, x: float, y: float, theta: float, values) -> int:
         """Mark the robot's own cell free and the cells around every surface the reading sees blocked; returns
         how many cells became blocked or were found free again."""
@@ -85,7 +90,7 @@ class FreespaceMap:
         if not len(pts):
             return 0
         cells = (self._cells(pts)[:, None, :] + self._disk[None, :, :]).reshape(-1, 2)
-        inside = (cells[:, 0] >= 0) & (cells[:, 1] >= 0) & (cells[:, 0] < self.shape[0]) & (cells[:, 1] < self.shape[1])
+        inside = self._inside(cells)
         ci, cj = cells[inside, 0], cells[inside, 1]
         fresh = ~self.blocked[ci, cj]
         new = int((fresh & ~self.visited[ci, cj]).sum())
@@ -162,8 +167,7 @@ class FreespaceMap:
         s = starts[:, None, None, :]
         path = s + (ends[:, :, None, :] - s) * t[None, None, :, None]  # (N, K, S, 2)
         cells = self._cells(path)
-        inside = ((cells[..., 0] >= 0) & (cells[..., 1] >= 0) & (cells[..., 0] < self.shape[0])
-                  & (cells[..., 1] < self.shape[1]))
+        inside = self._inside(cells)
         ci = np.clip(cells[..., 0], 0, self.shape[0] - 1)
         cj = np.clip(cells[..., 1], 0, self.shape[1] - 1)
         start_cell = self._cells(starts)[:, None, None, :]
