@@ -179,9 +179,25 @@ class SomQTD(SomQ):
         c = self.config
         if row is None:
             return self._optimism_rows(goal, None)
-        if c.optimism == "heading" and c.reward_ablation == "shuffle":  # the permutation needs every row
-            return self._optimism_rows(goal, None)[row]
+        if c.optimism == "heading" and c.reward_ablation == "shuffle" and c.shuffle_optimism:
+            return self._shuffled_row(goal, row)
         return self._optimism_rows(goal, np.array([row]))[0]
+
+    def _shuffled_row(self, goal, row: int) -> np.ndarray:
+        """Row ``row`` of ``_ablate_optimism(_optimism_rows(goal, None))``, computed from the (at most K) pairs the
+        permutation moves into it instead of from every row (the same values: the optimism is elementwise)."""
+        rows = np.flatnonzero(self.active)
+        i = int(np.searchsorted(rows, row))
+        if i >= len(rows) or rows[i] != row:  # an inactive row is not permuted
+            return self._optimism_rows(goal, np.array([row]))[0]
+        k = self.proto_q.shape[1]
+        src = self._optimism_order(len(rows) * k)[i * k:(i + 1) * k]
+        owners, inverse = np.unique(rows[src // k], return_inverse=True)
+        return self._optimism_rows(goal, owners)[inverse, src % k]
+
+    def _optimism_order(self, size: int) -> np.ndarray:
+        """The shuffle ablation's permutation of ``size`` optimistic values (one per block size, as the rewards')."""
+        return np.random.default_rng(self.config.shuffle_seed + size).permutation(size)
 
     def _optimism_rows(self, goal, rows) -> np.ndarray:
         c = self.config
@@ -220,7 +236,7 @@ class SomQTD(SomQ):
             return v
         rows = np.flatnonzero(self.active)
         block = v[rows].reshape(-1)
-        order = np.random.default_rng(self.config.shuffle_seed + block.size).permutation(block.size)
+        order = self._optimism_order(block.size)
         out = v.copy()
         out[rows] = block[order].reshape(len(rows), -1)
         return out

@@ -586,6 +586,23 @@ def test_the_shuffle_ablation_permutes_the_optimism_over_the_neurons_in_use():
     assert np.all(zero == 0.0)
 
 
+def test_one_row_of_the_shuffled_optimism_is_the_row_of_the_whole_permuted_table():
+    """The shuffle ablation's optimism of one neuron (what each learning decision asks for) is computed from the
+    pairs the permutation moves into that row; it must equal that row of the permuted table of every neuron,
+    sensed walls included."""
+    goal = (0.2, 0.0)
+    m = _heading_map(variant(DEFAULT, "hs", reward_ablation="shuffle"))
+    m.freespace.sense(0.05, 0.0, 0.0, (0, 0, 600, 600, 0, 0, 0, 0))
+    m.freespace.commit()
+    whole = m._optimism_rows(goal, None)  # every row: the permuted table
+    plain = m._optimism_rows(goal, np.arange(m.config.size))  # rows asked for by index: the neurons' own values
+    moved = 0
+    for j in range(45):  # 40 neurons in use, then 5 unused ones (not permuted)
+        assert np.array_equal(m._optimism(goal, j), whole[j]), j
+        moved += not np.array_equal(whole[j], plain[j])
+    assert moved >= 35  # control: the rows really are permuted ones, not the neurons' own values
+
+
 def test_the_default_drives_along_the_direction_of_the_best_tried_prototype_of_the_probed_neuron():
     m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
     assert isinstance(m, SomQTD) and DEFAULT.selection == "probe" and DEFAULT.action_space == "heading"
