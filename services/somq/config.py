@@ -114,6 +114,7 @@ class SomQConfig:
     replay_sweeps: int = 300  # most sweeps of one replay
     replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
     learn_goals: Literal["task", "task_home"] = "task_home"  # task_home: after reaching the goal, pursue the start (hindsight relabelling)
+    home_patience: int = 0  # [steps] task_home: the start is given up for the goal again after this many steps without reaching it (0: never)
     epsilon: float = 0.1  # learning: a random prototype with this probability
     action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
     hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
@@ -142,6 +143,7 @@ class SomQConfig:
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: Literal["nearest", "soft", "probe"] = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
     probe_q: float = 1.0  # selection = probe: weight of (1 - q)^2 (q: utility scaled to [0, 1] over the map)
+    probe_return: bool = False  # selection = probe: q is the estimated return, the shaped utility plus the potential Phi at the neuron (shaping lowers every utility of a state by Phi(s), so the shaped ones favour neurons far from the goal)
     soft_k: int = 4  # selection = soft: neurons blended
     soft_temp: float = 1.0  # selection = soft: weight exp(-d / soft_temp), d in recruitment radii squared
 

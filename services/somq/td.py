@@ -79,6 +79,7 @@ class SomQTD(SomQ):
         self._pursued = None
         self._home = (0.0, 0.0)
         self._steps = 0
+        self._pursuit_steps = 0  # learning steps since the pursued point last changed
         self._prev_xy = None
         self._was_avoiding = False
         self._test_held = None  # (neuron, action, steps left) of the test_hold option
@@ -408,6 +409,7 @@ class SomQTD(SomQ):
                 self.freespace.commit()
         if self._task_goal != goal:
             self._task_goal = self._pursued = goal
+            self._pursuit_steps = 0
         r = self._step_reward(x, y)
         self.discounted_return = c.gamma * self.discounted_return + r
         if phase == "test" and not c.test_caution:  # the paper's rule at test: avoidance only when near
@@ -539,11 +541,22 @@ class SomQTD(SomQ):
             seen[tried] = self.freespace.visible(x, y, pos[tried])
             if seen.any():
                 tried = seen
-        q = self.weights[:, Q]
+        q = self._probe_values()
         lo, hi = q[tried].min(), q[tried].max()
         scaled = (q - lo) / (hi - lo) if hi > lo else np.ones_like(q)
         d = np.where(tried, self._metric(x, y, theta) + self.config.probe_q * (1.0 - scaled) ** 2, np.inf)
         return int(np.argmin(d))
+
+    def _probe_values(self) -> np.ndarray:
+        """The utilities the probe compares across neurons: Wq, or with ``probe_return`` the return it estimates,
+        Wq + Phi(neuron) (potential-based shaping shifts every utility of a state by -Phi(s)). The ablations keep
+        Wq: the potential is part of the reward they corrupt, so it must not come back through the probe."""
+        c = self.config
+        q = self.weights[:, Q]
+        if not c.probe_return or c.shaping != "potential" or c.reward_ablation != "none":
+            return q
+        pos = self.weights[:, P] * self._span + self._lo
+        return q + somq_rl.potential(pos, self._task_goal, c.step_length)
 
     def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
@@ -586,6 +599,10 @@ class SomQTD(SomQ):
             elif not avoiding:
                 seg["trail"].append(((x, y, theta), seg["steps"], seg["avoided"], self._travel))
         self._steps += 1
+        self._pursuit_steps += 1
+        if (c.home_patience > 0 and self._pursuit_steps > c.home_patience and self._pursued == self._home
+                and self._pursued != self._task_goal and self._segment is None):
+            self._switch_goal()  # the start is out of reach for now (a corner the avoidance guards, drift)
         if self._steps % c.replay_every == 0 or self._values_for != (self._pursued, True):
             self.replay_for(self._pursued, optimistic=True)
         if seg is None and j >= 0 and (not avoiding or c.avoid_segments):
@@ -617,6 +634,7 @@ class SomQTD(SomQ):
 
     def _switch_goal(self) -> None:
         """Hindsight-style alternation: after reaching the task goal, pursue the start, then the goal again."""
+        self._pursuit_steps = 0
         if self.config.learn_goals == "task_home":
             self._pursued = self._home if self._pursued == self._task_goal else self._task_goal
 

@@ -684,6 +684,28 @@ def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_
     assert m._optimism_rows(goal, row)[0] == pytest.approx(without)
 
 
+@pytest.mark.parametrize("option, ablation, want", [(True, "none", "toward"), (False, "none", "away"),
+                                                     (True, "shuffle", "away"), (True, "zero", "away")])
+def test_the_probe_compares_returns_not_shaped_utilities_with_probe_return(option, ablation, want):
+    """Shaping lowers every utility of a state by its potential, so a neuron far from the goal has the larger
+    shaped Wq at the same return. probe_return adds the potential back; an ablation keeps Wq (the potential is
+    part of the reward it corrupts)."""
+    from khepera.services.somq.map import P, Q
+    goal = (0.2, 0.0)
+    m = SomQ(variant(DEFAULT, "pr", probe_return=option, freespace_probe=False, reward_ablation=ablation),
+             seed=3, bounds=BOUNDS)
+    m.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))
+    m.proto_n[:] = 0
+    neurons = {"toward": (1, (0.05, 0.0), 40.0), "away": (2, (-0.05, 0.0), 60.0)}  # equally near the robot
+    for j, pos, q in neurons.values():
+        m.weights[j, P] = (np.array(pos) - m._lo) / m._span
+        m.weights[j, Q] = q
+        m.active[j], m._far[j] = True, 0.0
+        m.proto_n[j, 0] = 1
+    # returns: 40 - 0.15 / 0.004 = 2.5 toward the goal, 60 - 0.25 / 0.004 = -2.5 away from it
+    assert m.probe(0.0, 0.0, 0.0) == neurons[want][0]
+
+
 @pytest.mark.parametrize("filtered", [True, False])
 def test_the_probe_skips_a_neuron_behind_a_sensed_wall_with_freespace_probe(filtered):
     from khepera.services.somq.map import P, Q
@@ -703,3 +725,25 @@ def test_the_probe_skips_a_neuron_behind_a_sensed_wall_with_freespace_probe(filt
     assert m.probe(0.0, 0.0, 0.0) == (near if filtered else behind)
     from khepera.services.somq.config import decides
     assert ("no sensed wall hides" in decides(m.config)) == filtered  # the demo's summary names the rule
+
+
+@pytest.mark.parametrize("patience", [0, 40])
+def test_home_patience_gives_the_start_up_for_the_goal_after_that_many_steps(patience):
+    """task_home: after the goal, the start is pursued; with home_patience the learner turns back to the goal
+    once it has pursued the start that long without reaching it (at the next segment boundary), never before."""
+    goal = (0.2, 0.0)
+    m = SomQ(variant(DEFAULT, "hp", home_patience=patience), seed=3, bounds=BOUNDS)
+    m.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))
+    m._switch_goal()  # as when the goal is reached: the start is pursued now
+    assert m._pursued == m._home
+    switched = None
+    for step in range(1, 200):
+        m.act(Percept(0.1, 0.1, 0.0, *goal, False, 5, 5, "learn"))  # stays away from the start
+        if m._pursued != m._home:
+            switched = step
+            break
+    if patience == 0:
+        assert switched is None
+    else:
+        assert switched is not None and patience < switched <= patience + DEFAULT.hold_steps + 1
+        assert m._pursued == goal
