@@ -208,6 +208,10 @@ SOMQ = replace(
     # reward gives a run along it and then straight to the goal (R-max style optimism); the shuffle ablation
     # permutes these values as it permutes the rewards, the zero ablation zeroes them
     explore="utility", optimism="heading",
+    # after the goal the start is pursued (hindsight alternation), but for 250 steps at most: the start corner,
+    # 4 cm from two walls the caution keeps the robot away from, often stayed out of reach for the rest of the
+    # learning phase, which then learned nothing more about the task goal
+    home_patience=250,
     # test: the paper's probe (p, d, g, q = 1): nearness traded against the neuron's utility
     selection="probe", probe_q=3.0,
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
