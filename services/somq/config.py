@@ -208,10 +208,11 @@ SOMQ = replace(
     # reward gives a run along it and then straight to the goal (R-max style optimism); the shuffle ablation
     # permutes these values as it permutes the rewards, the zero ablation zeroes them
     explore="utility", optimism="heading",
-    # after the goal the start is pursued (hindsight alternation), but for 250 steps at most: the start corner,
-    # 4 cm from two walls the caution keeps the robot away from, often stayed out of reach for the rest of the
-    # learning phase, which then learned nothing more about the task goal
-    home_patience=250,
+    # learning pursues the task goal only (the stored segments are still relabelled for any other goal): pursuing
+    # the start after each reach (task_home) cost more than it gave, as the start corner, 4 cm from two walls the
+    # caution keeps the robot away from, often held the rest of the learning phase (seeds 10-99: 369 successes of
+    # 540 against 330, and 354 with the start given up after 250 steps)
+    learn_goals="task",
     # test: the paper's probe (p, d, g, q = 1): nearness traded against the neuron's utility
     selection="probe", probe_q=3.0,
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
@@ -227,7 +228,8 @@ SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")
 # novelty exploration; not registered, kept for the tests of its rules and for comparison
 FIRST_SOMQ = replace(SOMQ, name="somq-first", action_space="wheels", proto_actions=WHEEL_PROTOTYPES, weight_d=1.0,
                      action_noise=0.1, avoid_segments=False, explore="novelty", optimism="constant",
-                     selection="nearest", hold_steps=12, test_untried=0.0, freespace=False, freespace_probe=False)
+                     selection="nearest", hold_steps=12, test_untried=0.0, freespace=False, freespace_probe=False,
+                     learn_goals="task_home")
 
 CONFIGS: dict[str, SomQConfig] = {c.name: c for c in (PAPER, GRAPH, SOMQ, SOMQ_SHUFFLED, SOMQ_ZERO)}
 

@@ -732,7 +732,7 @@ def test_home_patience_gives_the_start_up_for_the_goal_after_that_many_steps(pat
     """task_home: after the goal, the start is pursued; with home_patience the learner turns back to the goal
     once it has pursued the start that long without reaching it (at the next segment boundary), never before."""
     goal = (0.2, 0.0)
-    m = SomQ(variant(DEFAULT, "hp", home_patience=patience), seed=3, bounds=BOUNDS)
+    m = SomQ(variant(DEFAULT, "hp", learn_goals="task_home", home_patience=patience), seed=3, bounds=BOUNDS)
     m.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))
     m._switch_goal()  # as when the goal is reached: the start is pursued now
     assert m._pursued == m._home
