@@ -113,7 +113,7 @@ class SomQConfig:
     replay_every: int = 50  # [steps] learning steps between replays of the stored segments
     replay_sweeps: int = 300  # most sweeps of one replay
     replay_tol: float = 1e-3  # a replay stops when no utility changes more than this
-    learn_goals: Literal["task", "task_home"] = "task_home"  # task_home: after reaching the goal, pursue the start (hindsight relabelling)
+    learn_goals: Literal["task", "task_home"] = "task_home"  # task_home: after reaching the goal, pursue the start, then the goal again (the segments are relabelled for the pursued goal either way)
     home_patience: int = 0  # [steps] task_home: the start is given up for the goal again after this many steps without reaching it (0: never)
     epsilon: float = 0.1  # learning: a random prototype with this probability
     action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
