@@ -95,6 +95,24 @@ def test_wheel_bias_draws_the_configured_spread():
     assert 0.014 < spread < 0.026  # SD 2 %, 80 draws
 
 
+def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
+    """The odometry error at the end of learning grows with the wheel bias (same seeds and policy, bias 0 as the
+    control), and the test leg's error is measured from the reset at the start, so it is the smaller one."""
+    def drift(bias):
+        records = [run_task(Task("fixed", "open", "avoid", s, 0, 300, wheel_bias=bias))[0] for s in range(4)]
+        return [r["odometry_error"] for r in records]
+
+    exact, biased = drift(0.0), drift(0.03)
+    assert max(exact) < 0.01  # slip only: millimetres over 300 steps
+    assert sorted(biased)[2] > 3 * sorted(exact)[2] and max(biased) > 0.01
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import run_learning, run_test
+    stack = build_stack(Task("fixed", "open", "reactive", 1, 400, 20, wheel_bias=0.03))
+    info = run_learning(stack, 400)
+    leg = run_test(stack, stack.arena.goal, 20)
+    assert info["learn_odometry_error"] > leg.odometry_error and info["learn_heading_error"] >= 0.0
+
+
 def test_a_curve_point_is_the_run_learned_that_long():
     """Learning once and testing copies gives what separate runs of each budget give."""
     from khepera.tools.bench.curve import CurveTask, curve_rows, run_curve_task

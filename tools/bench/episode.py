@@ -49,6 +49,7 @@ class Leg:
     path_length: float = 0.0  # [m] ground truth
     contacts: int = 0
     takeovers: int = 0  # steps in which obstacle avoidance chose the action
+    odometry_error: float = 0.0  # [m] odometry estimate against ground truth when the leg ended
     trace: list = field(default_factory=list)
 
 
@@ -81,7 +82,8 @@ class Stack:
                               source=lambda start=self.start: to_frame(start, learning_goals()))
         # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
-        self.bus = InProcessBus([self.goals, self.sim, OdometryCore(), ObstacleCore(), self.learner], guard=False)
+        self.odometry = OdometryCore()
+        self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None
         self._begin()
@@ -114,6 +116,14 @@ class Stack:
     @property
     def contacts(self) -> int:
         return self.pose.collisions if self.pose is not None else 0
+
+    def odometry_error(self) -> tuple[float, float]:
+        """How far the odometry estimate is from ground truth: ([m] position, [rad] |heading|), in the odometry
+        frame (the drift since the last ``srv/reset``; the wheel bias makes it grow with the distance driven)."""
+        odo = self.odometry.integrator
+        x, y = to_frame(self.start, (self.pose.x, self.pose.y))
+        heading = math.remainder(self.pose.theta - self.start[2] - odo.theta, math.tau)
+        return math.hypot(x - odo.x, y - odo.y), abs(heading)
 
     def at(self, goal, tolerance: float) -> bool:
         return math.hypot(self.pose.x - goal[0], self.pose.y - goal[1]) <= tolerance
@@ -152,8 +162,10 @@ def run_learning(stack: Stack, steps: int) -> dict:
         stack.settle()
     while stack.steps - steps0 < steps and stack.step():
         pass
+    position, heading = stack.odometry_error()
     return {"learn_reached": stack.reached - reached0, "learn_contacts": stack.contacts - contacts0,
-            "learn_takeovers": stack.takeovers - takeovers0}
+            "learn_takeovers": stack.takeovers - takeovers0, "learn_odometry_error": position,
+            "learn_heading_error": heading}
 
 
 def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
@@ -167,6 +179,7 @@ def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     leg.success = stack.at(goal, tolerance)
     leg.steps, leg.path_length, leg.takeovers = stack.steps, stack.path_length, stack.takeovers
     leg.contacts = stack.contacts
+    leg.odometry_error = stack.odometry_error()[0]
     leg.trace = stack.trace or []
     stack.trace = None
     return leg
