@@ -61,6 +61,11 @@ def wrap_angle(theta: float) -> float:
     return math.remainder(theta, math.tau)
 
 
+def pose_error(estimate, truth) -> tuple[float, float]:
+    """How far a pose estimate (x, y, theta) is from the true pose in the same frame: ([m] position, [rad] |heading|)."""
+    return math.hypot(truth[0] - estimate[0], truth[1] - estimate[1]), abs(wrap_angle(truth[2] - estimate[2]))
+
+
 def counter_delta(new: int, old: int) -> int:
     """Signed difference of two 32-bit counters (a wrap is a small step)."""
     return (new - old + _HALF) % _WRAP - _HALF

@@ -31,7 +31,7 @@ from khepera.services.goals import GoalConfig, GoalCore, to_start_frame
 from khepera.services.node.inprocess import InProcessBus
 from khepera.services.learner import LearnerConfig, LearnerCore
 from khepera.services.obstacles import ObstacleCore
-from khepera.services.odometry import OdometryCore
+from khepera.services.odometry import OdometryCore, pose_error
 from khepera.sim.service import SimConfig, SimCore
 from khepera.sim.world import MotionConfig, World
 
@@ -121,9 +121,8 @@ class Stack:
         """How far the odometry estimate is from ground truth: ([m] position, [rad] |heading|), in the odometry
         frame (the drift since the last ``srv/reset``; the wheel bias makes it grow with the distance driven)."""
         odo = self.odometry.integrator
-        x, y = to_frame(self.start, (self.pose.x, self.pose.y))
-        heading = math.remainder(self.pose.theta - self.start[2] - odo.theta, math.tau)
-        return math.hypot(x - odo.x, y - odo.y), abs(heading)
+        truth = (*to_frame(self.start, (self.pose.x, self.pose.y)), self.pose.theta - self.start[2])
+        return pose_error((odo.x, odo.y, odo.theta), truth)
 
     def at(self, goal, tolerance: float) -> bool:
         return math.hypot(self.pose.x - goal[0], self.pose.y - goal[1]) <= tolerance

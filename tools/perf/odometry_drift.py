@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from khepera.services.odometry import OdometryIntegrator
+from khepera.services.odometry import OdometryIntegrator, pose_error
 from khepera.services.robot import constants as K
 from khepera.sim.arena import arena_from_spec
 from khepera.sim.world import World
@@ -40,7 +40,7 @@ def drift(plan, noise: bool, seed: int) -> tuple[float, float]:
             obs = world.step(left, right)
             est = odo.update(*obs.encoders, obs.time)
     x, y, th = world.pose
-    return math.hypot(x - x0 - est[0], y - y0 - est[1]), abs(math.remainder(th - th0 - est[2], math.tau))
+    return pose_error(est, (x - x0, y - y0, th - th0))  # the start heading is 0: no rotation needed
 
 
 def main(argv: list[str]) -> int:
