@@ -28,9 +28,10 @@ import logging
 import math
 from dataclasses import dataclass
 
-from khepera.protocol import Encoders, Odometry, ResetRequest
+from khepera.protocol import Encoders, Odometry, Proximity, ResetRequest
 from khepera.services.robot import constants as K
 from khepera.services.node.core import Core, LogLimiter
+from khepera.services.wall_lines import WallLineConfig, WallLines
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,7 @@ class OdometryConfig:
     reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
+    wall_lines: bool = True  # correct the pose from the walls the side IR follows (services/wall_lines.py)
 
 
 def wrap_angle(theta: float) -> float:
@@ -98,6 +100,11 @@ class OdometryIntegrator:
 
     def pose(self) -> Pose:
         return self.x, self.y, self.theta, self.v, self.omega
+
+    @property
+    def stamp(self) -> float | None:
+        """[s] stamp of the last reading integrated (None before the first)."""
+        return None if self._ref is None else self._ref[2]
 
     def update(self, left: int, right: int, stamp: float) -> Pose | None:
         """Integrate one reading; None when the reading was rejected as an impossible jump."""
@@ -148,7 +155,9 @@ class OdometryIntegrator:
 
 
 class OdometryCore(Core):
-    """Encoders in, Odometry out; serves srv/reset (origin := current pose)."""
+    """Encoders in, Odometry out; serves srv/reset (origin := current pose). With ``config.wall_lines``, also
+    Proximity in: each reading is paired with the pose integrated at its stamp, and a wall-line match corrects
+    that pose (``services/wall_lines.py``)."""
 
     name = "odometry"
     inputs = (Encoders,)
@@ -156,22 +165,42 @@ class OdometryCore(Core):
     def __init__(self, config: OdometryConfig = OdometryConfig()):
         self.config = config
         self.integrator = OdometryIntegrator(config)
+        self.walls = WallLines(WallLineConfig()) if config.wall_lines else None
+        if self.walls is not None:
+            self.inputs = (Encoders, Proximity)
+        self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
         self.gaps = 0
         self.origin_resets = 0
         self.published = 0
         self._last_seq: int | None = None
         self._warnings = LogLimiter(config.warn_interval)
 
-    def on_message(self, msg: Encoders, now: float) -> list[Odometry]:
+    def on_message(self, msg: Encoders | Proximity, now: float) -> list[Odometry]:
+        if type(msg) is Proximity:
+            self._reading = msg
+            stamp = self.integrator.stamp
+            if stamp is not None and stamp >= msg.stamp:  # the pose at the reading's stamp is already integrated
+                self._correct()
+            return []
         self._check_seq(msg.seq, now)
         pose = self.integrator.update(msg.left, msg.right, msg.stamp)
         if pose is None:
             self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump or stamp gap at stamp %.3f "
                                 "rejected", msg.stamp)
             return []
+        if self._reading is not None and self._reading.stamp <= msg.stamp:
+            self._correct()
         self.published += 1
-        x, y, theta, v, omega = pose
-        return [Odometry(stamp=msg.stamp, x=x, y=y, theta=theta, v=v, omega=omega)]
+        i = self.integrator
+        return [Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega)]
+
+    def _correct(self) -> None:
+        """The pending IR reading against the wall-line landmarks, at the current pose."""
+        reading, self._reading = self._reading, None
+        i = self.integrator
+        corrected = self.walls.observe(i.x, i.y, i.theta, reading.values)
+        if corrected is not None:
+            i.x, i.y, i.theta = corrected
 
     def _check_seq(self, seq: int, now: float) -> None:
         last, self._last_seq = self._last_seq, seq
@@ -188,6 +217,9 @@ class OdometryCore(Core):
         x, y, theta, _, _ = self.integrator.pose()
         self.integrator.reset()
         self.origin_resets += 1
+        if self.walls is not None:  # the landmarks stay: the robot is back at the origin it was started from
+            self.walls.clear_windows()
+            self._reading = None
         return {"previous": [x, y, theta]}
 
     def stats(self) -> dict:
@@ -196,4 +228,5 @@ class OdometryCore(Core):
             "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "refused_stamps": i.refused_stamps,
             "resets": i.resets,
             "origin_resets": self.origin_resets, "published": self.published,
+            **(self.walls.stats() if self.walls is not None else {}),
         }

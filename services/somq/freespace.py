@@ -18,32 +18,17 @@ import math
 import numpy as np
 
 from khepera.services.robot import constants as K
+from khepera.services.robot.ir_range import reading_range, sensor_points
 
 OCTILE = math.sqrt(4 - 2 * math.sqrt(2))  # the 8-neighbour path's largest overestimate of a Euclidean distance
 _STEPS = ((0, 1, 1.0), (1, 0, 1.0), (0, -1, 1.0), (-1, 0, 1.0),
           (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2)))
 
 
-def reading_range(values, level: float) -> np.ndarray:
-    """[m] distance along each sensor's axis that the calibration gives its reading; nan below ``level``."""
-    v = np.asarray(values, dtype=float)
-    table_v, table_d = K.IR_TABLE[::-1, 0], K.IR_TABLE[::-1, 1] / 1000.0  # readings rising
-    d = np.interp(v, table_v, table_d)
-    return np.where(v >= level, d, np.nan)
-
-
 def hit_points(x: float, y: float, theta: float, values, level: float) -> np.ndarray:
     """(M, 2) odometry-frame points where the sensors reading at least ``level`` see a surface."""
-    d = reading_range(values, level)
-    seen = np.flatnonzero(np.isfinite(d))
-    if not seen.size:
-        return np.zeros((0, 2))
-    mount = K.SENSOR_POSES_MM[seen]
-    ang = theta + np.radians(mount[:, 2])
-    c, s = math.cos(theta), math.sin(theta)
-    bx, by = mount[:, 0] / 1000.0, mount[:, 1] / 1000.0
-    ox, oy = x + c * bx - s * by, y + s * bx + c * by
-    return np.stack([ox + d[seen] * np.cos(ang), oy + d[seen] * np.sin(ang)], axis=1)
+    pts = sensor_points(x, y, theta, reading_range(values, level))
+    return pts[np.isfinite(pts[:, 0])]
 
 
 class FreespaceMap:

@@ -99,7 +99,8 @@ def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
     """The odometry error at the end of learning grows with the wheel bias (same seeds and policy, bias 0 as the
     control), and the test leg's error is measured from the reset at the start, so it is the smaller one."""
     def drift(bias):
-        records = [run_task(Task("fixed", "open", "avoid", s, 0, 300, wheel_bias=bias))[0] for s in range(4)]
+        records = [run_task(Task("fixed", "open", "avoid", s, 0, 300, wheel_bias=bias, wall_lines=False))[0]
+                   for s in range(4)]
         return [r["odometry_error"] for r in records]
 
     exact, biased = drift(0.0), drift(0.03)
@@ -107,10 +108,44 @@ def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
     assert sorted(biased)[2] > 3 * sorted(exact)[2] and max(biased) > 0.01
     from khepera.tools.bench.runs import build_stack
     from khepera.tools.bench.episode import run_learning, run_test
-    stack = build_stack(Task("fixed", "open", "reactive", 1, 400, 20, wheel_bias=0.03))
+    stack = build_stack(Task("fixed", "open", "reactive", 1, 400, 20, wheel_bias=0.03, wall_lines=False))
     info = run_learning(stack, 400)
     leg = run_test(stack, stack.arena.goal, 20)
     assert info["learn_odometry_error"] > leg.odometry_error and info["learn_heading_error"] >= 0.0
+
+
+def test_the_odometry_error_compares_the_pose_of_the_stamp_the_odometry_integrated():
+    """A step ends when the sim has published its pose, before the odometry has its encoders: the error is taken
+    against the previous true pose. Exact wheels: millirad; against the newest pose (the control) a turning robot
+    is a whole step ahead."""
+    from khepera.services.odometry import pose_error
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import to_frame
+    stack = build_stack(Task("fixed", "open", "random", 2, 0, 60, wheel_bias=0.0, wall_lines=False))
+    stack.settle()
+    errors, ahead = [], []
+    for _ in range(60):
+        stack.step()
+        errors.append(stack.odometry_error()[1])
+        i, p = stack.odometry.integrator, stack.pose
+        ahead.append(pose_error((i.x, i.y, i.theta), (*to_frame(stack.start, (p.x, p.y)), p.theta - stack.start[2]))[1])
+    assert max(errors) < 0.02
+    assert max(ahead) > 0.05
+
+
+def test_the_wall_lines_take_out_most_of_the_heading_drift():
+    """The same wandering runs (seeds, bias 1.5 %) with and without the odometry's wall-line corrections: with them
+    the heading error after 600 steps is smaller in most runs, and its median less than half."""
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import run_learning
+
+    def heading_errors(wall_lines):
+        return [run_learning(build_stack(Task("fixed", "wall", "avoid", s, 600, 20, wheel_bias=0.015,
+                                              wall_lines=wall_lines)), 600)["learn_heading_error"] for s in range(8)]
+
+    plain, corrected = heading_errors(False), heading_errors(True)
+    assert sum(c < p for c, p in zip(corrected, plain)) >= 6
+    assert sorted(corrected)[4] < 0.5 * sorted(plain)[4]
 
 
 def test_a_curve_point_is_the_run_learned_that_long():

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from khepera.services.robot import constants as K
-from khepera.services.somq.freespace import FreespaceMap, hit_points, reading_range
+from khepera.services.robot.ir_range import reading_range
+from khepera.services.somq.freespace import FreespaceMap, hit_points
 
 BOUNDS = (-0.3, -0.3, 0.3, 0.3)
 FRONT = (0, 0, 600, 600, 0, 0, 0, 0)  # the two front sensors see a surface, nothing else does

@@ -31,7 +31,7 @@ from khepera.services.goals import GoalConfig, GoalCore, to_start_frame
 from khepera.services.node.inprocess import InProcessBus
 from khepera.services.learner import LearnerConfig, LearnerCore
 from khepera.services.obstacles import ObstacleCore
-from khepera.services.odometry import OdometryCore, pose_error
+from khepera.services.odometry import OdometryConfig, OdometryCore, pose_error
 from khepera.sim.service import SimConfig, SimCore
 from khepera.sim.world import MotionConfig, World
 
@@ -73,7 +73,7 @@ class Stack:
     """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
-                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0):
+                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True):
         self.arena, self.start = arena, tuple(arena.start)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))
@@ -82,7 +82,7 @@ class Stack:
                               source=lambda start=self.start: to_frame(start, learning_goals()))
         # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
-        self.odometry = OdometryCore()
+        self.odometry = OdometryCore(OdometryConfig(wall_lines=wall_lines))
         self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None
@@ -96,6 +96,7 @@ class Stack:
     # -- what the bench reads off the bus -------------------------------------
     def _begin(self) -> None:
         self.pose: SimPose | None = None
+        self._previous: SimPose | None = None  # the pose before ``pose``: what the odometry has integrated last
         self.path_length = 0.0  # [m] ground truth since the phase began
         self.steps = self.takeovers = self.reached = 0
 
@@ -104,7 +105,7 @@ class Stack:
         if kind is SimPose:
             if self.pose is not None:
                 self.path_length += math.hypot(msg.x - self.pose.x, msg.y - self.pose.y)
-            self.pose = msg
+            self._previous, self.pose = self.pose, msg
         elif kind is LearnerStep:
             self.steps += 1
             self.takeovers += msg.avoiding
@@ -119,9 +120,12 @@ class Stack:
 
     def odometry_error(self) -> tuple[float, float]:
         """How far the odometry estimate is from ground truth: ([m] position, [rad] |heading|), in the odometry
-        frame (the drift since the last ``srv/reset``; the wheel bias makes it grow with the distance driven)."""
+        frame (the drift since the last ``srv/reset``; the wheel bias makes it grow with the distance driven).
+        The true pose is the one of the stamp the odometry integrated last: a step ends when the sim has published
+        its pose, before the odometry has its encoders."""
         odo = self.odometry.integrator
-        truth = (*to_frame(self.start, (self.pose.x, self.pose.y)), self.pose.theta - self.start[2])
+        pose = self._previous if self._previous is not None and self._previous.stamp == odo.stamp else self.pose
+        truth = (*to_frame(self.start, (pose.x, pose.y)), pose.theta - self.start[2])
         return pose_error((odo.x, odo.y, odo.theta), truth)
 
     def at(self, goal, tolerance: float) -> bool:

@@ -33,15 +33,18 @@ class GoalDepTask:
     learn_steps: int
     wheel_bias: float
     config: SomQConfig | None = None
+    wall_lines: bool = True
 
 
-def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None) -> list[GoalDepTask]:
+def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None,
+                          wall_lines: bool = True) -> list[GoalDepTask]:
     """On the first arena that has held-out goals (paper if given)."""
     arena = "paper" if "paper" in arenas else next((a for a in arenas if arena_of(a).goals), None)
     if arena is None or learn_steps == 0:
         return []
     variants = variants or {}
-    return [GoalDepTask(arena, p, s, learn_steps, wheel_bias, variants.get(p)) for p in policies for s in range(seeds)]
+    return [GoalDepTask(arena, p, s, learn_steps, wheel_bias, variants.get(p), wall_lines) for p in policies
+            for s in range(seeds)]
 
 
 def goal_pair(arena) -> tuple[tuple, tuple]:
@@ -61,10 +64,12 @@ def learned_state(policy) -> dict[str, np.ndarray]:
 
 def run_goal_dependence(t: GoalDepTask) -> list[dict]:
     arena = arena_of(t.arena)
-    task = Task("fixed", t.arena, t.policy, t.seed, t.learn_steps, 1, t.config, wheel_bias=t.wheel_bias)
+    task = Task("fixed", t.arena, t.policy, t.seed, t.learn_steps, 1, t.config, wheel_bias=t.wheel_bias,
+                wall_lines=t.wall_lines)
     states = []
     for goal in goal_pair(arena):
-        stack = Stack(arena, t.seed, make_policy(task, arena, [goal]), lambda g=goal: g, wheel_bias=t.wheel_bias)
+        stack = Stack(arena, t.seed, make_policy(task, arena, [goal]), lambda g=goal: g, wheel_bias=t.wheel_bias,
+                      wall_lines=t.wall_lines)
         run_learning(stack, t.learn_steps)
         states.append(learned_state(stack.learner.somq))
     a, b = states

@@ -1,0 +1,138 @@
+"""Heading and position corrections for dead reckoning from the walls the side IR sensors follow.
+
+A per-wheel scale error of 1 % turns the odometry's heading by about 0.3 rad per metre driven straight: after a
+1000-step learning phase the median heading error is 0.5 rad, and a map learned in that frame no longer matches the
+one the test starts in. Walls are the only external reference the robot senses. While a side sensor (left or right
+90 deg) reads a surface, the points it sees along the track, in the odometry frame, lie on a line; a window of them
+that is long enough and straight enough is a *wall-line observation*: an oriented line (its normal points toward
+the robot, so the two faces of a thin wall are different lines) with an offset.
+
+The first observation of a line becomes a landmark; a later one that matches a landmark (normal within
+``match_angle``, the observed points within ``match_offset`` of the line) turns the pose by ``gain`` of the angle
+between them, about the observed points, and moves it by ``gain_position`` of the remaining offset along the
+landmark's normal. A landmark keeps the frame it was first seen in, so the drift between two visits of one wall is
+taken out; early landmarks, seen with little drift, hold the frame of the start. No map of the arena is given: the
+landmarks are what the robot itself sensed. Straight walls are assumed; a curved wall yields no observation (its
+window is not straight), so it corrects nothing.
+
+The frame of the landmarks is the odometry origin: a ``srv/reset`` keeps them, as the paper places the robot back at
+its start ``(0, 0)`` before the test, and the learner's map is in the same frame.
+
+Pure logic, no zenoh: ``OdometryCore`` calls ``observe`` with each IR reading and its own pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from khepera.services.robot.ir_range import reading_range, sensor_points
+
+
+@dataclass(frozen=True)
+class WallLineConfig:
+    level: float = 200.0  # [IR units] a reading at least this high is a surface (about 37 mm on the calibration)
+    window: int = 8  # consecutive readings of one sensor fitted as one line
+    min_span: float = 0.04  # [m] the window's points must spread at least this far along the line
+    max_rms: float = 0.0015  # [m] ... and lie this close to it (RMS): a corner or a glancing reading is no line
+    match_angle: float = 0.3  # [rad] an observation matches a landmark whose normal is this close ...
+    match_offset: float = 0.025  # [m] ... and whose line passes this close to the observed points
+    gain: float = 0.4  # fraction of the angle to the matched landmark taken out per observation
+    gain_position: float = 0.4  # fraction of the offset to the matched landmark taken out per observation
+    sensors: tuple[int, ...] = (0, 1, 4, 5)  # the side sensors (left 90, left 45, right 45, right 90 deg)
+
+
+def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Total least squares line through ``points`` (N, 2): (centroid, unit direction, span along it [m], RMS [m])."""
+    centre = points.mean(axis=0)
+    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
+    direction = vt[0]
+    along = (points - centre) @ direction
+    return centre, direction, float(along.max() - along.min()), float(sv[-1] / math.sqrt(len(points)))
+
+
+class WallLines:
+    """Landmark lines from the side IR sensors, and the pose corrections they give (see the module's text)."""
+
+    def __init__(self, config: WallLineConfig = WallLineConfig()):
+        self.config = config
+        self.normals: list[float] = []  # landmark k: normal angle [rad] (toward where the robot was) ...
+        self.offsets: list[float] = []  # ... and offset [m]: the line is {p : n . p = offset}
+        self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y)
+        self.observations = self.matches = 0
+        self.turned = 0.0  # [rad] total |heading correction|
+        self.moved = 0.0  # [m] total |position correction|
+
+    def clear_windows(self) -> None:
+        """Forget the readings not yet fitted (after a correction, or when the robot was put back at the origin:
+        ``srv/reset`` keeps the landmarks)."""
+        for w in self._windows.values():
+            w.clear()
+
+    def observe(self, x: float, y: float, theta: float, values) -> tuple[float, float, float] | None:
+        """One IR reading (the 8 values), the robot at (x, y, theta) in the odometry frame; the corrected pose
+        when a window matched a landmark, else None."""
+        points = sensor_points(x, y, theta, reading_range(values, self.config.level))
+        for sensor, window in self._windows.items():
+            hx, hy = points[sensor]
+            if not math.isfinite(hx):
+                window.clear()
+                continue
+            window.append((hx, hy, x, y))
+            if len(window) == window.maxlen:
+                corrected = self._fit(window, x, y, theta)
+                if corrected is not None:
+                    self.clear_windows()
+                    return corrected
+        return None
+
+    def _fit(self, window, x: float, y: float, theta: float) -> tuple[float, float, float] | None:
+        cfg = self.config
+        rows = np.asarray(window)
+        centre, direction, span, rms = fit_line(rows[:, :2])
+        if span < cfg.min_span or rms > cfg.max_rms:
+            return None
+        self.observations += 1
+        normal = np.array([-direction[1], direction[0]])
+        if normal @ (rows[:, 2:].mean(axis=0) - centre) < 0.0:
+            normal = -normal
+        angle = math.atan2(normal[1], normal[0])
+        k, turn = self._match(angle, centre)
+        if k is None:
+            self.normals.append(angle)
+            self.offsets.append(float(normal @ centre))
+            return None
+        self.matches += 1
+        return self._correct(k, cfg.gain * turn, centre, x, y, theta)
+
+    def _match(self, angle: float, centre: np.ndarray) -> tuple[int | None, float]:
+        """The landmark nearest the observation (angle and offset in units of their tolerances), and its turn."""
+        cfg = self.config
+        best, best_score, best_turn = None, math.inf, 0.0
+        for k, (n, off) in enumerate(zip(self.normals, self.offsets)):
+            turn = math.remainder(n - angle, math.tau)
+            gap = off - (math.cos(n) * centre[0] + math.sin(n) * centre[1])
+            score = abs(turn) / cfg.match_angle + abs(gap) / cfg.match_offset
+            if abs(turn) < cfg.match_angle and abs(gap) < cfg.match_offset and score < best_score:
+                best, best_score, best_turn = k, score, turn
+        return best, best_turn
+
+    def _correct(self, k: int, turn: float, centre, x: float, y: float, theta: float) -> tuple[float, float, float]:
+        """Turn the pose by ``turn`` about the observed points, then shift it along landmark k's normal by
+        ``gain_position`` of the offset left."""
+        c, s = math.cos(turn), math.sin(turn)
+        rx, ry = x - centre[0], y - centre[1]
+        nx, ny = math.cos(self.normals[k]), math.sin(self.normals[k])
+        gap = self.offsets[k] - (nx * centre[0] + ny * centre[1])  # the centre is the rotation's fixed point
+        shift = self.config.gain_position * gap
+        new_x, new_y = centre[0] + c * rx - s * ry + shift * nx, centre[1] + s * rx + c * ry + shift * ny
+        self.turned += abs(turn)
+        self.moved += math.hypot(new_x - x, new_y - y)
+        return new_x, new_y, math.remainder(theta + turn, math.tau)
+
+    def stats(self) -> dict:
+        return {"wall_landmarks": len(self.normals), "wall_observations": self.observations,
+                "wall_matches": self.matches, "wall_turned": round(self.turned, 4), "wall_moved": round(self.moved, 4)}

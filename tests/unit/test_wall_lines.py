@@ -1,0 +1,109 @@
+"""Wall-line corrections of the odometry (services/wall_lines.py) and their pairing in OdometryCore."""
+
+import math
+
+import numpy as np
+import pytest
+
+from khepera.protocol import Encoders, Proximity
+from khepera.services.node.core import FakeBus
+from khepera.services.odometry import OdometryConfig, OdometryCore
+from khepera.services.robot import constants as K
+from khepera.services.wall_lines import WallLineConfig, WallLines, fit_line
+
+RIGHT = 5  # the right 90-degree sensor, at (9.5, -23) mm on the body
+WALL_Y = -0.05  # [m] a wall along x, below a robot driving along y = 0
+
+
+def reading(distance: float) -> int:
+    """The calibration's reading for a surface ``distance`` [m] along a sensor's axis."""
+    return int(round(np.interp(distance * 1000.0, K.IR_TABLE[:, 1], K.IR_TABLE[:, 0])))
+
+
+def right_wall_values() -> tuple:
+    """The robot parallel to the wall at y = 0: the right sensor sees it 50 - 23 mm away, no other sensor reads."""
+    values = [0] * 8
+    values[RIGHT] = reading(-WALL_Y + K.SENSOR_POSES_MM[RIGHT, 1] / 1000.0)
+    return tuple(values)
+
+
+def drive(walls: WallLines, theta: float, steps: int = 8, step: float = 0.006, x0: float = 0.0):
+    """The robot truly parallel to the wall, its odometry believing heading ``theta``: what ``observe`` returns
+    (by default one window of readings: one observation)."""
+    values = right_wall_values()
+    x, y = x0, 0.0
+    assert walls.observe(x, y, theta, (0,) * 8) is None  # off the wall between two passes: nothing seen
+    for _ in range(steps):
+        corrected = walls.observe(x, y, theta, values)
+        if corrected is not None:
+            return corrected
+        x, y = x + step * math.cos(theta), y + step * math.sin(theta)
+    return None
+
+
+def test_fit_line_is_exact_on_a_line_and_rough_on_a_corner():
+    t = np.linspace(0.0, 0.05, 8)
+    centre, direction, span, rms = fit_line(np.stack([t, 0.3 * t + 0.1], axis=1))
+    assert span == pytest.approx(0.05 * math.hypot(1, 0.3)) and rms < 1e-12
+    assert abs(direction[1] / direction[0]) == pytest.approx(0.3)
+    corner = np.array([[0, 0], [0.01, 0], [0.02, 0], [0.03, 0], [0.03, 0.01], [0.03, 0.02], [0.03, 0.03], [0.03, 0.04]])
+    assert fit_line(corner)[3] > WallLineConfig().max_rms  # a corner is no line
+
+
+def test_a_first_observation_is_a_landmark_and_corrects_nothing():
+    walls = WallLines()
+    assert drive(walls, 0.0) is None
+    assert walls.observations == 1 and walls.matches == 0 and len(walls.normals) == 1
+    assert walls.normals[0] == pytest.approx(math.pi / 2)  # the normal points from the wall toward the robot
+    assert walls.offsets[0] == pytest.approx(WALL_Y, abs=1e-3)
+
+
+def test_a_later_pass_with_a_drifted_heading_is_turned_toward_the_landmark():
+    """Heading 0.1 rad off on the second pass: the pose turns by gain x 0.1 back toward the wall's direction and
+    comes closer to its true line; the landmark stays where it was first seen."""
+    cfg = WallLineConfig()
+    walls = WallLines(cfg)
+    drive(walls, 0.0)
+    first = (walls.normals[0], walls.offsets[0])
+    x, y, theta = drive(walls, 0.1, x0=0.10)
+    assert theta == pytest.approx(0.1 * (1 - cfg.gain), abs=1e-6)
+    assert abs(y) < 7 * 0.006 * math.sin(0.1)  # closer to its true y = 0 than the drifted odometry had it
+    assert walls.matches == 1 and walls.turned == pytest.approx(cfg.gain * 0.1, abs=1e-6)
+    assert (walls.normals[0], walls.offsets[0]) == first
+    # control: the same pass with the heading right turns nothing and stays on the line
+    same = WallLines(cfg)
+    drive(same, 0.0)
+    x2, y2, theta2 = drive(same, 0.0, x0=0.10)
+    assert theta2 == pytest.approx(0.0, abs=1e-9) and y2 == pytest.approx(0.0, abs=1e-4)
+
+
+def test_a_line_too_far_off_any_landmark_is_a_new_landmark_not_a_correction():
+    walls = WallLines()
+    drive(walls, 0.0)
+    assert drive(walls, 0.5, x0=0.10) is None  # 0.5 rad > match_angle
+    assert walls.matches == 0 and len(walls.normals) == 2
+
+
+def test_odometry_pairs_each_reading_with_the_pose_of_its_stamp_and_off_is_pure_dead_reckoning():
+    """The sim sends Proximity before Encoders of the same stamp: the reading waits for its pose. The robot drives
+    straight along the wall twice (counters as the wheels turn), the second time after a heading error was put
+    into the integrator; with wall_lines the error shrinks, without it stays."""
+    def run(wall_lines: bool) -> float:
+        core = OdometryCore(OdometryConfig(wall_lines=wall_lines))
+        assert (Proximity in core.inputs) is wall_lines
+        drv = FakeBus(core)
+        pulses = round(0.006 / (K.MM_PER_PULSE / 1000.0))  # 6 mm a step
+        values = right_wall_values()
+        left = right = 0
+        for k in range(60):
+            if k == 30:  # back at the start of the wall, heading off by 0.1 rad (as a drifting odometry would be)
+                core.integrator.x, core.integrator.y, core.integrator.theta = 0.0, 0.0, 0.1
+            stamp = 0.1 * k
+            if wall_lines:
+                drv.send(Proximity(stamp=stamp, seq=k, values=values))
+            out = drv.send(Encoders(stamp=stamp, seq=k, left=left, right=right))
+            left, right = left + pulses, right + pulses
+        return abs(out[-1].theta)
+
+    assert run(False) == pytest.approx(0.1)
+    assert run(True) < 0.05
