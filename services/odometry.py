@@ -18,6 +18,10 @@ Robustness rules, all counted in ``stats()``:
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
+With ``wall_lines`` (the default) the core also takes the IR readings: the walls the side sensors
+follow correct the pose's heading and position toward where those walls were first seen
+(``services/wall_lines.py``); ``wall_lines = false`` is plain dead reckoning.
+
 The defaults (0.08 mm/pulse, 53 mm wheel base, with their sources) come from
 ``khepera.services.robot.constants``, so the odometry and the simulator cannot disagree.
 """
@@ -56,6 +60,7 @@ class OdometryConfig:
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
     wall_lines: bool = True  # correct the pose from the walls the side IR follows (services/wall_lines.py)
+    pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
 
 
 def wrap_angle(theta: float) -> float:
@@ -169,6 +174,7 @@ class OdometryCore(Core):
         if self.walls is not None:
             self.inputs = (Encoders, Proximity)
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
+        self.unpaired = 0  # IR readings with no encoder reading within pair_window: not used
         self.gaps = 0
         self.origin_resets = 0
         self.published = 0
@@ -180,7 +186,7 @@ class OdometryCore(Core):
             self._reading = msg
             stamp = self.integrator.stamp
             if stamp is not None and stamp >= msg.stamp:  # the pose at the reading's stamp is already integrated
-                self._correct()
+                self._correct(stamp)
             return []
         self._check_seq(msg.seq, now)
         pose = self.integrator.update(msg.left, msg.right, msg.stamp)
@@ -189,14 +195,17 @@ class OdometryCore(Core):
                                 "rejected", msg.stamp)
             return []
         if self._reading is not None and self._reading.stamp <= msg.stamp:
-            self._correct()
+            self._correct(msg.stamp)
         self.published += 1
         i = self.integrator
         return [Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega)]
 
-    def _correct(self) -> None:
-        """The pending IR reading against the wall-line landmarks, at the current pose."""
+    def _correct(self, stamp: float) -> None:
+        """The pending IR reading against the wall-line landmarks, at the current pose (of ``stamp``)."""
         reading, self._reading = self._reading, None
+        if stamp - reading.stamp > self.config.pair_window:  # the pose has moved on since the reading
+            self.unpaired += 1
+            return
         i = self.integrator
         corrected = self.walls.observe(i.x, i.y, i.theta, reading.values)
         if corrected is not None:
@@ -228,5 +237,5 @@ class OdometryCore(Core):
             "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "refused_stamps": i.refused_stamps,
             "resets": i.resets,
             "origin_resets": self.origin_resets, "published": self.published,
-            **(self.walls.stats() if self.walls is not None else {}),
+            **({**self.walls.stats(), "unpaired_readings": self.unpaired} if self.walls is not None else {}),
         }

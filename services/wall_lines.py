@@ -18,6 +18,10 @@ window is not straight), so it corrects nothing.
 The frame of the landmarks is the odometry origin: a ``srv/reset`` keeps them, as the paper places the robot back at
 its start ``(0, 0)`` before the test, and the learner's map is in the same frame.
 
+Measured (docs/algorithm.md 10.6): at 1 % per-wheel bias the median heading error after a 1000-step learning phase
+falls from about 0.5 to 0.1 rad. The gains are fixed: a Kalman variant (the pose's uncertainty growing with the
+wheel travel, landmarks refined) was closer offline with exact wheels and worse in the closed loop.
+
 Pure logic, no zenoh: ``OdometryCore`` calls ``observe`` with each IR reading and its own pose.
 """
 
@@ -62,7 +66,7 @@ class WallLines:
         self.normals: list[float] = []  # landmark k: normal angle [rad] (toward where the robot was) ...
         self.offsets: list[float] = []  # ... and offset [m]: the line is {p : n . p = offset}
         self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y)
-        self.observations = self.matches = 0
+        self.readings = self.observations = self.matches = 0
         self.turned = 0.0  # [rad] total |heading correction|
         self.moved = 0.0  # [m] total |position correction|
 
@@ -75,6 +79,7 @@ class WallLines:
     def observe(self, x: float, y: float, theta: float, values) -> tuple[float, float, float] | None:
         """One IR reading (the 8 values), the robot at (x, y, theta) in the odometry frame; the corrected pose
         when a window matched a landmark, else None."""
+        self.readings += 1
         points = sensor_points(x, y, theta, reading_range(values, self.config.level))
         for sensor, window in self._windows.items():
             hx, hy = points[sensor]

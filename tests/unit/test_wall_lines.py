@@ -107,3 +107,13 @@ def test_odometry_pairs_each_reading_with_the_pose_of_its_stamp_and_off_is_pure_
 
     assert run(False) == pytest.approx(0.1)
     assert run(True) < 0.05
+
+
+def test_a_reading_far_from_any_encoder_stamp_is_not_paired():
+    """A reading 0.5 s older than the pose would put the wall where the robot no longer is: counted, not used."""
+    core = OdometryCore()
+    bus = FakeBus(core)
+    bus.send(Encoders(stamp=1.0, seq=0, left=0, right=0))
+    bus.send(Proximity(stamp=0.5, seq=0, values=right_wall_values()))
+    bus.send(Proximity(stamp=1.0, seq=1, values=right_wall_values()))  # control: the same stamp is paired
+    assert core.unpaired == 1 and core.stats()["unpaired_readings"] == 1 and core.walls.readings == 1
