@@ -31,9 +31,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
-
-from khepera.services.robot.ir_range import reading_range, sensor_points
+from khepera.services.robot.ir_range import reading_distance, sensor_point
 
 
 @dataclass(frozen=True)
@@ -49,13 +47,20 @@ class WallLineConfig:
     sensors: tuple[int, ...] = (0, 1, 4, 5)  # the side sensors (left 90, left 45, right 45, right 90 deg)
 
 
-def fit_line(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Total least squares line through ``points`` (N, 2): (centroid, unit direction, span along it [m], RMS [m])."""
-    centre = points.mean(axis=0)
-    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
-    direction = vt[0]
-    along = (points - centre) @ direction
-    return centre, direction, float(along.max() - along.min()), float(sv[-1] / math.sqrt(len(points)))
+def fit_line(points) -> tuple[tuple[float, float], tuple[float, float], float, float]:
+    """Total least squares line through ``points`` (rows whose first two values are x, y [m]): (centroid, unit
+    direction, span along it [m], RMS distance from it [m]). The 2x2 scatter matrix's eigenvectors in closed form."""
+    n = len(points)
+    mx = sum(p[0] for p in points) / n
+    my = sum(p[1] for p in points) / n
+    sxx = sum((p[0] - mx) ** 2 for p in points)
+    syy = sum((p[1] - my) ** 2 for p in points)
+    sxy = sum((p[0] - mx) * (p[1] - my) for p in points)
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # the major axis
+    ux, uy = math.cos(angle), math.sin(angle)
+    minor = max(0.0, 0.5 * (sxx + syy) - math.hypot(0.5 * (sxx - syy), sxy))  # sum of squares across the line
+    along = [(p[0] - mx) * ux + (p[1] - my) * uy for p in points]
+    return (mx, my), (ux, uy), max(along) - min(along), math.sqrt(minor / n)
 
 
 class WallLines:
@@ -80,13 +85,13 @@ class WallLines:
         """One IR reading (the 8 values), the robot at (x, y, theta) in the odometry frame; the corrected pose
         when a window matched a landmark, else None."""
         self.readings += 1
-        points = sensor_points(x, y, theta, reading_range(values, self.config.level))
+        level = self.config.level
         for sensor, window in self._windows.items():
-            hx, hy = points[sensor]
-            if not math.isfinite(hx):
+            value = values[sensor]
+            if value < level:
                 window.clear()
                 continue
-            window.append((hx, hy, x, y))
+            window.append((*sensor_point(x, y, theta, sensor, reading_distance(value)), x, y))
             if len(window) == window.maxlen:
                 corrected = self._fit(window, x, y, theta)
                 if corrected is not None:
@@ -96,24 +101,25 @@ class WallLines:
 
     def _fit(self, window, x: float, y: float, theta: float) -> tuple[float, float, float] | None:
         cfg = self.config
-        rows = np.asarray(window)
-        centre, direction, span, rms = fit_line(rows[:, :2])
+        centre, (ux, uy), span, rms = fit_line(window)
         if span < cfg.min_span or rms > cfg.max_rms:
             return None
         self.observations += 1
-        normal = np.array([-direction[1], direction[0]])
-        if normal @ (rows[:, 2:].mean(axis=0) - centre) < 0.0:
-            normal = -normal
-        angle = math.atan2(normal[1], normal[0])
+        nx, ny = -uy, ux
+        rx = sum(p[2] for p in window) / len(window) - centre[0]  # from the line toward where the robot was
+        ry = sum(p[3] for p in window) / len(window) - centre[1]
+        if nx * rx + ny * ry < 0.0:
+            nx, ny = -nx, -ny
+        angle = math.atan2(ny, nx)
         k, turn = self._match(angle, centre)
         if k is None:
             self.normals.append(angle)
-            self.offsets.append(float(normal @ centre))
+            self.offsets.append(nx * centre[0] + ny * centre[1])
             return None
         self.matches += 1
         return self._correct(k, cfg.gain * turn, centre, x, y, theta)
 
-    def _match(self, angle: float, centre: np.ndarray) -> tuple[int | None, float]:
+    def _match(self, angle: float, centre: tuple[float, float]) -> tuple[int | None, float]:
         """The landmark nearest the observation (angle and offset in units of their tolerances), and its turn."""
         cfg = self.config
         best, best_score, best_turn = None, math.inf, 0.0

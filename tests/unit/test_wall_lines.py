@@ -50,6 +50,21 @@ def test_fit_line_is_exact_on_a_line_and_rough_on_a_corner():
     assert fit_line(corner)[3] > WallLineConfig().max_rms  # a corner is no line
 
 
+def test_fit_line_agrees_with_the_svd_of_the_points():
+    """The closed-form 2x2 eigenvectors give what numpy's SVD gives (direction up to its sign)."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pts = rng.normal(size=(8, 2)) * rng.uniform(0.001, 0.05, 2) + rng.uniform(-1, 1, 2)
+        centre, direction, span, rms = fit_line(pts)
+        mean = pts.mean(axis=0)
+        _, sv, vt = np.linalg.svd(pts - mean)
+        assert np.allclose(centre, mean, atol=1e-12)
+        assert abs(abs(float(np.dot(direction, vt[0]))) - 1.0) < 1e-9
+        assert rms == pytest.approx(sv[-1] / math.sqrt(8), abs=1e-9)
+        along = (pts - mean) @ vt[0]
+        assert span == pytest.approx(float(along.max() - along.min()), abs=1e-9)
+
+
 def test_a_first_observation_is_a_landmark_and_corrects_nothing():
     walls = WallLines()
     assert drive(walls, 0.0) is None
