@@ -18,9 +18,10 @@ Robustness rules, all counted in ``stats()``:
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
-With ``wall_lines`` (the default) the core also takes the IR readings: the walls the side sensors
+With ``wall_lines`` (the bench's default; the service's is off until the pairing of a reading with its pose
+does not depend on the order zenoh delivers the two keys in) the core also uses the IR readings: the walls the side sensors
 follow correct the pose's heading and position toward where those walls were first seen
-(``services/wall_lines.py``); ``wall_lines = false`` is plain dead reckoning.
+(``services/wall_lines.py``); without it, plain dead reckoning.
 
 The defaults (0.08 mm/pulse, 53 mm wheel base, with their sources) come from
 ``khepera.services.robot.constants``, so the odometry and the simulator cannot disagree.
@@ -59,7 +60,7 @@ class OdometryConfig:
     reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
-    wall_lines: bool = True  # correct the pose from the walls the side IR follows (services/wall_lines.py)
+    wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
 
 
@@ -165,14 +166,12 @@ class OdometryCore(Core):
     that pose (``services/wall_lines.py``)."""
 
     name = "odometry"
-    inputs = (Encoders,)
+    inputs = (Encoders, Proximity)  # the IR readings are used only with wall_lines
 
     def __init__(self, config: OdometryConfig = OdometryConfig()):
         self.config = config
         self.integrator = OdometryIntegrator(config)
         self.walls = WallLines(WallLineConfig()) if config.wall_lines else None
-        if self.walls is not None:
-            self.inputs = (Encoders, Proximity)
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
         self.unpaired = 0  # IR readings with no encoder reading within pair_window: not used
         self.gaps = 0
@@ -183,6 +182,8 @@ class OdometryCore(Core):
 
     def on_message(self, msg: Encoders | Proximity, now: float) -> list[Odometry]:
         if type(msg) is Proximity:
+            if self.walls is None:
+                return []
             self._reading = msg
             stamp = self.integrator.stamp
             if stamp is not None and stamp >= msg.stamp:  # the pose at the reading's stamp is already integrated

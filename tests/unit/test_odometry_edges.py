@@ -99,9 +99,7 @@ def test_core_counts_what_it_published_and_serves_a_reset_check():
     bus.call(ResetRequest())
     bus.call(ResetRequest())
     assert bus.core.stats() == {"gaps": 0, "rejected_jumps": 1, "refused_stamps": 0, "resets": 0,
-                                "origin_resets": 2, "published": 3, "wall_landmarks": 0, "wall_observations": 0,
-                                "wall_matches": 0, "wall_turned": 0.0, "wall_moved": 0.0,
-                                "unpaired_readings": 0}
+                                "origin_resets": 2, "published": 3}
     assert len(bus.of_type(Odometry)) == 3
 
 

@@ -105,7 +105,7 @@ def test_odometry_pairs_each_reading_with_the_pose_of_its_stamp_and_off_is_pure_
     into the integrator; with wall_lines the error shrinks, without it stays."""
     def run(wall_lines: bool) -> float:
         core = OdometryCore(OdometryConfig(wall_lines=wall_lines))
-        assert (Proximity in core.inputs) is wall_lines
+        assert Proximity in core.inputs  # subscribed either way; used only with wall_lines
         drv = FakeBus(core)
         pulses = round(0.006 / (K.MM_PER_PULSE / 1000.0))  # 6 mm a step
         values = right_wall_values()
@@ -126,7 +126,7 @@ def test_odometry_pairs_each_reading_with_the_pose_of_its_stamp_and_off_is_pure_
 
 def test_a_reading_far_from_any_encoder_stamp_is_not_paired():
     """A reading 0.5 s older than the pose would put the wall where the robot no longer is: counted, not used."""
-    core = OdometryCore()
+    core = OdometryCore(OdometryConfig(wall_lines=True))
     bus = FakeBus(core)
     bus.send(Encoders(stamp=1.0, seq=0, left=0, right=0))
     bus.send(Proximity(stamp=0.5, seq=0, values=right_wall_values()))
