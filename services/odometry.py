@@ -18,10 +18,14 @@ Robustness rules, all counted in ``stats()``:
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
-With ``wall_lines`` (the bench's default; the service's is off until the pairing of a reading with its pose
-does not depend on the order zenoh delivers the two keys in) the core also uses the IR readings: the walls the side sensors
-follow correct the pose's heading and position toward where those walls were first seen
-(``services/wall_lines.py``); without it, plain dead reckoning.
+With ``wall_lines`` (the default) the core also uses the IR readings: the walls the side sensors follow
+correct the pose's heading and position toward where those walls were first seen
+(``services/wall_lines.py``); without it (``--set wall_lines=false``), plain dead reckoning. The sim and
+the driver publish a period's Proximity, then its Encoders, with one stamp; zenoh may hand the two keys to
+the core in either order. So the Odometry of a stamp carries the correction of that stamp's reading
+whatever the order: Encoders that come first are integrated and held until their reading arrives, at
+most ``pair_wait`` seconds (then published without it, ``held_timeouts``), and only while readings come
+at all (one in the last ``pair_expect`` seconds).
 
 The defaults (0.08 mm/pulse, 53 mm wheel base, with their sources) come from
 ``khepera.services.robot.constants``, so the odometry and the simulator cannot disagree.
@@ -60,8 +64,10 @@ class OdometryConfig:
     reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
-    wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
+    wall_lines: bool = True  # correct the pose from the walls the side IR follows (services/wall_lines.py)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
+    pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
+    pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently
 
 
 def wrap_angle(theta: float) -> float:
@@ -173,7 +179,12 @@ class OdometryCore(Core):
         self.integrator = OdometryIntegrator(config)
         self.walls = WallLines(WallLineConfig()) if config.wall_lines else None
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
+        self._held: tuple[Odometry, float] | None = None  # Odometry waiting for its stamp's reading, since (now)
+        self._reading_at = -math.inf  # [s] (now) when the last IR reading came
         self.unpaired = 0  # IR readings with no encoder reading within pair_window: not used
+        self.held = 0  # Odometry held for its reading (the Encoders came first)
+        self.held_timeouts = 0  # ... and published without it after pair_wait (or when the next Encoders came)
+        self.tick_period = config.pair_wait / 3.0 if config.wall_lines else None
         self.gaps = 0
         self.origin_resets = 0
         self.published = 0
@@ -182,24 +193,51 @@ class OdometryCore(Core):
 
     def on_message(self, msg: Encoders | Proximity, now: float) -> list[Odometry]:
         if type(msg) is Proximity:
-            if self.walls is None:
-                return []
-            self._reading = msg
-            stamp = self.integrator.stamp
-            if stamp is not None and stamp >= msg.stamp:  # the pose at the reading's stamp is already integrated
-                self._correct(stamp)
-            return []
+            return self._on_reading(msg, now)
+        out = self._release() if self._held is not None else []  # its reading never came: publish it as it is
         self._check_seq(msg.seq, now)
         pose = self.integrator.update(msg.left, msg.right, msg.stamp)
         if pose is None:
             self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump or stamp gap at stamp %.3f "
                                 "rejected", msg.stamp)
-            return []
+            return out
+        i = self.integrator
         if self._reading is not None and self._reading.stamp <= msg.stamp:
             self._correct(msg.stamp)
+        elif self.walls is not None and now - self._reading_at <= self.config.pair_expect:
+            self.held += 1  # the reading of this stamp is still on its way: the pose waits for it
+            self._held = (Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega), now)
+            return out
         self.published += 1
+        return [*out, Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega)]
+
+    def _on_reading(self, msg: Proximity, now: float) -> list[Odometry]:
+        if self.walls is None:
+            return []
+        self._reading, self._reading_at = msg, now
+        stamp = self.integrator.stamp
+        if stamp is None or stamp < msg.stamp:  # its encoders are still to come
+            return []
+        self._correct(stamp)  # the pose at the reading's stamp is already integrated
+        if self._held is None:
+            return []
+        held, _ = self._held
+        self._held = None
         i = self.integrator
-        return [Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega)]
+        self.published += 1
+        return [Odometry(stamp=held.stamp, x=i.x, y=i.y, theta=i.theta, v=held.v, omega=held.omega)]
+
+    def on_tick(self, now: float) -> list[Odometry]:
+        if self._held is not None and now - self._held[1] >= self.config.pair_wait:
+            return self._release()
+        return []
+
+    def _release(self) -> list[Odometry]:
+        """The held Odometry, published without the correction of its reading (which did not come in time)."""
+        held, self._held = self._held[0], None
+        self.held_timeouts += 1
+        self.published += 1
+        return [held]
 
     def _correct(self, stamp: float) -> None:
         """The pending IR reading against the wall-line landmarks, at the current pose (of ``stamp``)."""
@@ -229,7 +267,7 @@ class OdometryCore(Core):
         self.origin_resets += 1
         if self.walls is not None:  # the landmarks stay: the robot is back at the origin it was started from
             self.walls.clear_windows()
-            self._reading = None
+            self._reading = self._held = None
         return {"previous": [x, y, theta]}
 
     def stats(self) -> dict:
@@ -238,5 +276,6 @@ class OdometryCore(Core):
             "gaps": self.gaps, "rejected_jumps": i.rejected_jumps, "refused_stamps": i.refused_stamps,
             "resets": i.resets,
             "origin_resets": self.origin_resets, "published": self.published,
-            **({**self.walls.stats(), "unpaired_readings": self.unpaired} if self.walls is not None else {}),
+            **({**self.walls.stats(), "unpaired_readings": self.unpaired, "held": self.held,
+                "held_timeouts": self.held_timeouts} if self.walls is not None else {}),
         }

@@ -91,7 +91,7 @@ def test_a_reset_stops_the_speeds_and_the_path_length_adds_every_step():
 
 
 def test_core_counts_what_it_published_and_serves_a_reset_check():
-    bus = FakeBus(OdometryCore())
+    bus = FakeBus(OdometryCore(OdometryConfig(wall_lines=False)))
     for k in range(3):
         bus.send(enc(10 * k, 10 * k, 0.25 * k, k))
     bus.send(enc(10**8, 0, 1.0, 3))  # rejected: not published

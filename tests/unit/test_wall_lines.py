@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from khepera.protocol import Encoders, Proximity
+from khepera.protocol import Encoders, Odometry, Proximity
 from khepera.services.node.core import FakeBus
 from khepera.services.odometry import OdometryConfig, OdometryCore
 from khepera.services.robot import constants as K
@@ -132,3 +132,50 @@ def test_a_reading_far_from_any_encoder_stamp_is_not_paired():
     bus.send(Proximity(stamp=0.5, seq=0, values=right_wall_values()))
     bus.send(Proximity(stamp=1.0, seq=1, values=right_wall_values()))  # control: the same stamp is paired
     assert core.unpaired == 1 and core.stats()["unpaired_readings"] == 1 and core.walls.readings == 1
+
+
+def drive_along_the_wall(config: OdometryConfig, encoders_first: bool) -> list:
+    """The drive of the pairing test, each period's two messages in the given order; the Odometry published."""
+    core = OdometryCore(config)
+    bus = FakeBus(core)
+    pulses = round(0.006 / (K.MM_PER_PULSE / 1000.0))
+    values = right_wall_values()
+    left = right = 0
+    for k in range(60):
+        if k == 30:
+            core.integrator.x, core.integrator.y, core.integrator.theta = 0.0, 0.0, 0.1
+        stamp, now = 0.1 * k, 100.0 + 0.1 * k
+        pair = [Proximity(stamp=stamp, seq=k, values=values), Encoders(stamp=stamp, seq=k, left=left, right=right)]
+        for msg in reversed(pair) if encoders_first else pair:
+            bus.send(msg, now)
+        left, right = left + pulses, right + pulses
+    return [(m.stamp, m.x, m.y, m.theta) for m in bus.of_type(Odometry)]
+
+
+def test_the_odometry_of_a_stamp_is_the_same_whichever_of_its_two_messages_comes_first():
+    """zenoh may deliver a period's Encoders before its Proximity: the pose then waits for the reading, so each
+    stamp's Odometry carries the same correction in both orders. Control: without the wait (pair_expect = 0)
+    the correction lands one period later when the Encoders come first, and the poses differ."""
+    config = OdometryConfig(wall_lines=True)
+    proximity_first = drive_along_the_wall(config, encoders_first=False)
+    assert len(proximity_first) == 60
+    assert drive_along_the_wall(config, encoders_first=True) == proximity_first
+    assert abs(proximity_first[-1][3]) < 0.05  # the corrections did happen
+    unheld = drive_along_the_wall(OdometryConfig(wall_lines=True, pair_expect=0.0), encoders_first=True)
+    assert [p[0] for p in unheld] == [p[0] for p in proximity_first] and unheld != proximity_first
+
+
+def test_a_pose_waits_for_its_reading_at_most_pair_wait_and_not_at_all_without_readings():
+    core = OdometryCore(OdometryConfig(wall_lines=True, pair_wait=0.03))
+    bus = FakeBus(core)
+    assert bus.send(Encoders(stamp=0.0, seq=0, left=0, right=0), 10.0)  # no reading yet: published at once
+    bus.send(Proximity(stamp=0.0, seq=0, values=(0,) * 8), 10.0)
+    assert bus.send(Encoders(stamp=0.1, seq=1, left=10, right=10), 10.1) == []  # readings come: it waits
+    assert bus.tick(10.12) == []
+    released = bus.tick(10.13)
+    assert [m.stamp for m in released] == [0.1] and core.stats()["held_timeouts"] == 1
+    bus.send(Encoders(stamp=0.2, seq=2, left=20, right=20), 10.2)  # held again ...
+    out = bus.send(Encoders(stamp=0.3, seq=3, left=30, right=30), 10.3)  # ... and its reading never came
+    assert [m.stamp for m in out] == [0.2]
+    assert [m.stamp for m in bus.send(Encoders(stamp=1.5, seq=4, left=40, right=40), 11.5)] == [0.3, 1.5]
+    assert core.stats()["held"] == 3 and core.stats()["published"] == 5  # the last one: no reading for 1.4 s
