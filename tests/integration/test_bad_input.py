@@ -172,7 +172,8 @@ def test_junk_on_every_subscribed_key_is_counted_and_acted_on_by_none(sim_stack,
     def counted():
         return {k: s.count(svc, k[1]) - n for k, n in before.items() for svc in [k[0]]}
 
-    wait_until(lambda: all(counted()[k] >= sent[k[1]] for k in before), 20.0, 0.2)
+    # the claim is the exact count, not a pace: on a loaded 2-core machine the services may take a while
+    wait_until(lambda: all(counted()[k] >= sent[k[1]] for k in before), 60.0, 0.2)
     got, during = counted(), [p for t, p in s.poses if t >= t0]
     moved = max(math.dist(still, (p.x, p.y)) for p in during)
     for (svc, key), n in got.items():
