@@ -80,6 +80,7 @@ class SomQConfig:
     rule: Literal["paper", "td"] = "paper"  # td: utilities from a TD rule on segments + replay, test action = Wa of the best prototype
     action_space: Literal["wheels", "heading", "goal_heading"] = "wheels"  # heading: a prototype's Wa is a direction of travel (unit 2-vector, odometry frame), driven by pursuit steering along it; goal_heading: the same in the frame of the bearing to the pursued goal ((1, 0): toward it)
     heading_speed: float = 0.6  # action_space = heading: normalised forward speed along the direction
+    test_speed: float = 0.0  # action_space = heading, test phase: this forward speed instead (0: heading_speed)
     heading_gain: float = 1.2  # action_space = heading: normalised turn per rad of heading error
     proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
     heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
@@ -215,6 +216,10 @@ SOMQ = replace(
     learn_goals="task",
     # test: the paper's probe (p, d, g, q = 1): nearness traded against the neuron's utility
     selection="probe", probe_q=3.0,
+    # test: the chosen direction is driven at the robot's top normalised speed (10 Khepera units, 8 mm a step)
+    # instead of the learning phase's 0.6, so a learned route through a trap fits in the 300 test steps (seeds
+    # 50-99: 248 of 300 against 243; seeds 10-49: 204 of 240 against 185; contacts do not rise)
+    test_speed=1.0,
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
     # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
     test_untried=2.0,

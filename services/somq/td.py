@@ -451,7 +451,8 @@ class SomQTD(SomQ):
         if dx == 0.0 and dy == 0.0:
             return 0.0, 0.0
         c = self.config
-        return somq_plan.steer(x, y, theta, x + dx, y + dy, c.heading_speed, c.heading_gain)
+        speed = c.test_speed if self._phase == "test" and c.test_speed > 0 else c.heading_speed
+        return somq_plan.steer(x, y, theta, x + dx, y + dy, speed, c.heading_gain)
 
     def _step_reward(self, x, y) -> float:
         """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""

@@ -441,6 +441,18 @@ def test_a_direction_of_travel_is_steered_along():
     assert m._along((0.0, 0.0), 0.0, 0.0, 0.0) == (0.0, 0.0)
 
 
+def test_the_test_phase_drives_a_direction_at_test_speed_and_learning_at_heading_speed():
+    m = SomQ(variant(SOMQ, "dir", test_speed=1.0, heading_speed=0.6), seed=0, bounds=BOUNDS)
+    assert m._along((1.0, 0.0), 0.0, 0.0, 0.0) == pytest.approx((0.6, 0.6))  # learning
+    m._phase = "test"
+    assert m._along((1.0, 0.0), 0.0, 0.0, 0.0) == pytest.approx((1.0, 1.0))
+    turn = m._along((0.0, 1.0), 0.0, 0.0, 0.0)
+    assert turn[1] > turn[0] and turn[0] + turn[1] == pytest.approx(0.0)  # 90 deg off: still a turn in place
+    off = SomQ(variant(SOMQ, "dir", test_speed=0.0, heading_speed=0.6), seed=0, bounds=BOUNDS)
+    off._phase = "test"
+    assert off._along((1.0, 0.0), 0.0, 0.0, 0.0) == pytest.approx((0.6, 0.6))  # 0: the learning speed
+
+
 @pytest.mark.parametrize("heading, k", [(math.pi / 2, 2), (math.pi, 4)])
 def test_random_exploration_labels_each_segment_by_its_direction_of_travel(heading, k):
     # explore = random: whatever a_rand commands, a segment is a sample of the direction it really went

@@ -60,6 +60,7 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "+explore by the paper's a_rand": dict(explore="random"),
     "+test hold 4 steps": dict(test_hold=4),
     "+online TD rule in the test phase": dict(test_td=True),
+    "-top speed at test (the learning phase's 0.6)": dict(test_speed=0.0),
 }
 SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
     "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
