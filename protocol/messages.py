@@ -77,8 +77,8 @@ class WheelCommand(Message):
 class Odometry(Message):
     SUFFIX = "odometry"
     SCHEMA = "khepera.Odometry/1"
-    DOC = ("Dead-reckoned pose; origin = the pose at start or at the last srv/reset. Unless the odometry runs with"
-           " wall_lines=false, a straight wall the side IR sensors follow again corrects heading and position toward"
+    DOC = ("Dead-reckoned pose; origin = the pose at start or at the last srv/reset. When the odometry runs with"
+           " wall_lines=true, a straight wall the side IR sensors follow again corrects heading and position toward"
            " where that wall was first seen (the landmarks stay across srv/reset: the robot is back at its origin);"
            " the pose of a stamp includes the correction from sensors/proximity of the same stamp, so it may be"
            " published up to pair_wait (0.25 s) after its encoders when that reading comes late.")

@@ -18,9 +18,10 @@ Robustness rules, all counted in ``stats()``:
 - a gap in ``seq`` is counted and warned about (rate-limited); the readings
   either side are integrated normally unless the jump is impossible.
 
-With ``wall_lines`` (the default) the core also uses the IR readings: the walls the side sensors follow
-correct the pose's heading and position toward where those walls were first seen
-(``services/wall_lines.py``); without it (``--set wall_lines=false``), plain dead reckoning. The sim and
+With ``wall_lines`` (the bench's default; the service's is off, ``--set wall_lines=true`` turns it on:
+``khepera demo`` with it on still varied under load, see docs/algorithm.md 10.6) the core also uses the IR
+readings: the walls the side sensors follow correct the pose's heading and position toward where those
+walls were first seen (``services/wall_lines.py``); without it, plain dead reckoning. The sim and
 the driver publish a period's Proximity, then its Encoders, with one stamp; zenoh may hand the two keys to
 the core in either order. So the Odometry of a stamp carries the correction of that stamp's reading
 whatever the order: Encoders that come first are integrated and held until their reading arrives, at
@@ -64,7 +65,7 @@ class OdometryConfig:
     reset_band: int = 256  # [pulses] both counters within this of 0 after a jump ...
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
-    wall_lines: bool = True  # correct the pose from the walls the side IR follows (services/wall_lines.py)
+    wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently

@@ -31,8 +31,8 @@ def serve(core: Core, zopts: ZenohOptions, config=None) -> None:
 @zenoh_options
 @params_options
 def odometry(zopts, params) -> None:
-    """Integrate sensors/encoders into odometry (origin = start pose or srv/reset), corrected by the wall lines
-    the side IR sensors follow (sensors/proximity); --set wall_lines=false: plain dead reckoning."""
+    """Integrate sensors/encoders into odometry (origin = start pose or srv/reset); --set wall_lines=true also
+    corrects it by the wall lines the side IR sensors follow (sensors/proximity)."""
     from khepera.services.odometry import OdometryConfig, OdometryCore
 
     config = effective(OdometryConfig, params)
