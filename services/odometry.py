@@ -202,15 +202,20 @@ class OdometryCore(Core):
             self._warnings.warn(log, "jump", now, "odometry: impossible encoder jump or stamp gap at stamp %.3f "
                                 "rejected", msg.stamp)
             return out
-        i = self.integrator
         if self._reading is not None and self._reading.stamp <= msg.stamp:
             self._correct(msg.stamp)
         elif self.walls is not None and now - self._reading_at <= self.config.pair_expect:
             self.held += 1  # the reading of this stamp is still on its way: the pose waits for it
-            self._held = (Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega), now)
+            self._held = (self._pose_message(msg.stamp), now)
             return out
         self.published += 1
-        return [*out, Odometry(stamp=msg.stamp, x=i.x, y=i.y, theta=i.theta, v=i.v, omega=i.omega)]
+        return [*out, self._pose_message(msg.stamp)]
+
+    def _pose_message(self, stamp: float, v: float | None = None, omega: float | None = None) -> Odometry:
+        """The integrator's pose as the Odometry of ``stamp`` (its own velocities unless given)."""
+        i = self.integrator
+        return Odometry(stamp=stamp, x=i.x, y=i.y, theta=i.theta, v=i.v if v is None else v,
+                        omega=i.omega if omega is None else omega)
 
     def _on_reading(self, msg: Proximity, now: float) -> list[Odometry]:
         if self.walls is None:
@@ -224,9 +229,8 @@ class OdometryCore(Core):
             return []
         held, _ = self._held
         self._held = None
-        i = self.integrator
         self.published += 1
-        return [Odometry(stamp=held.stamp, x=i.x, y=i.y, theta=i.theta, v=held.v, omega=held.omega)]
+        return [self._pose_message(held.stamp, held.v, held.omega)]  # the corrected pose of the held stamp
 
     def on_tick(self, now: float) -> list[Odometry]:
         if self._held is not None and now - self._held[1] >= self.config.pair_wait:
