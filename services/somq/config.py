@@ -93,6 +93,8 @@ class SomQConfig:
     optimism: Literal["straight", "heading", "constant"] = "heading"  # untried: drive its own Wa for hold_steps (kinematics), then straight; or "straight"
     metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
+    through_goal: bool = False  # optimism = heading, directions: a run that enters the goal circle ends there (terminal), not overshooting it
+    test_reach: bool = False  # test: untried directions whose run from the neuron enters the goal circle (no sensed wall first) count at their optimism
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
     explore: Literal["utility", "novelty", "random"] = "utility"  # learning: choose by the task utilities; "novelty": by reward-free exploration values; "random": the paper's a_rand every step, each segment a sample of the prototype nearest what it did
@@ -134,10 +136,12 @@ class SomQConfig:
     freespace: bool = False  # learning: the optimism's runs stop before the walls the IR has sensed and go around them to the goal; the robot's own cells count as free (services/somq/freespace.py)
     freespace_cell: float = 0.02  # [m] the sensed-wall grid's cell
     freespace_inflate: float = 0.02  # [m] cells this close to a sensed surface are blocked (the robot's radius is 0.0275)
+    test_walls: bool = False  # test, with freespace: the optimism's runs stop at sensed walls and go round them as in learning
     freespace_probe: bool = False  # test, with freespace: the probe picks among the neurons no sensed wall hides from the robot
     freespace_every: int = 10  # [steps] the distances follow the sensed walls this often (each update is a new distance grid)
     freespace_level: float = 250.0  # [IR units] a reading at least this high marks a surface (about 33 mm)
     test_untried: float = 0.0  # test: when the goal lies farther than this many grow_radius from every experienced neuron, untried prototypes count at their optimistic value (0: never)
+    untried_unreached: bool = False  # test_untried: also when no stored segment ended within goal_radius of the test goal and learning never pursued it
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
@@ -223,6 +227,10 @@ SOMQ = replace(
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
     # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
     test_untried=2.0,
+    # ... and when no stored segment ended at the test goal and the learning never pursued it (a held-out goal the
+    # robot passed by): its relabelled utilities are all "never arrive" (seeds 50-99: 251 of 400 held-out legs
+    # against 222; seeds 10-49: 191 of 320 against 164; a pursued goal, as every fixed goal, is untouched)
+    untried_unreached=True,
     # the walls the IR has sensed: the optimism's runs stop at them and go round them to the goal (unknown space
     # counts as free), in learning only; at test the probe picks among the neurons no sensed wall hides
     freespace=True, freespace_probe=True,
@@ -250,8 +258,8 @@ def decides(config: SomQConfig) -> str:
             picked += " among those no sensed wall hides"
         action = ("the direction of travel Wa (held by a heading controller)" if config.action_space != "wheels"
                   else "the wheel speeds Wa")
-        off_map = ("; for a goal off the map, untried prototypes count at their optimistic value"
-                   if config.test_untried > 0 else "")
+        off_map = ("; for a goal off the map" + (" or never reached nor pursued" if config.untried_unreached else "")
+                   + ", untried prototypes count at their optimistic value" if config.test_untried > 0 else "")
         return (f"{action} of the best TD-learned prototype of {picked}, utilities from "
                 f"TD replay of the robot's own segments{ablation}{off_map}; Braitenberg avoidance when an obstacle is "
                 f"near")

@@ -77,24 +77,48 @@ def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, t
 def heading_optimism(pos: np.ndarray, heading: np.ndarray, actions: np.ndarray, goal, steps: int,
                      metres_per_unit: float, wheel_base: float, gamma: float, step_length: float, top_step: float,
                      step_cost: float, goal_reward: float, goal_radius: float, shaping: bool,
-                     directions: bool = False, freespace=None) -> np.ndarray:
+                     directions: bool = False, freespace=None, through_goal: bool = False) -> np.ndarray:
     """(N, K) optimistic utility of each neuron's untried prototypes: drive the prototype's own wheel speeds
     for ``steps`` steps (the robot's kinematics, as its odometry computes them; with ``directions``, a run
     along its direction of travel), then a straight run. With ``freespace`` (a ``FreespaceMap``) the first run
-    stops before the walls the IR has sensed and the second goes around them (unknown space counts as free)."""
+    stops before the walls the IR has sensed and the second goes around them (unknown space counts as free).
+    With ``through_goal`` (directions only) a run that enters the goal circle ends there, as a segment does: it
+    is worth the terminal reward after the steps it takes to enter (``goal_entry``), not the overshoot."""
     ends = predicted_ends(pos, heading, actions, steps, metres_per_unit, wheel_base, directions)
+    clipped = ends if freespace is None else freespace.clipped(pos, ends)
     if freespace is None:
         d = np.hypot(ends[..., 0] - goal[0], ends[..., 1] - goal[1])
     else:
-        d = freespace.distances(freespace.clipped(pos, ends), goal)
+        d = freespace.distances(clipped, goal)
     t = np.maximum(0.0, d - goal_radius) / top_step
     g, gn = np.power(gamma, t), gamma ** steps
     run = g * goal_reward - step_cost * (1.0 - g) / (1.0 - gamma)
     v_unshaped = -step_cost * (1.0 - gn) / (1.0 - gamma) + gn * run
+    if through_goal and directions:
+        entry = goal_entry(pos, clipped, goal, goal_radius, metres_per_unit)
+        ge = np.power(gamma, np.where(np.isfinite(entry), entry, 0.0))
+        v_unshaped = np.where(np.isfinite(entry), ge * goal_reward - step_cost * (1.0 - ge) / (1.0 - gamma),
+                              v_unshaped)
     if shaping:
         d0 = np.hypot(pos[:, 0] - goal[0], pos[:, 1] - goal[1])
         v_unshaped = v_unshaped + d0[:, None] / step_length
     return v_unshaped
+
+
+def goal_entry(pos: np.ndarray, ends: np.ndarray, goal, goal_radius: float, speed: float) -> np.ndarray:
+    """(N, K) step at which the straight run from ``pos`` (N, 2) to ``ends`` (N, K, 2), driven at ``speed``
+    [m / step], first comes within ``goal_radius`` of the goal (0 when it starts inside; inf: never)."""
+    s = pos[:, None, :]
+    seg = ends - s
+    length = np.hypot(seg[..., 0], seg[..., 1])
+    u = seg / np.maximum(length, 1e-12)[..., None]
+    rel = np.asarray(goal, dtype=float) - s
+    along = rel[..., 0] * u[..., 0] + rel[..., 1] * u[..., 1]
+    perp2 = rel[..., 0] ** 2 + rel[..., 1] ** 2 - along ** 2
+    half = np.sqrt(np.maximum(goal_radius ** 2 - perp2, 0.0))
+    first = np.maximum(along - half, 0.0)  # [m] along the run where it enters the circle
+    enters = (perp2 <= goal_radius ** 2) & (along + half >= 0.0) & (first <= length)
+    return np.where(enters, first / speed, np.inf)
 
 
 def tie_break(n: int, k: int, scale: float = 1e-6) -> np.ndarray:

@@ -40,6 +40,8 @@ from khepera.services.somq.policy import Percept
 from khepera.services.somq.freespace import FreespaceMap
 from khepera.services.somq.winner_search import WinnerSearch
 
+GOALS_KEPT = 64  # goals remembered as pursued in learning (untried_unreached)
+
 
 class SomQTD(SomQ):
     """SOM-Q with TD-learned utilities; built by ``SomQ(config)`` when ``config.rule == "td"``."""
@@ -59,6 +61,8 @@ class SomQTD(SomQ):
         self.seg_avoided = np.zeros(cap, dtype=np.int64)
         self.seg_travel = np.zeros(cap)  # [m] odometry path length since the frame's origin at the segment start
         self.seg_count = np.zeros(1, dtype=np.int64)  # segments stored so far (ring buffer beyond ``buffer``)
+        self.goals_pursued = np.zeros((GOALS_KEPT, 2))  # [m] goals pursued in learning (ring beyond GOALS_KEPT)
+        self.goals_count = np.zeros(1, dtype=np.int64)
         self.weights[:, G] = 0.0
         self._partner_rng = np.random.default_rng(None if seed is None else seed + 1)
         self._values_for = None  # (goal, optimistic) the utilities were last replayed for
@@ -67,6 +71,7 @@ class SomQTD(SomQ):
         self.freespace = (FreespaceMap(self.bounds, c.freespace_cell, c.freespace_inflate, c.freespace_level)
                           if c.freespace else None)  # the walls the IR has sensed (kept across episodes)
         self._phase = "learn"
+        self._last_noted = None  # the pursued goal last recorded in goals_pursued
 
     @property
     def stored(self) -> int:
@@ -212,11 +217,11 @@ class SomQTD(SomQ):
             heading = np.arctan2(w[:, 3], w[:, 2])
             directions = c.action_space != "wheels"
             speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
-            walls = self.freespace if self._phase == "learn" else None  # no path search at test
+            walls = self.freespace if self._phase == "learn" or c.test_walls else None  # test: no path search unless test_walls
             v = somq_rl.heading_optimism(pos, heading, self._world_all(pos, rows), goal, c.hold_steps, speed,
                                          c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
                                          c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
-                                         directions, walls)
+                                         directions, walls, c.through_goal)
             return v if rows is not None else self._ablate_optimism(v)
         return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
@@ -410,6 +415,8 @@ class SomQTD(SomQ):
         if self._task_goal != goal:
             self._task_goal = self._pursued = goal
             self._pursuit_steps = 0
+        if phase == "learn" and self._pursued != self._last_noted:
+            self._note_pursued(self._pursued)
         r = self._step_reward(x, y)
         self.discounted_return = c.gamma * self.discounted_return + r
         if phase == "test" and not c.test_caution:  # the paper's rule at test: avoidance only when near
@@ -510,11 +517,41 @@ class SomQTD(SomQ):
         if self._off_map[0] != key:
             self._off_map = (key, self._goal_unmapped())
         values = self._values(j, optimistic=self._off_map[1], goal=self._task_goal)
+        if self.config.test_reach and not self._off_map[1]:  # untried directions whose run enters the goal circle
+            reach = self._reaches(j, self._task_goal) & (self.proto_n[j] == 0)
+            if reach.any():
+                values = np.where(reach, self._optimism(self._task_goal, j), values)
         k = int(np.argmax(values + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
         return j, (float(a[0]), float(a[1]))
+
+    def _reaches(self, j: int, goal) -> np.ndarray:
+        """(K,) whether each prototype's run from neuron j (hold_steps at the learning speed) enters the goal
+        circle before any wall the IR has sensed."""
+        c = self.config
+        w = self.weights[j:j + 1]
+        pos = w[:, P] * self._span + self._lo
+        speed = c.metres_per_unit * c.heading_speed
+        ends = somq_rl.predicted_ends(pos, np.arctan2(w[:, 3], w[:, 2]), self._world_all(pos, np.array([j])),
+                                      c.hold_steps, speed, c.wheel_base, True)
+        if self.freespace is not None:
+            ends = self.freespace.clipped(pos, ends)
+        return np.isfinite(somq_rl.goal_entry(pos, ends, goal, c.goal_radius, speed))[0]
+
+    def _note_pursued(self, goal) -> None:
+        """Remember a goal the learning phase pursued (its optimism was put to the test by the exploration)."""
+        self._last_noted = goal
+        if self.was_pursued(goal):
+            return
+        self.goals_pursued[int(self.goals_count[0] % GOALS_KEPT)] = goal
+        self.goals_count[0] += 1
+
+    def was_pursued(self, goal) -> bool:
+        """Whether the learning phase pursued this goal (within a millimetre)."""
+        kept = self.goals_pursued[:int(min(self.goals_count[0], GOALS_KEPT))]
+        return bool(len(kept)) and bool((np.hypot(*(kept - np.asarray(goal, dtype=float)).T) < 1e-3).any())
 
     def _goal_unmapped(self) -> bool:
         """test_untried: the test goal lies farther than ``test_untried`` recruitment radii from every neuron
@@ -522,6 +559,10 @@ class SomQTD(SomQ):
         c = self.config
         if c.test_untried <= 0:
             return False
+        if c.untried_unreached and not self.was_pursued(self._task_goal):
+            ends = self.seg_end[:self.stored]
+            if not len(ends) or np.hypot(*(ends[:, :2] - self._task_goal).T).min() > c.goal_radius:
+                return True  # no terminal sample: its relabelled utilities cannot rank a route to it
         tried = self.proto_n.sum(axis=1) > 0
         if not tried.any():
             return True
@@ -729,7 +770,7 @@ class SomQTD(SomQ):
 
     # ------------------------------------------------------------------ files
     EXTRA_ARRAYS = ("proto_a", "proto_q", "proto_n", "seg_start", "seg_end", "seg_cell", "seg_steps",
-                    "seg_avoided", "seg_travel", "seg_count")
+                    "seg_avoided", "seg_travel", "seg_count", "goals_pursued", "goals_count")
 
 
 RULES["td"] = SomQTD

@@ -671,6 +671,51 @@ def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_va
     assert on_map.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
 
 
+def test_a_goal_no_segment_reached_lets_untried_directions_count_at_their_optimistic_value_at_test():
+    """untried_unreached: a goal on the map (an experienced neuron within 2 recruitment radii) that the learning
+    never pursued and no stored segment ended within goal_radius of has no terminal sample, so its relabelled
+    utilities cannot rank a route to it; untried directions then count at their optimistic value, as for a goal
+    off the map. A goal the learning pursued keeps the tried directions only (its exploration already tried what
+    its optimism proposed)."""
+    on = variant(DEFAULT, "unreached", untried_unreached=True)
+    off = variant(DEFAULT, "reached_only", untried_unreached=False)
+    m, control = SomQ(on, seed=3, bounds=BOUNDS), SomQ(off, seed=3, bounds=BOUNDS)
+    for learner in (m, control):
+        _drive(learner, (0.2, 0.0), 400)
+    assert np.array_equal(m.seg_end, control.seg_end)  # a test-only option: the same learning
+    experienced = m.weights[m.proto_n.sum(axis=1) > 0][:, 0:2] * m._span + m._lo
+    ends = m.seg_end[:m.stored, :2]
+    pose = (0.05, 0.02, 1.0)
+    candidates = [(float(x), float(y)) for x in np.arange(-0.25, 0.26, 0.01) for y in np.arange(-0.25, 0.26, 0.01)]
+    goal = None
+    for g in candidates:  # on the map, never reached, and the option changes the choice from the pose
+        if (np.hypot(*(experienced - g).T).min() <= 2 * DEFAULT.grow_radius
+                and np.hypot(*(ends - g).T).min() > DEFAULT.goal_radius):
+            j, k = _untried_choice(m, pose, g) if m.probe(*pose) >= 0 else (-1, -1)
+            if j >= 0 and m.proto_n[j, k] == 0:
+                goal = g
+                break
+    assert goal is not None
+    res = m.act(Percept(*pose, *goal, False, 5, 5, "test"))
+    j, k = _untried_choice(m, pose, goal)
+    assert res.winner == j and m.proto_n[j, k] == 0  # an untried direction wins on its optimistic value
+    assert res.action == pytest.approx(m._along(m.proto_a[j, k], *pose))
+    tried = control.act(Percept(*pose, *goal, False, 5, 5, "test"))  # control: the option off, tried ones only
+    best = int(np.argmax(np.where(control.proto_n[j] > 0, control.proto_q[j], -np.inf) + control._tie[j]))
+    assert control.proto_n[j, best] > 0 and tried.action == pytest.approx(control._along(control.proto_a[j, best], *pose))
+    assert not np.allclose(tried.action, res.action)
+    assert np.hypot(*(ends - (0.2, 0.0)).T).min() <= DEFAULT.goal_radius
+    reached = m.act(Percept(*pose, 0.2, 0.0, False, 5, 5, "test"))  # the learned goal was reached: tried only
+    j2 = m.probe(*pose)
+    k2 = int(np.argmax(np.where(m.proto_n[j2] > 0, m.proto_q[j2], -np.inf) + m._tie[j2]))
+    assert reached.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
+    m.act(Percept(*pose, *goal, False, 5, 5, "test"))
+    assert m._goal_unmapped() and not m.was_pursued(goal)
+    m.act(Percept(*pose, *goal, False, 5, 5, "learn"))  # now pursued in learning: its optimism was put to the test
+    m.act(Percept(*pose, *goal, False, 5, 5, "test"))
+    assert m.was_pursued(goal) and not m._goal_unmapped()  # so tried directions only, as for the learned goal
+
+
 def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_only():
     """freespace: the IR readings the learner is given block cells; an untried direction toward the goal
     through a sensed wall is worth less than before, one along the wall is not; at test the map is not used."""

@@ -131,6 +131,34 @@ def test_heading_optimism_drives_the_prototype_then_runs_straight():
     assert R.heading_optimism(pos, heading, actions, goal, shaping=True, **kw) == pytest.approx(np.array([shaped]))
 
 
+def test_goal_entry_is_the_step_a_straight_run_first_enters_the_goal_circle():
+    pos = np.array([[0.1, 0.2], [0.0, 0.0]])
+    ends = np.array([[[0.3, 0.2], [0.1, 0.4], [0.14, 0.2]],  # east through the goal, north past it, east short of it
+                     [[0.1, 0.0], [-0.1, 0.0], [0.0, 0.1]]])  # the second neuron starts inside the circle
+    entry = R.goal_entry(pos, ends, (0.2, 0.215), 0.025, 0.005)
+    first = 0.1 - math.sqrt(0.025 ** 2 - 0.015 ** 2)  # [m] along y = 0.2 to the circle round (0.2, 0.215)
+    assert entry[0, 0] == pytest.approx(first / 0.005)  # 16 steps at 5 mm
+    assert entry[0, 1] == math.inf and entry[0, 2] == math.inf  # never within 2.5 cm / stops 4 cm short
+    assert (R.goal_entry(pos[1:], ends[1:], (0.01, -0.02), 0.025, 0.005) == 0.0).all()  # inside from the start
+
+
+def test_heading_optimism_through_the_goal_ends_there_instead_of_overshooting():
+    """A direction whose run enters the goal circle is worth the terminal reward after the steps it takes to
+    enter (what a segment that reaches the goal earns), not the overshoot and the run back."""
+    pos, heading, goal = np.array([[0.0, 0.1]]), np.array([0.0]), (0.06, 0.11)
+    actions = np.array([[[1.0, 0.0], [0.0, 1.0]]])  # east (through the goal), north (past it)
+    kw = dict(steps=30, metres_per_unit=0.004, wheel_base=0.053, gamma=0.9, step_length=0.004, top_step=0.004,
+              step_cost=0.5, goal_reward=10.0, goal_radius=0.025, directions=True)
+    over = R.heading_optimism(pos, heading, actions, goal, shaping=False, **kw)
+    through = R.heading_optimism(pos, heading, actions, goal, shaping=False, through_goal=True, **kw)
+    t = (0.06 - math.sqrt(0.025 ** 2 - 0.01 ** 2)) / 0.004  # steps to enter the circle
+    assert through[0, 0] == pytest.approx(0.9 ** t * 10.0 - 0.5 * (1 - 0.9 ** t) / 0.1)
+    assert over[0, 0] < through[0, 0] - 1.0  # control: the overshooting run back is worth less
+    assert through[0, 1] == over[0, 1]  # a run that misses the circle keeps its value
+    shaped = R.heading_optimism(pos, heading, actions, goal, shaping=True, through_goal=True, **kw)
+    assert shaped[0, 0] == pytest.approx(through[0, 0] + math.hypot(0.06, 0.01) / 0.004)  # minus Phi(start)
+
+
 # ---- somq_rl: backups and replay ---------------------------------------------------------------------------
 
 Q = np.array([[1.0, 5.0, -2.0], [4.0, 0.0, 3.0], [7.0, 7.0, 7.0]])
