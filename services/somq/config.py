@@ -82,6 +82,7 @@ class SomQConfig:
     heading_speed: float = 0.6  # action_space = heading: normalised forward speed along the direction
     test_speed: float = 0.0  # action_space = heading, test phase: this forward speed instead (0: heading_speed)
     heading_gain: float = 1.2  # action_space = heading: normalised turn per rad of heading error
+    heading_power: float = 2.0  # action_space = heading: forward speed falls as cos(heading error) ** this (turn in place beyond 90 deg)
     proto_actions: tuple = ((0.6, 0.6), (0.3, 0.6), (0.6, 0.3), (-0.4, 0.4), (0.4, -0.4))  # initial Wa prototypes
     heading_radius: float = 0.77  # direction chord (2 sin 22.5 deg) that, with grow_radius, recruits a neuron
     step_cost: float = 0.5  # reward per step (negative): shorter routes are worth more
@@ -94,6 +95,7 @@ class SomQConfig:
     metres_per_unit: float = 0.008  # [m / step] per normalised wheel unit (0.1 s, 10 units, 0.08 mm / pulse)
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     through_goal: bool = False  # optimism = heading, directions: a run that enters the goal circle ends there (terminal), not overshooting it
+    test_lcb: float = 0.0  # test: a prototype's utility minus this / sqrt(its samples) (a lower confidence bound; 0: off)
     test_reach: bool = False  # test: untried directions whose run from the neuron enters the goal circle (no sensed wall first) count at their optimism
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
@@ -122,6 +124,7 @@ class SomQConfig:
     action_noise: float = 0.1  # learning: Gaussian noise (normalised wheel units) on the performed action
     hold_steps: int = 12  # a segment ends when the winner changes or after this many steps
     avoid_segments: bool = False  # avoidance stretches stored as samples of the nearest prototype (not folded)
+    label_performed: float = 0.0  # [m] a chosen direction's segment that moved at least this far is a sample of the prototype nearest the direction it really went (0: of the chosen one)
     fold_steps: int = 40  # ... or, while obstacle avoidance holds it open, after this many
     wa_rate: float = 0.2  # Kohonen rate pulling a prototype's Wa toward a performed action with positive TD error
     buffer: int = 6000  # stored segments (a ring buffer beyond)
@@ -213,6 +216,11 @@ SOMQ = replace(
     # reward gives a run along it and then straight to the goal (R-max style optimism); the shuffle ablation
     # permutes these values as it permutes the rewards, the zero ablation zeroes them
     explore="utility", optimism="heading",
+    # ... and a run that enters the goal circle ends there, as a segment does (without it the optimism of a direction
+    # toward a goal closer than one 30-step run was the overshoot and the run back, below the true return, so it was
+    # no upper bound near the goal; measured neutral: seeds 50-99 248 of 300 both, seeds 10-49 202 of 240 against
+    # 204, held-out goals 254 of 400 against 251)
+    through_goal=True,
     # learning pursues the task goal only (the stored segments are still relabelled for any other goal): pursuing
     # the start after each reach (task_home) cost more than it gave, as the start corner, 4 cm from two walls the
     # caution keeps the robot away from, often held the rest of the learning phase (seeds 10-99: 369 successes of

@@ -459,7 +459,7 @@ class SomQTD(SomQ):
             return 0.0, 0.0
         c = self.config
         speed = c.test_speed if self._phase == "test" and c.test_speed > 0 else c.heading_speed
-        return somq_plan.steer(x, y, theta, x + dx, y + dy, speed, c.heading_gain)
+        return somq_plan.steer(x, y, theta, x + dx, y + dy, speed, c.heading_gain, c.heading_power)
 
     def _step_reward(self, x, y) -> float:
         """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""
@@ -517,6 +517,8 @@ class SomQTD(SomQ):
         if self._off_map[0] != key:
             self._off_map = (key, self._goal_unmapped())
         values = self._values(j, optimistic=self._off_map[1], goal=self._task_goal)
+        if self.config.test_lcb > 0:  # a lower confidence bound: a pair with few samples counts for less
+            values = values - self.config.test_lcb / np.sqrt(np.maximum(self.proto_n[j], 1))
         if self.config.test_reach and not self._off_map[1]:  # untried directions whose run enters the goal circle
             reach = self._reaches(j, self._task_goal) & (self.proto_n[j] == 0)
             if reach.any():
@@ -727,11 +729,13 @@ class SomQTD(SomQ):
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
         c = self.config
-        if seg["proto"] < 0:
+        relabel = c.label_performed > 0 and math.dist(seg["start"][:2], end[:2]) >= c.label_performed
+        if seg["proto"] < 0 or relabel:  # a sample of the direction it really went (the turn toward it included)
             seg = self._labelled(seg, end)
         if c.intra_segment:  # every later start of the held action within the segment is a sample of it too
             for pose, steps, avoided, travel in seg["trail"]:
-                k = self._performed(seg, pose, end)[0] if c.explore == "random" else seg["proto"]
+                by_motion = c.explore == "random" or (relabel and math.dist(pose[:2], end[:2]) >= c.label_performed)
+                k = self._performed(seg, pose, end)[0] if by_motion else seg["proto"]
                 self._store(pose, end, self.nearest(*pose), k, seg["steps"] - steps, seg["avoided"] - avoided, travel)
         i = self._store(seg["start"], end, seg["neuron"], seg["proto"], seg["steps"], seg["avoided"], seg["travel"])
         r, done = self._online_reward(i)
