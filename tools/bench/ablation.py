@@ -61,6 +61,8 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "+test hold 4 steps": dict(test_hold=4),
     "+online TD rule in the test phase": dict(test_td=True),
     "-top speed at test (the learning phase's 0.6)": dict(test_speed=0.0),
+    "-optimism for a goal never reached nor pursued (the neuron gate only)": dict(untried_unreached=False),
+    "-runs through the goal end there (the optimism overshoots)": dict(through_goal=False),
 }
 SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
     "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
