@@ -96,7 +96,6 @@ class SomQConfig:
     wheel_base: float = 0.053  # [m] the robot's own geometry, as its odometry uses it
     through_goal: bool = False  # optimism = heading, directions: a run that enters the goal circle ends there (terminal), not overshooting it
     test_lcb: float = 0.0  # test: a prototype's utility minus this / sqrt(its samples) (a lower confidence bound; 0: off)
-    test_reach: bool = False  # test: untried directions whose run from the neuron enters the goal circle (no sensed wall first) count at their optimism
     optimism_speed: float = 1.0  # untried prototypes are valued as a straight run at this fraction of top_step
     optimism_value: float = 0.0  # optimism = constant: an untried prototype's utility, the same everywhere, any goal
     explore: Literal["utility", "novelty", "random"] = "utility"  # learning: choose by the task utilities; "novelty": by reward-free exploration values; "random": the paper's a_rand every step, each segment a sample of the prototype nearest what it did

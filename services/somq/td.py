@@ -519,28 +519,11 @@ class SomQTD(SomQ):
         values = self._values(j, optimistic=self._off_map[1], goal=self._task_goal)
         if self.config.test_lcb > 0:  # a lower confidence bound: a pair with few samples counts for less
             values = values - self.config.test_lcb / np.sqrt(np.maximum(self.proto_n[j], 1))
-        if self.config.test_reach and not self._off_map[1]:  # untried directions whose run enters the goal circle
-            reach = self._reaches(j, self._task_goal) & (self.proto_n[j] == 0)
-            if reach.any():
-                values = np.where(reach, self._optimism(self._task_goal, j), values)
         k = int(np.argmax(values + self._tie[j]))
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
         return j, (float(a[0]), float(a[1]))
-
-    def _reaches(self, j: int, goal) -> np.ndarray:
-        """(K,) whether each prototype's run from neuron j (hold_steps at the learning speed) enters the goal
-        circle before any wall the IR has sensed."""
-        c = self.config
-        w = self.weights[j:j + 1]
-        pos = w[:, P] * self._span + self._lo
-        speed = c.metres_per_unit * c.heading_speed
-        ends = somq_rl.predicted_ends(pos, np.arctan2(w[:, 3], w[:, 2]), self._world_all(pos, np.array([j])),
-                                      c.hold_steps, speed, c.wheel_base, True)
-        if self.freespace is not None:
-            ends = self.freespace.clipped(pos, ends)
-        return np.isfinite(somq_rl.goal_entry(pos, ends, goal, c.goal_radius, speed))[0]
 
     def _note_pursued(self, goal) -> None:
         """Remember a goal the learning phase pursued (its optimism was put to the test by the exploration)."""
@@ -557,7 +540,8 @@ class SomQTD(SomQ):
 
     def _goal_unmapped(self) -> bool:
         """test_untried: the test goal lies farther than ``test_untried`` recruitment radii from every neuron
-        with experience, so untried directions count at their optimistic value (the map must be left)."""
+        with experience, so untried directions count at their optimistic value (the map must be left); with
+        ``untried_unreached`` also when no stored segment ended at it and the learning never pursued it."""
         c = self.config
         if c.test_untried <= 0:
             return False
