@@ -42,6 +42,7 @@ from khepera.protocol import Encoders, Odometry, Proximity, ResetRequest
 from khepera.services.robot import constants as K
 from khepera.services.node.core import Core, LogLimiter
 from khepera.services.wall_lines import WallLineConfig, WallLines
+from khepera.services.wheel_calibration import Snapshot, WheelCalibration
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +67,7 @@ class OdometryConfig:
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
     wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
+    wheel_calibration: bool = True  # with wall_lines: estimate each wheel's scale error from the wall-line matches and integrate with it (services/wheel_calibration.py)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently
@@ -103,6 +105,9 @@ class OdometryIntegrator:
         self.rejected_jumps = 0
         self.refused_stamps = 0
         self.resets = 0
+        self.scales = (1.0, 1.0)  # (left, right) counted -> true wheel travel (services/wheel_calibration.py)
+        self.counted_left = self.counted_right = 0.0  # [m] counted travel of each wheel, never reset
+        self.offset = 0.0  # [rad] heading added on top of the counted wheels: the scales' and the core's corrections
         self.reset()
 
     def reset(self) -> None:
@@ -157,8 +162,15 @@ class OdometryIntegrator:
         return self.x, self.y, self.theta, 0.0, 0.0
 
     def _integrate(self, sl: float, sr: float, dt: float) -> None:
+        self.counted_left += sl
+        self.counted_right += sr
+        kl, kr = self.scales
+        b = self.config.wheel_base
+        if kl != 1.0 or kr != 1.0:
+            self.offset += ((kr - 1.0) * sr - (kl - 1.0) * sl) / b
+            sl, sr = sl * kl, sr * kr
         ds = 0.5 * (sl + sr)
-        dtheta = (sr - sl) / self.config.wheel_base
+        dtheta = (sr - sl) / b
         self.x, self.y, self.theta = arc_step(self.x, self.y, self.theta, ds, dtheta)
         self.path_length += abs(ds)
         if dt > 0.0:
@@ -179,6 +191,8 @@ class OdometryCore(Core):
         self.config = config
         self.integrator = OdometryIntegrator(config)
         self.walls = WallLines(WallLineConfig()) if config.wall_lines else None
+        self.calibration = (WheelCalibration(config.wheel_base) if config.wall_lines and config.wheel_calibration
+                            else None)
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
         self._held: tuple[Odometry, float] | None = None  # Odometry waiting for its stamp's reading, since (now)
         self._reading_at = -math.inf  # [s] (now) when the last IR reading came
@@ -252,8 +266,23 @@ class OdometryCore(Core):
             return
         i = self.integrator
         corrected = self.walls.observe(i.x, i.y, i.theta, reading.values)
-        if corrected is not None:
-            i.x, i.y, i.theta = corrected
+        if self.calibration is not None and self.walls.sightings:
+            self._calibrate(self.walls.sightings)
+        if corrected is None:
+            return
+        i.offset += wrap_angle(corrected[2] - i.theta)
+        i.x, i.y, i.theta = corrected
+
+    def _calibrate(self, sightings) -> None:
+        """The wall-line sightings into the wheel calibration: new wheel scales, landmarks turned toward the true
+        walls (services/wheel_calibration.py)."""
+        i = self.integrator
+        now = Snapshot(i.counted_left, i.counted_right, i.offset)
+        for landmark, turn in sightings:
+            self.calibration.sighting(landmark, now, turn)
+        i.scales = self.calibration.scales
+        for landmark, delta in self.calibration.fixes().items():
+            self.walls.turn_landmark(landmark, delta)
 
     def _check_seq(self, seq: int, now: float) -> None:
         last, self._last_seq = self._last_seq, seq
@@ -273,6 +302,9 @@ class OdometryCore(Core):
         if self.walls is not None:  # the landmarks stay: the robot is back at the origin it was started from
             self.walls.clear_windows()
             self._reading = self._held = None
+        if self.calibration is not None:
+            i = self.integrator
+            self.calibration.reset(Snapshot(i.counted_left, i.counted_right, i.offset))
         return {"previous": [x, y, theta]}
 
     def stats(self) -> dict:
@@ -283,4 +315,5 @@ class OdometryCore(Core):
             "origin_resets": self.origin_resets, "published": self.published,
             **({**self.walls.stats(), "unpaired_readings": self.unpaired, "held": self.held,
                 "held_timeouts": self.held_timeouts} if self.walls is not None else {}),
+            **(self.calibration.stats() if self.calibration is not None else {}),
         }

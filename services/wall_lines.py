@@ -11,7 +11,9 @@ The first observation of a line becomes a landmark; a later one that matches a l
 ``match_angle``, the observed points within ``match_offset`` of the line) turns the pose by ``gain`` of the angle
 between them, about the observed points, and moves it by ``gain_position`` of the remaining offset along the
 landmark's normal. A landmark keeps the frame it was first seen in, so the drift between two visits of one wall is
-taken out; early landmarks, seen with little drift, hold the frame of the start. No map of the arena is given: the
+taken out; early landmarks, seen with little drift, hold the frame of the start. With the wheel calibration
+(``services/wheel_calibration.py``) the odometry also turns each landmark by the error its sightings show
+(``turn_landmark``), toward the true wall. No map of the arena is given: the
 landmarks are what the robot itself sensed. Straight walls are assumed; a curved wall yields no observation (its
 window is not straight), so it corrects nothing.
 
@@ -70,6 +72,8 @@ class WallLines:
         self.config = config
         self.normals: list[float] = []  # landmark k: normal angle [rad] (toward where the robot was) ...
         self.offsets: list[float] = []  # ... and offset [m]: the line is {p : n . p = offset}
+        self.centres: list[tuple[float, float]] = []  # ... and the centre of its first observation [m]
+        self.sightings: list[tuple[int, float]] = []  # of the last observe: (landmark, whole turn [rad] to it; 0: new)
         self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y)
         self.readings = self.observations = self.matches = 0
         self.turned = 0.0  # [rad] total |heading correction|
@@ -83,8 +87,10 @@ class WallLines:
 
     def observe(self, x: float, y: float, theta: float, values) -> tuple[float, float, float] | None:
         """One IR reading (the 8 values), the robot at (x, y, theta) in the odometry frame; the corrected pose
-        when a window matched a landmark, else None."""
+        when a window matched a landmark, else None. ``sightings`` then lists the landmarks seen (first seen, or
+        matched) with the whole turn to each, of which ``gain`` was applied."""
         self.readings += 1
+        self.sightings = []
         level = self.config.level
         for sensor, window in self._windows.items():
             value = values[sensor]
@@ -115,9 +121,18 @@ class WallLines:
         if k is None:
             self.normals.append(angle)
             self.offsets.append(nx * centre[0] + ny * centre[1])
+            self.centres.append(centre)
+            self.sightings.append((len(self.normals) - 1, 0.0))
             return None
         self.matches += 1
+        self.sightings.append((k, turn))
         return self._correct(k, cfg.gain * turn, centre, x, y, theta)
+
+    def turn_landmark(self, k: int, delta: float) -> None:
+        """Turn landmark k's line by ``delta`` [rad] about the centre of its first observation."""
+        n = self.normals[k] = math.remainder(self.normals[k] + delta, math.tau)
+        cx, cy = self.centres[k]
+        self.offsets[k] = math.cos(n) * cx + math.sin(n) * cy
 
     def _match(self, angle: float, centre: tuple[float, float]) -> tuple[int | None, float]:
         """The landmark nearest the observation (angle and offset in units of their tolerances), and its turn."""

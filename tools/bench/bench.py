@@ -38,7 +38,7 @@ def changing_arenas_of(arenas) -> list[str]:
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
                 variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None,
-                wall_lines=True) -> list[Task]:
+                wall_lines=True, wheel_calibration=True) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
@@ -47,28 +47,30 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
         protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
                           learners + (list(CHANGING_BASELINES) if baselines else [])))
     return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
-                 test_goals if protocol == "changing" else 2, bias, wall_lines)
+                 test_goals if protocol == "changing" else 2, bias, wall_lines, wheel_calibration)
             for bias in wheel_biases for protocol, where, policies in protocols for arena in where
             for policy in policies for seed in range(seeds)]
 
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True, changing_arenas=None, wall_lines=True) -> dict:
+          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=True) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals, wheel_biases, changing_arenas, wall_lines)
+                        test_goals, wheel_biases, changing_arenas, wall_lines, wheel_calibration)
     learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
     dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
-                                      learn_steps, wheel_biases[0], variants, wall_lines) if goal_dependence else []
+                                      learn_steps, wheel_biases[0], variants, wall_lines,
+                                      wheel_calibration) if goal_dependence else []
     records = run_tasks(tasks + dep_tasks, jobs, progress, fn=_run_any)
     legs = [r for r in records if "protocol" in r]
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
                 "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
                 "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
-                "control_period_s": CONTROL_PERIOD, "wall_lines": wall_lines}
+                "control_period_s": CONTROL_PERIOD, "wall_lines": wall_lines,
+                "wheel_calibration": wheel_calibration and wall_lines}
     return {"settings": settings, "rows": summarise(legs), "records": legs,
             "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
 
@@ -100,6 +102,8 @@ def parse_biases(text: str) -> list[float]:
               help="per-wheel scale error (SD, percent, drawn per seed); several: 0,1,2")
 @click.option("--wall-lines/--no-wall-lines", default=True, show_default=True,
               help="the odometry corrects its pose from the walls the side IR follows (as the odometry service does)")
+@click.option("--wheel-calibration/--no-wheel-calibration", default=True, show_default=True,
+              help="with the wall lines, the odometry also estimates each wheel's scale error from them")
 @click.option("--baselines/--no-baselines", default=True, show_default=True)
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
 @click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,
@@ -114,8 +118,9 @@ def parse_biases(text: str) -> list[float]:
 @click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
-def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, baselines, changing_goals,
-            goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir, progress, quick):
+def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, wheel_calibration, baselines,
+            changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir, progress,
+            quick):
     """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
     biases = parse_biases(wheel_bias)
     if quick:
@@ -123,13 +128,13 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
     if curve:
         from khepera.tools.bench.curve import curve_command
         return curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                             wall_lines)
+                             wall_lines, wheel_calibration)
     config_names = check_configs(split(configs) if configs is not None else default_configs())
     arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
                    progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
                    changing_arenas=split(changing_arenas) if changing_arenas is not None else None,
-                   wall_lines=wall_lines)
+                   wall_lines=wall_lines, wheel_calibration=wheel_calibration)
     if json_out != "-":
         click.echo(table(result["rows"]))
         for line in goal_lines(result["goal_dependence"]):

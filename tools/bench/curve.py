@@ -37,6 +37,7 @@ class CurveTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
+    wheel_calibration: bool = True
 
     @property
     def learn_steps(self) -> int:  # for run_tasks' ordering
@@ -45,7 +46,7 @@ class CurveTask:
 
 def run_curve_task(t: CurveTask) -> list[dict]:
     task = Task("fixed", t.arena, t.policy, t.seed, max(t.budgets), t.test_steps, t.config, wheel_bias=t.wheel_bias,
-                wall_lines=t.wall_lines)
+                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
     stack = build_stack(task)
     out, done = [], 0
     for budget in sorted(t.budgets):
@@ -57,8 +58,10 @@ def run_curve_task(t: CurveTask) -> list[dict]:
     return out
 
 
-def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True) -> list[CurveTask]:
-    return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines) for a in arenas
+def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True,
+                wheel_calibration=True) -> list[CurveTask]:
+    return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines,
+                      wheel_calibration=wheel_calibration) for a in arenas
             for p in policies for s in range(seeds)]
 
 
@@ -127,20 +130,29 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
 
 
 def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS,
-          wall_lines=True) -> dict:
+          wall_lines=True, wheel_calibration=True) -> dict:
     import time
 
     from khepera.tools.bench.tasks import run_tasks
     t0 = time.monotonic()
-    records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets, wall_lines), jobs, progress,
+    records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets, wall_lines,
+                                    wheel_calibration), jobs, progress,
                         fn=run_curve_task, label="curve")
     settings = {"arenas": list(arenas), "policies": list(policies), "seeds": seeds, "budgets": list(budgets),
-                "test_steps": test_steps, "wheel_bias": wheel_bias, "wall_lines": wall_lines}
+                "test_steps": test_steps, "wheel_bias": wheel_bias, "wall_lines": wall_lines,
+                "wheel_calibration": wheel_calibration and wall_lines}
     return {"settings": settings, "rows": curve_rows(records), "records": records, "seconds": time.monotonic() - t0}
 
 
+def odometry_note(wall_lines: bool, wheel_calibration: bool) -> str:
+    """What the plot's title says of the odometry when it is not the default (wall lines and the calibration)."""
+    if not wall_lines:
+        return ", no wall-line corrections"
+    return "" if wheel_calibration else ", no wheel calibration"
+
+
 def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                  wall_lines=True) -> None:
+                  wall_lines=True, wheel_calibration=True) -> None:
     from khepera.services.somq.map import CONFIGS
 
     from khepera.tools.bench.tasks import check_configs, split, write_json
@@ -151,13 +163,14 @@ def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, pl
         policies = [p for p in CURVE_POLICIES if p in CONFIGS or p in BASELINES]
     arena_names = split(arenas) if arenas else list(CURVE_ARENAS)
     budgets = (0, 100, 200) if quick else BUDGETS
-    result = curve(arena_names, policies, seeds, test_steps, biases[0], jobs, progress, budgets, wall_lines)
+    result = curve(arena_names, policies, seeds, test_steps, biases[0], jobs, progress, budgets, wall_lines,
+                   wheel_calibration)
     if json_out != "-":
         click.echo(curve_table(result["rows"]))
         click.echo(f"{len(result['records'])} tests in {result['seconds']:.0f} s", err=True)
     if json_out:
         write_json(result, json_out)
     title = (f"fixed goal, {result['settings']['seeds']} seeds, {test_steps} test steps, "
-             f"{100 * biases[0]:g} % wheel bias{'' if wall_lines else ', no wall-line corrections'}")
+             f"{100 * biases[0]:g} % wheel bias{odometry_note(wall_lines, wheel_calibration)}")
     path = plot_curve(result["rows"], os.path.join(plot_dir or "docs/img", CURVE_PNG), title)
     click.echo(f"wrote {path}", err=True)

@@ -73,7 +73,8 @@ class Stack:
     """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
-                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True):
+                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True,
+                 wheel_calibration: bool = True):
         self.arena, self.start = arena, tuple(arena.start)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))
@@ -82,7 +83,7 @@ class Stack:
                               source=lambda start=self.start: to_frame(start, learning_goals()))
         # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
-        self.odometry = OdometryCore(OdometryConfig(wall_lines=wall_lines))
+        self.odometry = OdometryCore(OdometryConfig(wall_lines=wall_lines, wheel_calibration=wheel_calibration))
         self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None

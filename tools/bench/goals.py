@@ -34,16 +34,18 @@ class GoalDepTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
+    wheel_calibration: bool = True
 
 
 def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None,
-                          wall_lines: bool = True) -> list[GoalDepTask]:
+                          wall_lines: bool = True, wheel_calibration: bool = True) -> list[GoalDepTask]:
     """On the first arena that has held-out goals (paper if given)."""
     arena = "paper" if "paper" in arenas else next((a for a in arenas if arena_of(a).goals), None)
     if arena is None or learn_steps == 0:
         return []
     variants = variants or {}
-    return [GoalDepTask(arena, p, s, learn_steps, wheel_bias, variants.get(p), wall_lines) for p in policies
+    return [GoalDepTask(arena, p, s, learn_steps, wheel_bias, variants.get(p), wall_lines,
+                        wheel_calibration) for p in policies
             for s in range(seeds)]
 
 
@@ -65,11 +67,11 @@ def learned_state(policy) -> dict[str, np.ndarray]:
 def run_goal_dependence(t: GoalDepTask) -> list[dict]:
     arena = arena_of(t.arena)
     task = Task("fixed", t.arena, t.policy, t.seed, t.learn_steps, 1, t.config, wheel_bias=t.wheel_bias,
-                wall_lines=t.wall_lines)
+                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
     states = []
     for goal in goal_pair(arena):
         stack = Stack(arena, t.seed, make_policy(task, arena, [goal]), lambda g=goal: g, wheel_bias=t.wheel_bias,
-                      wall_lines=t.wall_lines)
+                      wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
         run_learning(stack, t.learn_steps)
         states.append(learned_state(stack.learner.somq))
     a, b = states

@@ -42,6 +42,7 @@ class Task:
     test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
     wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
     wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
+    wheel_calibration: bool = True  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
 
 
 def base_name(policy: str) -> str:
@@ -138,7 +139,8 @@ def build_stack(task: Task, goals=None, map_period: float = 0.0) -> Stack:
     arena = arena_of(task.arena)
     policy = make_policy(task, arena, goals or test_goals_of(task, arena))
     return Stack(arena, task.seed, policy, learning_goals(task, arena), changing=task.protocol == "changing",
-                 wheel_bias=task.wheel_bias, map_period=map_period, wall_lines=task.wall_lines)
+                 wheel_bias=task.wheel_bias, map_period=map_period, wall_lines=task.wall_lines,
+                 wheel_calibration=task.wheel_calibration)
 
 
 def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:

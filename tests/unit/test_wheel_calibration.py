@@ -1,0 +1,160 @@
+"""Online per-wheel calibration from wall-line sightings (services/wheel_calibration.py), and in the odometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from khepera.services.odometry import OdometryConfig
+from khepera.services.robot import constants as K
+from khepera.services.wheel_calibration import Snapshot, WheelCalibration, WheelCalibrationConfig
+
+B = K.WHEEL_BASE
+
+
+class Robot:
+    """Counted wheel travel and the heading error of an odometry that scales each wheel by the calibration's
+    current factors; the true wheels travel (1 + e) times what they count. Sightings of walls with known true
+    normals give the turn ``WallLines`` would give (stored normal - true normal - heading error, plus noise)."""
+
+    def __init__(self, e_left: float, e_right: float, calibration: WheelCalibration, seed: int = 0, noise=0.02):
+        self.e = (e_left, e_right)
+        self.cal = calibration
+        self.rng = np.random.default_rng(seed)
+        self.noise = noise
+        self.left = self.right = self.offset = 0.0
+        self.error = 0.0  # [rad] odometry heading minus true heading
+        self.stored: dict[int, float] = {}  # landmark -> its stored normal minus the true one
+
+    def move(self, sl: float, sr: float) -> None:
+        kl, kr = self.cal.scales
+        self.left += sl
+        self.right += sr
+        added = ((kr - 1.0) * sr - (kl - 1.0) * sl) / B  # what the scaled integration adds on the counted wheels
+        self.offset += added
+        self.error += added - (self.e[1] * sr - self.e[0] * sl) / B
+
+    def see(self, landmark: int) -> None:
+        if landmark not in self.stored:
+            self.stored[landmark] = self.error + self.rng.normal(0.0, self.noise)  # the landmark takes today's error
+            turn = 0.0
+        else:
+            turn = self.stored[landmark] - self.error + self.rng.normal(0.0, self.noise)
+        self.cal.sighting(landmark, Snapshot(self.left, self.right, self.offset), turn)
+        for k, delta in self.cal.fixes().items():
+            self.stored[k] += delta
+
+    def tour(self, laps: int, walls: int = 4) -> None:
+        """Laps of straight runs (of 5 to 15 cm) along ``walls`` walls, each wall seen once a lap, with turns in
+        place between them (a quarter turn either way, at random)."""
+        for _ in range(laps):
+            for k in range(walls):
+                for _ in range(int(self.rng.integers(5, 16))):
+                    self.move(0.01, 0.01)
+                self.see(k)
+                side = 1.0 if self.rng.random() < 0.5 else -1.0
+                for _ in range(3):
+                    self.move(-0.0139 * side, 0.0139 * side)  # a quarter turn in place
+
+
+def drift_over(robot: Robot, laps: int) -> float:
+    before = robot.error
+    robot.tour(laps)
+    return abs(robot.error - before)
+
+
+def test_the_scales_converge_to_the_true_wheel_errors_and_the_heading_stops_drifting():
+    cal = WheelCalibration(B)
+    robot = Robot(-0.008, 0.012, cal)
+    robot.tour(12)
+    assert cal.left_error == pytest.approx(-0.008, abs=0.002)
+    assert cal.right_error == pytest.approx(0.012, abs=0.002)
+    assert drift_over(robot, 4) < 0.03  # 3.2 m more
+    # control: the same tour without using the estimate (a prior so tight that nothing moves it) drifts
+    frozen = Robot(-0.008, 0.012, WheelCalibration(B, WheelCalibrationConfig(prior=1e-9)))
+    frozen.tour(12)
+    assert frozen.cal.scales == pytest.approx((1.0, 1.0)) and drift_over(frozen, 4) > 0.5
+
+
+def test_a_uniform_scale_error_shows_in_the_turns_and_a_difference_in_the_straight_runs():
+    both = WheelCalibration(B)
+    Robot(0.01, 0.01, both).tour(12)
+    assert both.left_error == pytest.approx(0.01, abs=0.002) and both.right_error == pytest.approx(0.01, abs=0.002)
+    apart = WheelCalibration(B)
+    Robot(-0.01, 0.01, apart).tour(12)
+    assert apart.left_error == pytest.approx(-0.01, abs=0.002) and apart.right_error == pytest.approx(0.01, abs=0.002)
+
+
+def test_the_fixes_turn_each_landmark_to_the_true_wall():
+    """A landmark first seen with the drift of its time is turned back to within noise of the true normal."""
+    cal = WheelCalibration(B)
+    robot = Robot(0.0, 0.015, cal, noise=0.005)
+    for _ in range(20):
+        robot.move(0.02, 0.02)
+    robot.see(7)  # first seen after 0.4 m of drift: 0.11 rad off
+    drift = robot.error
+    assert abs(drift) > 0.1
+    robot.tour(12)
+    assert abs(robot.stored[7]) < 0.03 and abs(robot.stored[0]) < 0.03
+    # control: without the fixes the landmark keeps the drift it was seen with
+    plain = Robot(0.0, 0.015, WheelCalibration(B, WheelCalibrationConfig(fix_landmarks=False)), noise=0.005)
+    for _ in range(20):
+        plain.move(0.02, 0.02)
+    plain.see(7)
+    plain.tour(12)
+    assert plain.stored[7] == pytest.approx(drift, abs=0.03)
+
+
+def test_an_outlier_is_left_out_once_the_estimate_stands():
+    cal = WheelCalibration(B)
+    robot = Robot(0.0, 0.01, cal, noise=0.0)
+    robot.tour(6)
+    before, used = cal.scales, cal.used
+    assert used >= cal.config.min_matches
+    robot.error += 0.5  # a contact slipped the wheels by half a radian
+    robot.see(0)
+    assert cal.outliers == 1 and cal.used == used and cal.scales == before
+    # control: the same jump before min_matches sightings is taken in
+    early = WheelCalibration(B)
+    young = Robot(0.0, 0.01, early, noise=0.0)
+    young.see(0)
+    young.move(0.1, 0.1)
+    young.error += 0.5
+    young.see(0)
+    assert early.outliers == 0 and early.used == 1 and early.scales != (1.0, 1.0)
+
+
+def test_after_a_reset_a_landmark_seen_before_starts_a_new_group():
+    cal = WheelCalibration(B)
+    now = Snapshot(0.5, 0.5, 0.0)
+    assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0) is False  # the first sighting: no equation yet
+    assert cal.sighting(0, now, 0.05) is True
+    cal.reset(now)
+    assert cal.sighting(0, Snapshot(0.6, 0.6, 0.0), 0.0) is False  # the reset moved the robot: a new group
+    assert cal.sighting(0, Snapshot(1.0, 1.0, 0.0), 0.05) is True
+
+
+def test_the_odometry_calibrates_only_with_wall_lines():
+    from khepera.services.odometry import OdometryCore
+    assert OdometryCore(OdometryConfig(wall_lines=True)).calibration is not None
+    assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=False)).calibration is None
+    assert OdometryCore(OdometryConfig()).calibration is None
+
+
+def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_heading():
+    """A learning phase on the paper arena with 1.5 % between the wheels: the odometry's estimate of the wheel
+    difference is within 0.4 % of the sim's and its heading error is smaller than without the calibration."""
+    from khepera.tools.bench import episode
+    from khepera.tools.bench.runs import Task, build_stack
+
+    errors = {}
+    for calibrate in (True, False):
+        stack = build_stack(Task("fixed", "paper", "avoid", 0, 600, 300, wheel_calibration=calibrate))
+        stack.sim.world.wheel_scale = np.array([0.9925, 1.0075])
+        info = episode.run_learning(stack, 600)
+        errors[calibrate] = info["learn_heading_error"], stack.odometry.integrator.scales
+    (cal_err, (kl, kr)), (plain_err, plain_scales) = errors[True], errors[False]
+    assert (kr - kl) == pytest.approx(0.015, abs=0.004)
+    assert plain_scales == (1.0, 1.0)
+    assert cal_err < plain_err
+    assert math.isfinite(cal_err)
