@@ -36,8 +36,8 @@ GRAPH: tuple[Node, ...] = (
          "the simulator behind a serial emulation (`khepera sim --pty`): a driver carries the robot's keys"),
     Node("driver", (WheelCommand,), (Proximity, Encoders), (), "the serial link to a real Khepera"),
     Node("odometry", (Encoders, Proximity), (Odometry,), (ResetRequest,),
-         "dead reckoning; with `--set wall_lines=true` corrected by the wall lines the side IR follows, the wheels "
-         "calibrated from them"),
+         "dead reckoning; with `--set wall_lines=true` corrected by the wall lines the side IR follows "
+         "(`wheel_calibration=true`: the wheels calibrated from them too)"),
     Node("obstacles", (Proximity,), (Obstacle,), (), "IR sums and the avoidance controller"),
     Node("goals", (Odometry, SimPose, LearnerStep), (Goal, Episode), (GoalRequest,), "the goal manager"),
     Node("learner", (Odometry, Obstacle, Goal), (WheelCommand, LearnerStep, LearnerMap),

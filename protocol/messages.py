@@ -80,7 +80,7 @@ class Odometry(Message):
     DOC = ("Dead-reckoned pose; origin = the pose at start or at the last srv/reset. When the odometry runs with"
            " wall_lines=true, a straight wall the side IR sensors follow again corrects heading and position toward"
            " where that wall was first seen (the landmarks stay across srv/reset: the robot is back at its origin), and"
-           " with wheel_calibration (on unless set false) each wheel's scale error is estimated from those walls and"
+           " with wheel_calibration=true (off by default) each wheel's scale error is estimated from those walls and"
            " integrated with, and each landmark turned by the error its sightings show;"
            " the pose of a stamp includes the correction from sensors/proximity of the same stamp, so it may be"
            " published up to pair_wait (0.25 s) after its encoders when that reading comes late.")

@@ -67,7 +67,7 @@ class OdometryConfig:
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
     wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
-    wheel_calibration: bool = True  # with wall_lines: estimate each wheel's scale error from the wall-line matches and integrate with it (services/wheel_calibration.py)
+    wheel_calibration: bool = False  # with wall_lines: estimate each wheel's scale error from the wall-line sightings and integrate with it (services/wheel_calibration.py; off: it helps somq and hurts graph and the planner on some arenas, docs/algorithm.md 10.6)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently
@@ -108,6 +108,7 @@ class OdometryIntegrator:
         self.scales = (1.0, 1.0)  # (left, right) counted -> true wheel travel (services/wheel_calibration.py)
         self.counted_left = self.counted_right = 0.0  # [m] counted travel of each wheel, never reset
         self.offset = 0.0  # [rad] heading added on top of the counted wheels: the scales' and the core's corrections
+        self.scaled = 0.0  # [rad] ... of which the scales' (never reset)
         self.reset()
 
     def reset(self) -> None:
@@ -167,7 +168,9 @@ class OdometryIntegrator:
         kl, kr = self.scales
         b = self.config.wheel_base
         if kl != 1.0 or kr != 1.0:
-            self.offset += ((kr - 1.0) * sr - (kl - 1.0) * sl) / b
+            added = ((kr - 1.0) * sr - (kl - 1.0) * sl) / b
+            self.offset += added
+            self.scaled += added
             sl, sr = sl * kl, sr * kr
         ds = 0.5 * (sl + sr)
         dtheta = (sr - sl) / b
@@ -277,7 +280,7 @@ class OdometryCore(Core):
         """The wall-line sightings into the wheel calibration: new wheel scales, landmarks turned toward the true
         walls (services/wheel_calibration.py)."""
         i = self.integrator
-        now = Snapshot(i.counted_left, i.counted_right, i.offset)
+        now = Snapshot(i.counted_left, i.counted_right, i.offset, i.scaled)
         for landmark, turn in sightings:
             self.calibration.sighting(landmark, now, turn)
         i.scales = self.calibration.scales
@@ -304,7 +307,7 @@ class OdometryCore(Core):
             self._reading = self._held = None
         if self.calibration is not None:
             i = self.integrator
-            self.calibration.reset(Snapshot(i.counted_left, i.counted_right, i.offset))
+            self.calibration.reset(Snapshot(i.counted_left, i.counted_right, i.offset, i.scaled))
         return {"previous": [x, y, theta]}
 
     def stats(self) -> dict:

@@ -35,6 +35,7 @@ itself sensed instead of a surveyed square path. Pure logic: ``OdometryCore`` fe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,8 @@ class WheelCalibrationConfig:
     gate: float = 0.15  # [rad] residual beyond which a sighting is an outlier ...
     min_matches: int = 5  # ... once this many were used
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
+    fix_after: int = 0  # ... only once this many sightings entered the estimate
+    fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,7 @@ class Snapshot:
     left: float
     right: float
     offset: float
+    scaled: float = 0.0  # [rad] ... of which the scaling of the wheels added
 
 
 # a landmark's sums in one epoch: n, sum f_r, sum f_l, sum y, sum f_r^2, sum f_r f_l, sum f_l^2, sum f_r y, sum f_l y
@@ -74,6 +78,7 @@ class WheelCalibration:
         self.used = self.outliers = 0
         self._origin = Snapshot(0.0, 0.0, 0.0)  # the totals at the last pose reset
         self._groups: dict[int, list[float]] = {}  # landmark -> its sums since the last reset
+        self._first: dict[int, tuple[float, float, float]] = {}  # landmark -> (f_r, f_l, scaled) at its first sighting
         self._turned: dict[int, float] = {}  # landmark -> [rad] how far its normal was turned by fixes (all epochs)
 
     @property
@@ -95,6 +100,8 @@ class WheelCalibration:
         g = self._groups.get(landmark)
         if g is None:
             self._groups[landmark] = [1.0, fr, fl, y, fr * fr, fr * fl, fl * fl, fr * y, fl * y]
+            if landmark not in self._first:
+                self._first[landmark] = (fr, fl, now.scaled - o.scaled)
             return False
         n = g[_N]
         residual = (y - g[_Y] / n) - (self.right_error * (fr - g[_FR] / n) + self.left_error * (fl - g[_FL] / n))
@@ -112,13 +119,19 @@ class WheelCalibration:
     def fixes(self) -> dict[int, float]:
         """[rad] how far to turn each landmark's stored normal now (toward the true wall's), those seen since the
         last reset; the turns are remembered, so the next call gives only what changed."""
-        if not self.config.fix_landmarks:
+        if not self.config.fix_landmarks or self.used < self.config.fix_after:
             return {}
         out = {}
         er, el = self.right_error, self.left_error
         for landmark, g in self._groups.items():
             n = g[_N]
-            error = (g[_Y] - er * g[_FR] - el * g[_FL]) / n  # K_k: the normal as first stored minus the true one
+            if self.config.fix == "scale":
+                if landmark not in self._first:
+                    continue
+                fr, fl, scaled = self._first[landmark]
+                error = scaled - (er * fr + el * fl)  # the heading error the scales alone explain at its first sighting
+            else:
+                error = (g[_Y] - er * g[_FR] - el * g[_FL]) / n  # K_k: the normal as first stored minus the true one
             delta = -error - self._turned.get(landmark, 0.0)
             if delta:
                 out[landmark] = delta

@@ -85,9 +85,11 @@ def test_a_uniform_scale_error_shows_in_the_turns_and_a_difference_in_the_straig
     assert apart.left_error == pytest.approx(-0.01, abs=0.002) and apart.right_error == pytest.approx(0.01, abs=0.002)
 
 
-def test_the_fixes_turn_each_landmark_to_the_true_wall():
-    """A landmark first seen with the drift of its time is turned back to within noise of the true normal."""
-    cal = WheelCalibration(B)
+@pytest.mark.parametrize("fix", ["sightings", "scale"])
+def test_the_fixes_turn_each_landmark_to_the_true_wall(fix):
+    """A landmark first seen with the drift of its time is turned back to within noise of the true normal, by
+    the error its sightings show or by the drift the estimated scales explain."""
+    cal = WheelCalibration(B, WheelCalibrationConfig(fix=fix))
     robot = Robot(0.0, 0.015, cal, noise=0.005)
     for _ in range(20):
         robot.move(0.02, 0.02)
@@ -134,11 +136,11 @@ def test_after_a_reset_a_landmark_seen_before_starts_a_new_group():
     assert cal.sighting(0, Snapshot(1.0, 1.0, 0.0), 0.05) is True
 
 
-def test_the_odometry_calibrates_only_with_wall_lines():
+def test_the_odometry_calibrates_only_when_asked_and_with_wall_lines():
     from khepera.services.odometry import OdometryCore
-    assert OdometryCore(OdometryConfig(wall_lines=True)).calibration is not None
-    assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=False)).calibration is None
-    assert OdometryCore(OdometryConfig()).calibration is None
+    assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).calibration is not None
+    assert OdometryCore(OdometryConfig(wall_lines=True)).calibration is None  # off by default (algorithm.md 10.6)
+    assert OdometryCore(OdometryConfig(wheel_calibration=True)).calibration is None
 
 
 def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_heading():
@@ -158,3 +160,16 @@ def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_
     assert plain_scales == (1.0, 1.0)
     assert cal_err < plain_err
     assert math.isfinite(cal_err)
+
+
+def test_fixes_wait_for_fix_after_sightings():
+    cal = WheelCalibration(B, WheelCalibrationConfig(fix_after=10))
+    robot = Robot(0.0, 0.015, cal, noise=0.0)
+    for _ in range(20):
+        robot.move(0.02, 0.02)
+    robot.see(7)
+    first = robot.stored[7]
+    robot.tour(2)  # 8 sightings, 4 of them matches that entered the estimate
+    assert cal.used < 10 and robot.stored[7] == first
+    robot.tour(6)
+    assert cal.used >= 10 and abs(robot.stored[7]) < abs(first) / 2

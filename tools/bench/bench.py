@@ -38,7 +38,7 @@ def changing_arenas_of(arenas) -> list[str]:
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
                 variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None,
-                wall_lines=True, wheel_calibration=True) -> list[Task]:
+                wall_lines=True, wheel_calibration=False) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
@@ -54,7 +54,7 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=True) -> dict:
+          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=False) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
@@ -102,8 +102,8 @@ def parse_biases(text: str) -> list[float]:
               help="per-wheel scale error (SD, percent, drawn per seed); several: 0,1,2")
 @click.option("--wall-lines/--no-wall-lines", default=True, show_default=True,
               help="the odometry corrects its pose from the walls the side IR follows (as the odometry service does)")
-@click.option("--wheel-calibration/--no-wheel-calibration", default=True, show_default=True,
-              help="with the wall lines, the odometry also estimates each wheel's scale error from them")
+@click.option("--wheel-calibration/--no-wheel-calibration", default=False, show_default=True,
+              help="with the wall lines, the odometry also estimates each wheel's scale error from them (docs/algorithm.md 10.6)")
 @click.option("--baselines/--no-baselines", default=True, show_default=True)
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
 @click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,

@@ -37,7 +37,7 @@ class CurveTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
-    wheel_calibration: bool = True
+    wheel_calibration: bool = False
 
     @property
     def learn_steps(self) -> int:  # for run_tasks' ordering
@@ -59,7 +59,7 @@ def run_curve_task(t: CurveTask) -> list[dict]:
 
 
 def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True,
-                wheel_calibration=True) -> list[CurveTask]:
+                wheel_calibration=False) -> list[CurveTask]:
     return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines,
                       wheel_calibration=wheel_calibration) for a in arenas
             for p in policies for s in range(seeds)]
@@ -130,7 +130,7 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
 
 
 def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS,
-          wall_lines=True, wheel_calibration=True) -> dict:
+          wall_lines=True, wheel_calibration=False) -> dict:
     import time
 
     from khepera.tools.bench.tasks import run_tasks
@@ -145,14 +145,14 @@ def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True
 
 
 def odometry_note(wall_lines: bool, wheel_calibration: bool) -> str:
-    """What the plot's title says of the odometry when it is not the default (wall lines and the calibration)."""
+    """What the plot's title says of the odometry when it is not the default (wall lines, no wheel calibration)."""
     if not wall_lines:
         return ", no wall-line corrections"
-    return "" if wheel_calibration else ", no wheel calibration"
+    return ", wheels calibrated" if wheel_calibration else ""
 
 
 def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                  wall_lines=True, wheel_calibration=True) -> None:
+                  wall_lines=True, wheel_calibration=False) -> None:
     from khepera.services.somq.map import CONFIGS
 
     from khepera.tools.bench.tasks import check_configs, split, write_json

@@ -74,7 +74,7 @@ class Stack:
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
                  wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True,
-                 wheel_calibration: bool = True):
+                 wheel_calibration: bool = False):
         self.arena, self.start = arena, tuple(arena.start)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))

@@ -34,11 +34,11 @@ class GoalDepTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
-    wheel_calibration: bool = True
+    wheel_calibration: bool = False
 
 
 def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None,
-                          wall_lines: bool = True, wheel_calibration: bool = True) -> list[GoalDepTask]:
+                          wall_lines: bool = True, wheel_calibration: bool = False) -> list[GoalDepTask]:
     """On the first arena that has held-out goals (paper if given)."""
     arena = "paper" if "paper" in arenas else next((a for a in arenas if arena_of(a).goals), None)
     if arena is None or learn_steps == 0:

@@ -42,7 +42,7 @@ class Task:
     test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
     wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
     wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
-    wheel_calibration: bool = True  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
+    wheel_calibration: bool = False  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
 
 
 def base_name(policy: str) -> str:
