@@ -120,6 +120,10 @@ class OdometryIntegrator:
     def pose(self) -> Pose:
         return self.x, self.y, self.theta, self.v, self.omega
 
+    def totals(self) -> Snapshot:
+        """The never-reset totals the wheel calibration's equations are written in."""
+        return Snapshot(self.counted_left, self.counted_right, self.offset, self.scaled)
+
     @property
     def stamp(self) -> float | None:
         """[s] stamp of the last reading integrated (None before the first)."""
@@ -280,7 +284,7 @@ class OdometryCore(Core):
         """The wall-line sightings into the wheel calibration: new wheel scales, landmarks turned toward the true
         walls (services/wheel_calibration.py)."""
         i = self.integrator
-        now = Snapshot(i.counted_left, i.counted_right, i.offset, i.scaled)
+        now = i.totals()
         for landmark, turn in sightings:
             self.calibration.sighting(landmark, now, turn)
         i.scales = self.calibration.scales
@@ -306,8 +310,7 @@ class OdometryCore(Core):
             self.walls.clear_windows()
             self._reading = self._held = None
         if self.calibration is not None:
-            i = self.integrator
-            self.calibration.reset(Snapshot(i.counted_left, i.counted_right, i.offset, i.scaled))
+            self.calibration.reset(self.integrator.totals())
         return {"previous": [x, y, theta]}
 
     def stats(self) -> dict:
