@@ -197,9 +197,11 @@ class OdometryCore(Core):
     def __init__(self, config: OdometryConfig = OdometryConfig()):
         self.config = config
         self.integrator = OdometryIntegrator(config)
-        self.walls = WallLines(WallLineConfig()) if config.wall_lines else None
-        self.calibration = (WheelCalibration(config.wheel_base) if config.wall_lines and config.wheel_calibration
-                            else None)
+        calibrating = config.wall_lines and config.wheel_calibration
+        self.calibration = WheelCalibration(config.wheel_base) if calibrating else None
+        lines = (WallLineConfig(contact_level=self.calibration.config.contact_level) if calibrating
+                 else WallLineConfig())  # the calibration keeps every sighting: none from a contact's readings
+        self.walls = WallLines(lines) if config.wall_lines else None
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
         self._held: tuple[Odometry, float] | None = None  # Odometry waiting for its stamp's reading, since (now)
         self._reading_at = -math.inf  # [s] (now) when the last IR reading came
@@ -285,8 +287,8 @@ class OdometryCore(Core):
         walls (services/wheel_calibration.py)."""
         i = self.integrator
         now = i.totals()
-        for landmark, turn in sightings:
-            self.calibration.sighting(landmark, now, turn)
+        for seen in sightings:
+            self.calibration.sighting(seen.landmark, now, seen.turn, (seen.sensor, seen.bearing))
         i.scales = self.calibration.scales
         for landmark, delta in self.calibration.fixes().items():
             self.walls.turn_landmark(landmark, delta)

@@ -13,7 +13,8 @@ between them, about the observed points, and moves it by ``gain_position`` of th
 landmark's normal. A landmark keeps the frame it was first seen in, so the drift between two visits of one wall is
 taken out; early landmarks, seen with little drift, hold the frame of the start. With the wheel calibration
 (``services/wheel_calibration.py``) the odometry also turns each landmark by the error its sightings show
-(``turn_landmark``), toward the true wall. No map of the arena is given: the
+(``turn_landmark``), toward the true wall. With ``contact_level`` (the calibration's default; off for the
+plain corrections, where it was measured neutral) a reading that high on any sensor drops the windows. No map of the arena is given: the
 landmarks are what the robot itself sensed. Straight walls are assumed; a curved wall yields no observation (its
 window is not straight), so it corrects nothing.
 
@@ -32,6 +33,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from khepera.services.robot.ir_range import reading_distance, sensor_point
 
@@ -47,6 +49,7 @@ class WallLineConfig:
     gain: float = 0.4  # fraction of the angle to the matched landmark taken out per observation
     gain_position: float = 0.4  # fraction of the offset to the matched landmark taken out per observation
     sensors: tuple[int, ...] = (0, 1, 4, 5)  # the side sensors (left 90, left 45, right 45, right 90 deg)
+    contact_level: float = 0.0  # [IR units] a reading this high on any sensor (a surface within about 1 cm: a contact) drops the windows (0: off)
 
 
 def fit_line(points) -> tuple[tuple[float, float], tuple[float, float], float, float]:
@@ -65,6 +68,15 @@ def fit_line(points) -> tuple[tuple[float, float], tuple[float, float], float, f
     return (mx, my), (ux, uy), max(along) - min(along), math.sqrt(minor / n)
 
 
+class Sighting(NamedTuple):
+    """A wall-line observation of a landmark: its first (``turn`` 0) or a match."""
+
+    landmark: int
+    turn: float  # [rad] from the observed line to the landmark's stored one (of which ``gain`` was applied)
+    sensor: int  # the sensor whose window it was
+    bearing: float  # [rad] the robot's heading relative to the observed line's normal (the view: with the sensor, the incidence)
+
+
 class WallLines:
     """Landmark lines from the side IR sensors, and the pose corrections they give (see the module's text)."""
 
@@ -73,9 +85,10 @@ class WallLines:
         self.normals: list[float] = []  # landmark k: normal angle [rad] (toward where the robot was) ...
         self.offsets: list[float] = []  # ... and offset [m]: the line is {p : n . p = offset}
         self.centres: list[tuple[float, float]] = []  # ... and the centre of its first observation [m]
-        self.sightings: list[tuple[int, float]] = []  # of the last observe: (landmark, whole turn [rad] to it; 0: new)
+        self.sightings: list[Sighting] = []  # of the last observe: the landmarks seen, first seen or matched
         self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y)
         self.readings = self.observations = self.matches = 0
+        self.contacts = 0  # readings that dropped the windows (contact_level)
         self.turned = 0.0  # [rad] total |heading correction|
         self.moved = 0.0  # [m] total |position correction|
 
@@ -92,6 +105,10 @@ class WallLines:
         self.readings += 1
         self.sightings = []
         level = self.config.level
+        if self.config.contact_level and max(values) >= self.config.contact_level:
+            self.contacts += 1
+            self.clear_windows()
+            return None
         for sensor, window in self._windows.items():
             value = values[sensor]
             if value < level:
@@ -99,13 +116,13 @@ class WallLines:
                 continue
             window.append((*sensor_point(x, y, theta, sensor, reading_distance(value)), x, y))
             if len(window) == window.maxlen:
-                corrected = self._fit(window, x, y, theta)
+                corrected = self._fit(window, x, y, theta, sensor)
                 if corrected is not None:
                     self.clear_windows()
                     return corrected
         return None
 
-    def _fit(self, window, x: float, y: float, theta: float) -> tuple[float, float, float] | None:
+    def _fit(self, window, x: float, y: float, theta: float, sensor: int) -> tuple[float, float, float] | None:
         cfg = self.config
         centre, (ux, uy), span, rms = fit_line(window)
         if span < cfg.min_span or rms > cfg.max_rms:
@@ -117,15 +134,16 @@ class WallLines:
         if nx * rx + ny * ry < 0.0:
             nx, ny = -nx, -ny
         angle = math.atan2(ny, nx)
+        bearing = math.remainder(theta - angle, math.tau)
         k, turn = self._match(angle, centre)
         if k is None:
             self.normals.append(angle)
             self.offsets.append(nx * centre[0] + ny * centre[1])
             self.centres.append(centre)
-            self.sightings.append((len(self.normals) - 1, 0.0))
+            self.sightings.append(Sighting(len(self.normals) - 1, 0.0, sensor, bearing))
             return None
         self.matches += 1
-        self.sightings.append((k, turn))
+        self.sightings.append(Sighting(k, turn, sensor, bearing))
         return self._correct(k, cfg.gain * turn, centre, x, y, theta)
 
     def turn_landmark(self, k: int, delta: float) -> None:
@@ -161,4 +179,5 @@ class WallLines:
 
     def stats(self) -> dict:
         return {"wall_landmarks": len(self.normals), "wall_observations": self.observations,
+                **({"wall_contact_readings": self.contacts} if self.config.contact_level else {}),
                 "wall_matches": self.matches, "wall_turned": round(self.turned, 4), "wall_moved": round(self.moved, 4)}

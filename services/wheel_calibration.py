@@ -25,6 +25,17 @@ equations hold whatever scaling was applied meanwhile, since ``O`` counts it). A
 turned by its estimated error ``K_k`` (``fixes``), so later wall-line corrections pull toward the true frame and
 not toward the drift of the time the wall was first seen.
 
+**Sightings it does not trust.** While any IR reading is at least ``contact_level`` (the robot is within about
+1 cm of a surface, usually touching it) the wall lines take no window: near saturation the calibration's distance
+is clamped, so the points of a window that runs into the wall lie on a turned line. A plain wall-line correction
+takes 40 % of such a turn once and later sightings wash it out; the calibration keeps every equation, so one of
+these moved a fresh estimate by a percent (measured: the planner's path on the maze, 300 steps from a fresh
+estimate, 16 successes of 30 with them and 26 without; 28 with no calibration). Two more options trade the
+estimate's speed against its bias and are off (measured, docs/algorithm.md 10.6): ``view_tolerance`` puts the
+sightings of one landmark from another sensor or another bearing (the IR cone reads an oblique wall nearer than
+it is, so each view has its own bias) in a group of their own, and ``scale_after`` holds the scales at 1 until
+enough sightings were used.
+
 A ``srv/reset`` puts the robot back at the origin by hand: the equations are counted from there again, and a
 landmark's sightings before the reset form another group than those after (the scales stay: they are the wheels').
 
@@ -34,6 +45,7 @@ itself sensed instead of a surveyed square path. Pure logic: ``OdometryCore`` fe
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -48,6 +60,9 @@ class WheelCalibrationConfig:
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
     fix_after: int = 0  # ... only once this many sightings entered the estimate
     fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
+    contact_level: float = 1000.0  # [IR units] the wall lines take no window while any reading is this high (services/wall_lines.py contact_level)
+    scale_after: int = 0  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them)
+    view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
 
 
 @dataclass(frozen=True)
@@ -77,29 +92,34 @@ class WheelCalibration:
         self.right_error = self.left_error = 0.0
         self.used = self.outliers = 0
         self._origin = Snapshot(0.0, 0.0, 0.0)  # the totals at the last pose reset
-        self._groups: dict[int, list[float]] = {}  # landmark -> its sums since the last reset
+        self._groups: dict[tuple[int, int], list[float]] = {}  # (landmark, view) -> its sums since the last reset
+        self._views: dict[int, list[tuple[int, float]]] = {}  # landmark -> (sensor, bearing) of each view's first sighting
         self._first: dict[int, tuple[float, float, float]] = {}  # landmark -> (f_r, f_l, scaled) at its first sighting
         self._turned: dict[int, float] = {}  # landmark -> [rad] how far its normal was turned by fixes (all epochs)
 
     @property
     def scales(self) -> tuple[float, float]:
-        """(left, right) factors from counted to true travel."""
+        """(left, right) factors from counted to true travel (1 until ``scale_after`` sightings were used)."""
+        if self.used < self.config.scale_after:
+            return 1.0, 1.0
         return 1.0 + self.left_error, 1.0 + self.right_error
 
     def reset(self, now: Snapshot) -> None:
         """The robot is back at the origin, heading error 0: equations count from here, in new groups."""
         self._origin = now
         self._groups = {}
+        self._views = {}
 
-    def sighting(self, landmark: int, now: Snapshot, turn: float) -> bool:
+    def sighting(self, landmark: int, now: Snapshot, turn: float, view: tuple[int, float] | None = None) -> bool:
         """Landmark ``landmark`` seen at ``now``, ``turn`` [rad] from the observed line to its stored normal (0
-        when first seen); True when it entered the estimate."""
+        when first seen), ``view`` the (sensor, bearing [rad]) it was seen with; True when it entered the estimate."""
         o, b = self._origin, self.wheel_base
         fr, fl = (now.right - o.right) / b, -(now.left - o.left) / b
         y = (now.offset - o.offset) + turn - self._turned.get(landmark, 0.0)  # against the normal as first stored
-        g = self._groups.get(landmark)
+        key = (landmark, self._view_of(landmark, view))
+        g = self._groups.get(key)
         if g is None:
-            self._groups[landmark] = [1.0, fr, fl, y, fr * fr, fr * fl, fl * fl, fr * y, fl * y]
+            self._groups[key] = [1.0, fr, fl, y, fr * fr, fr * fl, fl * fl, fr * y, fl * y]
             if landmark not in self._first:
                 self._first[landmark] = (fr, fl, now.scaled - o.scaled)
             return False
@@ -116,6 +136,19 @@ class WheelCalibration:
         self.used += 1
         return True
 
+    def _view_of(self, landmark: int, view: tuple[int, float] | None) -> int:
+        """The index of the landmark's view group a sighting falls in (a new one when none is close enough)."""
+        tolerance = self.config.view_tolerance
+        if not tolerance or view is None:
+            return 0
+        views = self._views.setdefault(landmark, [])
+        sensor, bearing = view
+        for j, (s, first) in enumerate(views):
+            if s == sensor and abs(math.remainder(bearing - first, math.tau)) <= tolerance:
+                return j
+        views.append(view)
+        return len(views) - 1
+
     def fixes(self) -> dict[int, float]:
         """[rad] how far to turn each landmark's stored normal now (toward the true wall's), those seen since the
         last reset; the turns are remembered, so the next call gives only what changed."""
@@ -123,7 +156,9 @@ class WheelCalibration:
             return {}
         out = {}
         er, el = self.right_error, self.left_error
-        for landmark, g in self._groups.items():
+        for (landmark, j), g in self._groups.items():
+            if j:  # the landmark is fixed by the view it was first seen with in this epoch
+                continue
             n = g[_N]
             if self.config.fix == "scale":
                 if landmark not in self._first:
