@@ -9,7 +9,7 @@ from khepera.protocol import Encoders, Odometry, Proximity
 from khepera.services.node.core import FakeBus
 from khepera.services.odometry import OdometryConfig, OdometryCore
 from khepera.services.robot import constants as K
-from khepera.services.wall_lines import WallLineConfig, WallLines, fit_line
+from khepera.services.wall_lines import Sighting, WallLineConfig, WallLines, fit_line
 
 RIGHT = 5  # the right 90-degree sensor, at (9.5, -23) mm on the body
 WALL_Y = -0.05  # [m] a wall along x, below a robot driving along y = 0
@@ -90,6 +90,33 @@ def test_a_later_pass_with_a_drifted_heading_is_turned_toward_the_landmark():
     drive(same, 0.0)
     x2, y2, theta2 = drive(same, 0.0, x0=0.10)
     assert theta2 == pytest.approx(0.0, abs=1e-9) and y2 == pytest.approx(0.0, abs=1e-4)
+
+
+def test_a_sighting_names_its_landmark_sensor_and_bearing():
+    walls = WallLines()
+    drive(walls, 0.0)
+    assert walls.sightings == [Sighting(0, 0.0, RIGHT, pytest.approx(-math.pi / 2))]  # first seen: no turn
+    drive(walls, 0.1, x0=0.10)
+    (seen,) = walls.sightings
+    assert (seen.landmark, seen.sensor) == (0, RIGHT) and seen.turn == pytest.approx(-0.1, abs=1e-6)
+    assert seen.bearing == pytest.approx(-math.pi / 2, abs=1e-6)  # the line turned with the believed heading
+
+
+def test_a_reading_at_contact_level_drops_the_windows():
+    """With contact_level, one reading that high on any sensor (here a front one, at a wall) in the middle of a pass
+    leaves the pass unseen; control: without the gate the same pass is an observation."""
+    def one_pass(level: float) -> WallLines:
+        walls = WallLines(WallLineConfig(contact_level=level))
+        values = right_wall_values()
+        touching = tuple(1023 if i == 2 else v for i, v in enumerate(values))
+        assert walls.observe(0.0, 0.0, 0.0, (0,) * 8) is None
+        for i in range(8):
+            walls.observe(0.006 * i, 0.0, 0.0, touching if i == 3 else values)
+        return walls
+
+    gated, plain = one_pass(1000.0), one_pass(0.0)
+    assert gated.observations == 0 and gated.contacts == 1 and gated.stats()["wall_contact_readings"] == 1
+    assert plain.observations == 1 and plain.contacts == 0 and "wall_contact_readings" not in plain.stats()
 
 
 def test_a_line_too_far_off_any_landmark_is_a_new_landmark_not_a_correction():

@@ -25,6 +25,8 @@ class Robot:
         self.left = self.right = self.offset = 0.0
         self.error = 0.0  # [rad] odometry heading minus true heading
         self.stored: dict[int, float] = {}  # landmark -> its stored normal minus the true one
+        self.view = (5, 0.0)  # (sensor, bearing) of the sightings
+        self.bias = 0.0  # [rad] how far this view's lines read turned from the true walls
 
     def move(self, sl: float, sr: float) -> None:
         kl, kr = self.cal.scales
@@ -35,12 +37,13 @@ class Robot:
         self.error += added - (self.e[1] * sr - self.e[0] * sl) / B
 
     def see(self, landmark: int) -> None:
+        observed = self.error + self.bias + self.rng.normal(0.0, self.noise)
         if landmark not in self.stored:
-            self.stored[landmark] = self.error + self.rng.normal(0.0, self.noise)  # the landmark takes today's error
+            self.stored[landmark] = observed  # the landmark takes today's error
             turn = 0.0
         else:
-            turn = self.stored[landmark] - self.error + self.rng.normal(0.0, self.noise)
-        self.cal.sighting(landmark, Snapshot(self.left, self.right, self.offset), turn)
+            turn = self.stored[landmark] - observed
+        self.cal.sighting(landmark, Snapshot(self.left, self.right, self.offset), turn, self.view)
         for k, delta in self.cal.fixes().items():
             self.stored[k] += delta
 
@@ -173,3 +176,43 @@ def test_fixes_wait_for_fix_after_sightings():
     assert cal.used < 10 and robot.stored[7] == first
     robot.tour(6)
     assert cal.used >= 10 and abs(robot.stored[7]) < abs(first) / 2
+
+
+def test_a_view_with_its_own_bias_is_a_group_of_its_own():
+    """The last third of a tour sees every wall from another view whose lines read 0.1 rad turned (the IR cone
+    reads an oblique wall nearer): in one group per landmark that looks like drift and biases the estimate; with
+    view_tolerance each view is its own group and the estimate stays on the wheels."""
+    def estimate(tolerance: float) -> float:
+        cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=tolerance))
+        robot = Robot(0.0, 0.01, cal, noise=0.005)
+        robot.tour(4)
+        robot.view, robot.bias = (4, 0.8), 0.1
+        robot.tour(2)
+        return cal.right_error - cal.left_error
+
+    assert estimate(0.1) == pytest.approx(0.01, abs=0.002)
+    assert abs(estimate(0.0) - 0.01) > 0.005  # control: one group per landmark
+
+
+def test_a_view_is_the_sensor_and_the_bearing_within_the_tolerance():
+    cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=0.1))
+    assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0, (5, 0.0)) is False  # first of view (5, 0)
+    assert cal.sighting(0, Snapshot(0.1, 0.1, 0.0), 0.01, (5, 0.08)) is True  # the same view
+    assert cal.sighting(0, Snapshot(0.2, 0.2, 0.0), 0.02, (5, 0.2)) is False  # bearing 0.2 off: a new group
+    assert cal.sighting(0, Snapshot(0.3, 0.3, 0.0), 0.03, (4, 0.0)) is False  # another sensor: a new group
+    assert cal.sighting(0, Snapshot(0.4, 0.4, 0.0), 0.04, (4, 0.05)) is True
+
+
+def test_the_scales_wait_for_scale_after_sightings():
+    cal = WheelCalibration(B, WheelCalibrationConfig(scale_after=10))
+    robot = Robot(0.0, 0.015, cal, noise=0.0)
+    robot.tour(2)
+    assert 0 < cal.used < 10 and cal.scales == (1.0, 1.0) and cal.right_error != 0.0  # estimated, not yet used
+    robot.tour(6)
+    assert cal.used >= 10 and cal.scales[1] == pytest.approx(1.015, abs=0.003)
+
+
+def test_with_the_calibration_the_wall_lines_ignore_contacts():
+    from khepera.services.odometry import OdometryCore
+    assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).walls.config.contact_level == 1000.0
+    assert OdometryCore(OdometryConfig(wall_lines=True)).walls.config.contact_level == 0.0  # the plain corrections: off
