@@ -67,7 +67,7 @@ class OdometryConfig:
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
     wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
-    wheel_calibration: bool = False  # with wall_lines: estimate each wheel's scale error from the wall-line sightings and integrate with it (services/wheel_calibration.py; off: it helps somq and hurts graph and the planner on some arenas, docs/algorithm.md 10.6)
+    wheel_calibration: bool = False  # with wall_lines: estimate each wheel's scale error from the wall-line sightings and integrate with it (services/wheel_calibration.py; off: it helps somq and hurts graph on the maze and long_wall, docs/algorithm.md 10.6)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently
@@ -199,7 +199,8 @@ class OdometryCore(Core):
         self.integrator = OdometryIntegrator(config)
         calibrating = config.wall_lines and config.wheel_calibration
         self.calibration = WheelCalibration(config.wheel_base) if calibrating else None
-        lines = (WallLineConfig(contact_level=self.calibration.config.contact_level) if calibrating
+        lines = (WallLineConfig(contact_level=self.calibration.config.contact_level,
+                                contact_mode=self.calibration.config.contact_mode) if calibrating
                  else WallLineConfig())  # the calibration keeps every sighting: none from a contact's readings
         self.walls = WallLines(lines) if config.wall_lines else None
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
@@ -288,7 +289,7 @@ class OdometryCore(Core):
         i = self.integrator
         now = i.totals()
         for seen in sightings:
-            self.calibration.sighting(seen.landmark, now, seen.turn, (seen.sensor, seen.bearing))
+            self.calibration.sighting(seen.landmark, now, seen.turn, (seen.sensor, seen.bearing), seen.touched)
         i.scales = self.calibration.scales
         for landmark, delta in self.calibration.fixes().items():
             self.walls.turn_landmark(landmark, delta)

@@ -13,8 +13,9 @@ between them, about the observed points, and moves it by ``gain_position`` of th
 landmark's normal. A landmark keeps the frame it was first seen in, so the drift between two visits of one wall is
 taken out; early landmarks, seen with little drift, hold the frame of the start. With the wheel calibration
 (``services/wheel_calibration.py``) the odometry also turns each landmark by the error its sightings show
-(``turn_landmark``), toward the true wall. With ``contact_level`` (the calibration's default; off for the
-plain corrections, where it was measured neutral) a reading that high on any sensor drops the windows. No map of the arena is given: the
+(``turn_landmark``), toward the true wall. With ``contact_level`` (set by the calibration; off for the
+plain corrections, where dropping was measured neutral) a reading that high on any sensor drops the windows
+(``contact_mode = "drop"``) or marks the sightings of the windows it came in (``"mark"``: ``Sighting.touched``). No map of the arena is given: the
 landmarks are what the robot itself sensed. Straight walls are assumed; a curved wall yields no observation (its
 window is not straight), so it corrects nothing.
 
@@ -33,7 +34,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 from khepera.services.robot.ir_range import reading_distance, sensor_point
 
@@ -49,7 +50,8 @@ class WallLineConfig:
     gain: float = 0.4  # fraction of the angle to the matched landmark taken out per observation
     gain_position: float = 0.4  # fraction of the offset to the matched landmark taken out per observation
     sensors: tuple[int, ...] = (0, 1, 4, 5)  # the side sensors (left 90, left 45, right 45, right 90 deg)
-    contact_level: float = 0.0  # [IR units] a reading this high on any sensor (a surface within about 1 cm: a contact) drops the windows (0: off)
+    contact_level: float = 0.0  # [IR units] a reading this high on any sensor (a surface within about 1 cm: a contact) ... (0: off)
+    contact_mode: Literal["drop", "mark"] = "drop"  # ... drops the windows, or marks the sightings of windows that span it (``touched``)
 
 
 def fit_line(points) -> tuple[tuple[float, float], tuple[float, float], float, float]:
@@ -75,6 +77,7 @@ class Sighting(NamedTuple):
     turn: float  # [rad] from the observed line to the landmark's stored one (of which ``gain`` was applied)
     sensor: int  # the sensor whose window it was
     bearing: float  # [rad] the robot's heading relative to the observed line's normal (the view: with the sensor, the incidence)
+    touched: bool = False  # contact_mode = "mark": a reading at contact_level came during its window
 
 
 class WallLines:
@@ -86,9 +89,10 @@ class WallLines:
         self.offsets: list[float] = []  # ... and offset [m]: the line is {p : n . p = offset}
         self.centres: list[tuple[float, float]] = []  # ... and the centre of its first observation [m]
         self.sightings: list[Sighting] = []  # of the last observe: the landmarks seen, first seen or matched
-        self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y)
+        self._windows = {s: deque(maxlen=config.window) for s in config.sensors}  # (hit x, hit y, robot x, robot y, reading number)
         self.readings = self.observations = self.matches = 0
-        self.contacts = 0  # readings that dropped the windows (contact_level)
+        self.contacts = 0  # readings at contact_level
+        self._contact_at = -1  # the number of the last one
         self.turned = 0.0  # [rad] total |heading correction|
         self.moved = 0.0  # [m] total |position correction|
 
@@ -107,14 +111,16 @@ class WallLines:
         level = self.config.level
         if self.config.contact_level and max(values) >= self.config.contact_level:
             self.contacts += 1
-            self.clear_windows()
-            return None
+            self._contact_at = self.readings
+            if self.config.contact_mode == "drop":
+                self.clear_windows()
+                return None
         for sensor, window in self._windows.items():
             value = values[sensor]
             if value < level:
                 window.clear()
                 continue
-            window.append((*sensor_point(x, y, theta, sensor, reading_distance(value)), x, y))
+            window.append((*sensor_point(x, y, theta, sensor, reading_distance(value)), x, y, self.readings))
             if len(window) == window.maxlen:
                 corrected = self._fit(window, x, y, theta, sensor)
                 if corrected is not None:
@@ -135,15 +141,16 @@ class WallLines:
             nx, ny = -nx, -ny
         angle = math.atan2(ny, nx)
         bearing = math.remainder(theta - angle, math.tau)
+        touched = window[0][4] <= self._contact_at
         k, turn = self._match(angle, centre)
         if k is None:
             self.normals.append(angle)
             self.offsets.append(nx * centre[0] + ny * centre[1])
             self.centres.append(centre)
-            self.sightings.append(Sighting(len(self.normals) - 1, 0.0, sensor, bearing))
+            self.sightings.append(Sighting(len(self.normals) - 1, 0.0, sensor, bearing, touched))
             return None
         self.matches += 1
-        self.sightings.append(Sighting(k, turn, sensor, bearing))
+        self.sightings.append(Sighting(k, turn, sensor, bearing, touched))
         return self._correct(k, cfg.gain * turn, centre, x, y, theta)
 
     def turn_landmark(self, k: int, delta: float) -> None:

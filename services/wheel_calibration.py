@@ -25,16 +25,18 @@ equations hold whatever scaling was applied meanwhile, since ``O`` counts it). A
 turned by its estimated error ``K_k`` (``fixes``), so later wall-line corrections pull toward the true frame and
 not toward the drift of the time the wall was first seen.
 
-**Sightings it does not trust.** While any IR reading is at least ``contact_level`` (the robot is within about
-1 cm of a surface, usually touching it) the wall lines take no window: near saturation the calibration's distance
-is clamped, so the points of a window that runs into the wall lie on a turned line. A plain wall-line correction
-takes 40 % of such a turn once and later sightings wash it out; the calibration keeps every equation, so one of
-these moved a fresh estimate by a percent (measured: the planner's path on the maze, 300 steps from a fresh
-estimate, 16 successes of 30 with them and 26 without; 28 with no calibration). Two more options trade the
-estimate's speed against its bias and are off (measured, docs/algorithm.md 10.6): ``view_tolerance`` puts the
-sightings of one landmark from another sensor or another bearing (the IR cone reads an oblique wall nearer than
-it is, so each view has its own bias) in a group of their own, and ``scale_after`` holds the scales at 1 until
-enough sightings were used.
+**Sightings it does not trust.** A window during which any IR reading was at least ``contact_level`` (the robot
+within about 1 cm of a surface, usually touching it) gives a line turned from the wall: its readings are near
+saturation, where the calibration's distance is clamped, and its poses are those of wheels slipping against the
+wall. A plain wall-line correction takes 40 % of such a turn once and later sightings wash it out; the calibration
+keeps every equation, so one of these moved a fresh estimate by a percent. Such a sighting still corrects the pose
+but stays out of the estimate (``contact_mode = "mark"``; ``"drop"``: the wall lines take no such window). Measured
+(docs/algorithm.md 10.6), the planner's path on the maze, 300 test steps from a fresh estimate: 16 successes of 30
+with these sightings, 25 marked, 26 dropped, 28 with no calibration; ``somq`` on the maze 27 / 25 / 16 of 50.
+Two more options trade the estimate's speed against its bias and are off: ``view_tolerance`` puts the sightings of
+one landmark from another sensor or another bearing (the IR cone reads an oblique wall nearer than it is, so each
+view has its own bias) in a group of their own, and ``scale_after`` holds the scales at 1 until enough sightings
+were used.
 
 A ``srv/reset`` puts the robot back at the origin by hand: the equations are counted from there again, and a
 landmark's sightings before the reset form another group than those after (the scales stay: they are the wheels').
@@ -60,7 +62,8 @@ class WheelCalibrationConfig:
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
     fix_after: int = 0  # ... only once this many sightings entered the estimate
     fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
-    contact_level: float = 1000.0  # [IR units] the wall lines take no window while any reading is this high (services/wall_lines.py contact_level)
+    contact_level: float = 1000.0  # [IR units] a sighting whose window saw a reading this high on any sensor (a contact) ...
+    contact_mode: Literal["drop", "mark"] = "mark"  # ... is left out of the estimate but corrects the pose as before ("mark"), or the wall lines take no such window ("drop")
     scale_after: int = 0  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them)
     view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
 
@@ -91,6 +94,7 @@ class WheelCalibration:
         self._v = [0.0, 0.0]  # ... and their right-hand side
         self.right_error = self.left_error = 0.0
         self.used = self.outliers = 0
+        self.touched = 0  # sightings left out: a contact came during their window
         self._origin = Snapshot(0.0, 0.0, 0.0)  # the totals at the last pose reset
         self._groups: dict[tuple[int, int], list[float]] = {}  # (landmark, view) -> its sums since the last reset
         self._views: dict[int, list[tuple[int, float]]] = {}  # landmark -> (sensor, bearing) of each view's first sighting
@@ -110,9 +114,14 @@ class WheelCalibration:
         self._groups = {}
         self._views = {}
 
-    def sighting(self, landmark: int, now: Snapshot, turn: float, view: tuple[int, float] | None = None) -> bool:
+    def sighting(self, landmark: int, now: Snapshot, turn: float, view: tuple[int, float] | None = None,
+                 touched: bool = False) -> bool:
         """Landmark ``landmark`` seen at ``now``, ``turn`` [rad] from the observed line to its stored normal (0
-        when first seen), ``view`` the (sensor, bearing [rad]) it was seen with; True when it entered the estimate."""
+        when first seen), ``view`` the (sensor, bearing [rad]) it was seen with, ``touched``: a contact came during
+        its window (left out); True when it entered the estimate."""
+        if touched:
+            self.touched += 1
+            return False
         o, b = self._origin, self.wheel_base
         fr, fl = (now.right - o.right) / b, -(now.left - o.left) / b
         y = (now.offset - o.offset) + turn - self._turned.get(landmark, 0.0)  # against the normal as first stored
@@ -194,4 +203,5 @@ class WheelCalibration:
     def stats(self) -> dict:
         return {"wheel_scale_left": round(1.0 + self.left_error, 5),
                 "wheel_scale_right": round(1.0 + self.right_error, 5),
-                "calibration_sightings": self.used, "calibration_outliers": self.outliers}
+                "calibration_sightings": self.used, "calibration_outliers": self.outliers,
+                "calibration_touched": self.touched}

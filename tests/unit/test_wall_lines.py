@@ -119,6 +119,18 @@ def test_a_reading_at_contact_level_drops_the_windows():
     assert plain.observations == 1 and plain.contacts == 0 and "wall_contact_readings" not in plain.stats()
 
 
+def test_in_mark_mode_a_contact_marks_the_sighting_of_its_window_and_drops_nothing():
+    walls = WallLines(WallLineConfig(contact_level=1000.0, contact_mode="mark"))
+    values = right_wall_values()
+    touching = tuple(1023 if i == 2 else v for i, v in enumerate(values))
+    walls.observe(0.0, 0.0, 0.0, (0,) * 8)
+    for i in range(8):
+        walls.observe(0.006 * i, 0.0, 0.0, touching if i == 3 else values)
+    assert walls.observations == 1 and walls.contacts == 1 and walls.sightings[0].touched
+    drive(walls, 0.0, x0=0.10)  # control: a later pass with no contact is not marked
+    assert walls.matches == 1 and not walls.sightings[0].touched
+
+
 def test_a_line_too_far_off_any_landmark_is_a_new_landmark_not_a_correction():
     walls = WallLines()
     drive(walls, 0.0)

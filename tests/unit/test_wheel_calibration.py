@@ -212,7 +212,13 @@ def test_the_scales_wait_for_scale_after_sightings():
     assert cal.used >= 10 and cal.scales[1] == pytest.approx(1.015, abs=0.003)
 
 
-def test_with_the_calibration_the_wall_lines_ignore_contacts():
+def test_with_the_calibration_the_wall_lines_mark_contacts_and_the_estimate_leaves_them_out():
     from khepera.services.odometry import OdometryCore
-    assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).walls.config.contact_level == 1000.0
+    walls = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).walls.config
+    assert (walls.contact_level, walls.contact_mode) == (1000.0, "mark")
     assert OdometryCore(OdometryConfig(wall_lines=True)).walls.config.contact_level == 0.0  # the plain corrections: off
+    cal = WheelCalibration(B)
+    assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0) is False
+    assert cal.sighting(0, Snapshot(0.5, 0.5, 0.0), 0.3, touched=True) is False and cal.touched == 1
+    assert cal.scales == (1.0, 1.0)
+    assert cal.sighting(0, Snapshot(0.5, 0.5, 0.0), 0.3) is True and cal.scales != (1.0, 1.0)  # control: untouched
