@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from khepera.protocol import Encoders, Odometry, Proximity, ResetRequest
 from khepera.services.robot import constants as K
 from khepera.services.node.core import Core, LogLimiter
 from khepera.services.wall_lines import WallLineConfig, WallLines
-from khepera.services.wheel_calibration import Snapshot, WheelCalibration
+from khepera.services.wheel_calibration import Snapshot, WheelCalibration, WheelCalibrationConfig
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +71,18 @@ class OdometryConfig:
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently
+    # options of the wall lines and of the wheel calibration (a [walls] / [calibration] table, --set walls.gain=0.3)
+    walls: tuple[tuple[str, object], ...] = field(default=(), metadata={"table": WallLineConfig})
+    calibration: tuple[tuple[str, object], ...] = field(default=(), metadata={"table": WheelCalibrationConfig})
+
+    def __post_init__(self):
+        self.wall_line_config(), self.calibration_config()  # a bad option is refused here, not when the core starts
+
+    def wall_line_config(self) -> WallLineConfig:
+        return WallLineConfig(**dict(self.walls))
+
+    def calibration_config(self) -> WheelCalibrationConfig:
+        return WheelCalibrationConfig(**dict(self.calibration))
 
 
 def wrap_angle(theta: float) -> float:
@@ -198,11 +210,8 @@ class OdometryCore(Core):
         self.config = config
         self.integrator = OdometryIntegrator(config)
         calibrating = config.wall_lines and config.wheel_calibration
-        self.calibration = WheelCalibration(config.wheel_base) if calibrating else None
-        lines = (WallLineConfig(contact_level=self.calibration.config.contact_level,
-                                contact_mode=self.calibration.config.contact_mode) if calibrating
-                 else WallLineConfig())  # the calibration keeps every sighting: none from a contact's readings
-        self.walls = WallLines(lines) if config.wall_lines else None
+        self.calibration = WheelCalibration(config.wheel_base, config.calibration_config()) if calibrating else None
+        self.walls = WallLines(config.wall_line_config()) if config.wall_lines else None
         self._reading: Proximity | None = None  # an IR reading newer than the pose, until its encoders arrive
         self._held: tuple[Odometry, float] | None = None  # Odometry waiting for its stamp's reading, since (now)
         self._reading_at = -math.inf  # [s] (now) when the last IR reading came

@@ -13,9 +13,9 @@ between them, about the observed points, and moves it by ``gain_position`` of th
 landmark's normal. A landmark keeps the frame it was first seen in, so the drift between two visits of one wall is
 taken out; early landmarks, seen with little drift, hold the frame of the start. With the wheel calibration
 (``services/wheel_calibration.py``) the odometry also turns each landmark by the error its sightings show
-(``turn_landmark``), toward the true wall. With ``contact_level`` (set by the calibration; off for the
-plain corrections, where dropping was measured neutral) a reading that high on any sensor drops the windows
-(``contact_mode = "drop"``) or marks the sightings of the windows it came in (``"mark"``: ``Sighting.touched``). No map of the arena is given: the
+(``turn_landmark``), toward the true wall. A reading at ``contact_level`` or above on any sensor (a contact) marks
+the sightings of the windows it came in (``Sighting.touched``): they correct the pose as any other, and the
+calibration leaves them out of its estimate. No map of the arena is given: the
 landmarks are what the robot itself sensed. Straight walls are assumed; a curved wall yields no observation (its
 window is not straight), so it corrects nothing.
 
@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 from khepera.services.robot.ir_range import reading_distance, sensor_point
 
@@ -50,8 +50,15 @@ class WallLineConfig:
     gain: float = 0.4  # fraction of the angle to the matched landmark taken out per observation
     gain_position: float = 0.4  # fraction of the offset to the matched landmark taken out per observation
     sensors: tuple[int, ...] = (0, 1, 4, 5)  # the side sensors (left 90, left 45, right 45, right 90 deg)
-    contact_level: float = 0.0  # [IR units] a reading this high on any sensor (a surface within about 1 cm: a contact) ... (0: off)
-    contact_mode: Literal["drop", "mark"] = "drop"  # ... drops the windows, or marks the sightings of windows that span it (``touched``)
+    contact_level: float = 1000.0  # [IR units] a reading this high on any sensor (a surface within about 1 cm: a contact) marks the sightings of the windows it came in (``touched``); the corrections are the same (0: nothing is marked)
+
+    def __post_init__(self):
+        if self.window < 2 or self.min_span < 0 or self.max_rms < 0 or self.match_angle <= 0 or self.match_offset <= 0:
+            raise ValueError("wall lines: window >= 2, min_span, max_rms >= 0, match_angle, match_offset > 0")
+        if not 0.0 <= self.gain <= 1.0 or not 0.0 <= self.gain_position <= 1.0:
+            raise ValueError("wall lines: gain and gain_position are fractions in [0, 1]")
+        if not self.sensors or any(not 0 <= int(s) <= 7 for s in self.sensors):
+            raise ValueError(f"wall lines: sensors are IR sensor numbers 0-7, not {self.sensors!r}")
 
 
 def fit_line(points) -> tuple[tuple[float, float], tuple[float, float], float, float]:
@@ -77,7 +84,7 @@ class Sighting(NamedTuple):
     turn: float  # [rad] from the observed line to the landmark's stored one (of which ``gain`` was applied)
     sensor: int  # the sensor whose window it was
     bearing: float  # [rad] the robot's heading relative to the observed line's normal (the view: with the sensor, the incidence)
-    touched: bool = False  # contact_mode = "mark": a reading at contact_level came during its window
+    touched: bool = False  # a reading at contact_level came during its window
 
 
 class WallLines:
@@ -112,9 +119,6 @@ class WallLines:
         if self.config.contact_level and max(values) >= self.config.contact_level:
             self.contacts += 1
             self._contact_at = self.readings
-            if self.config.contact_mode == "drop":
-                self.clear_windows()
-                return None
         for sensor, window in self._windows.items():
             value = values[sensor]
             if value < level:

@@ -25,14 +25,15 @@ equations hold whatever scaling was applied meanwhile, since ``O`` counts it). A
 turned by its estimated error ``K_k`` (``fixes``), so later wall-line corrections pull toward the true frame and
 not toward the drift of the time the wall was first seen.
 
-**Sightings it does not trust.** A window during which any IR reading was at least ``contact_level`` (the robot
-within about 1 cm of a surface, usually touching it) gives a line turned from the wall: its readings are near
+**Sightings it does not trust.** A window during which any IR reading was at least the wall lines' ``contact_level``
+(the robot within about 1 cm of a surface, usually touching it: ``Sighting.touched``) gives a line turned from the wall: its readings are near
 saturation, where the calibration's distance is clamped, and its poses are those of wheels slipping against the
 wall. A plain wall-line correction takes 40 % of such a turn once and later sightings wash it out; the calibration
 keeps every equation, so one of these moved a fresh estimate by a percent. Such a sighting still corrects the pose
-but stays out of the estimate (``contact_mode = "mark"``; ``"drop"``: the wall lines take no such window). Measured
-(docs/algorithm.md 10.6), the planner's path on the maze, 300 test steps from a fresh estimate: 16 successes of 30
-with these sightings, 25 marked, 26 dropped, 28 with no calibration; ``somq`` on the maze 27 / 25 / 16 of 50.
+but stays out of the estimate. Measured (docs/algorithm.md 10.6), the planner's path on the maze, 300 test steps
+from a fresh estimate: 16 successes of 30 with these sightings, 25 with them left out, 28 with no calibration. (The
+wall lines taking no such window at all gave 26, but cost ``somq`` the maze, 16 of 50 against 25, by taking the
+corrections away in its corridors; that option was removed.)
 Two more options trade the estimate's speed against its bias and are off: ``view_tolerance`` puts the sightings of
 one landmark from another sensor or another bearing (the IR cone reads an oblique wall nearer than it is, so each
 view has its own bias) in a group of their own, and ``scale_after`` holds the scales at 1 until enough sightings
@@ -62,10 +63,14 @@ class WheelCalibrationConfig:
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
     fix_after: int = 0  # ... only once this many sightings entered the estimate
     fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
-    contact_level: float = 1000.0  # [IR units] a sighting whose window saw a reading this high on any sensor (a contact) ...
-    contact_mode: Literal["drop", "mark"] = "mark"  # ... is left out of the estimate but corrects the pose as before ("mark"), or the wall lines take no such window ("drop")
     scale_after: int = 0  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them)
     view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
+
+    def __post_init__(self):
+        if self.fix not in ("sightings", "scale"):
+            raise ValueError(f"calibration: fix is 'sightings' or 'scale', not {self.fix!r}")
+        if self.prior <= 0 or self.noise <= 0 or self.limit <= 0 or self.gate <= 0:
+            raise ValueError("calibration: prior, noise, limit and gate are > 0")
 
 
 @dataclass(frozen=True)

@@ -82,3 +82,21 @@ def test_a_bad_somq_table_is_a_usage_error(tmp_path):
     f.write_text("[somq]\nneighbourhood = 3\n")
     out = CliRunner().invoke(cli, ["learner", "--params", str(f), "--dump-params"])
     assert out.exit_code == 2 and "somq.neighbourhood" in out.output, out.output
+
+
+def test_the_odometry_takes_wall_line_and_calibration_options_as_tables(tmp_path):
+    params = dump("odometry", "--set", "wall_lines=true", "--set", "walls.gain=0.3", "--set", "calibration.prior=0.01")
+    assert params["walls"] == {"gain": 0.3} and params["calibration"] == {"prior": 0.01}
+    f = tmp_path / "p.toml"
+    f.write_text(dumps(params))
+    assert dump("odometry", "--params", str(f)) == params  # the tables survive the round trip
+    assert dump("odometry")["walls"] == {}  # control: no options, empty tables
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--set", "walls.nosuch=1"], "unknown walls option"), (["--set", "calibration.prior=abc"], "not a float"),
+    (["--set", "calibration.fix=bogus"], "fix"), (["--set", "walls.gain=2"], "gain"),
+])
+def test_bad_odometry_table_options_are_usage_errors(argv, needle):
+    out = CliRunner().invoke(cli, ["odometry", *argv, "--dump-params"])
+    assert out.exit_code == 2 and needle in out.output, out.output

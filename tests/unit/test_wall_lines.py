@@ -102,33 +102,33 @@ def test_a_sighting_names_its_landmark_sensor_and_bearing():
     assert seen.bearing == pytest.approx(-math.pi / 2, abs=1e-6)  # the line turned with the believed heading
 
 
-def test_a_reading_at_contact_level_drops_the_windows():
-    """With contact_level, one reading that high on any sensor (here a front one, at a wall) in the middle of a pass
-    leaves the pass unseen; control: without the gate the same pass is an observation."""
-    def one_pass(level: float) -> WallLines:
+def test_a_contact_marks_the_sighting_of_its_window_and_changes_no_correction():
+    """One reading at contact_level on any sensor (here a front one, at a wall) in the middle of a pass marks that
+    pass's sighting; the observation and the correction of a later pass are those of the gate off (control: with
+    contact_level 0 nothing is marked)."""
+    def two_passes(level: float):
         walls = WallLines(WallLineConfig(contact_level=level))
         values = right_wall_values()
         touching = tuple(1023 if i == 2 else v for i, v in enumerate(values))
         assert walls.observe(0.0, 0.0, 0.0, (0,) * 8) is None
         for i in range(8):
             walls.observe(0.006 * i, 0.0, 0.0, touching if i == 3 else values)
-        return walls
+        first = walls.sightings
+        return walls, first, drive(walls, 0.1, x0=0.10), walls.sightings
 
-    gated, plain = one_pass(1000.0), one_pass(0.0)
-    assert gated.observations == 0 and gated.contacts == 1 and gated.stats()["wall_contact_readings"] == 1
-    assert plain.observations == 1 and plain.contacts == 0 and "wall_contact_readings" not in plain.stats()
+    marked, first, corrected, later = two_passes(1000.0)
+    plain, plain_first, plain_corrected, plain_later = two_passes(0.0)
+    assert marked.observations == plain.observations == 2 and marked.matches == plain.matches == 1
+    assert first[0].touched and not later[0].touched  # the later pass came with no contact
+    assert corrected == plain_corrected and first[0]._replace(touched=False) == plain_first[0]
+    assert marked.contacts == 1 and marked.stats()["wall_contact_readings"] == 1
+    assert not plain_first[0].touched and plain.contacts == 0 and "wall_contact_readings" not in plain.stats()
 
 
-def test_in_mark_mode_a_contact_marks_the_sighting_of_its_window_and_drops_nothing():
-    walls = WallLines(WallLineConfig(contact_level=1000.0, contact_mode="mark"))
-    values = right_wall_values()
-    touching = tuple(1023 if i == 2 else v for i, v in enumerate(values))
-    walls.observe(0.0, 0.0, 0.0, (0,) * 8)
-    for i in range(8):
-        walls.observe(0.006 * i, 0.0, 0.0, touching if i == 3 else values)
-    assert walls.observations == 1 and walls.contacts == 1 and walls.sightings[0].touched
-    drive(walls, 0.0, x0=0.10)  # control: a later pass with no contact is not marked
-    assert walls.matches == 1 and not walls.sightings[0].touched
+@pytest.mark.parametrize("bad", [{"window": 1}, {"gain": 1.5}, {"sensors": (0, 9)}, {"sensors": ()}])
+def test_a_bad_wall_line_option_is_refused(bad):
+    with pytest.raises(ValueError):
+        WallLineConfig(**bad)
 
 
 def test_a_line_too_far_off_any_landmark_is_a_new_landmark_not_a_correction():

@@ -212,13 +212,21 @@ def test_the_scales_wait_for_scale_after_sightings():
     assert cal.used >= 10 and cal.scales[1] == pytest.approx(1.015, abs=0.003)
 
 
-def test_with_the_calibration_the_wall_lines_mark_contacts_and_the_estimate_leaves_them_out():
-    from khepera.services.odometry import OdometryCore
-    walls = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).walls.config
-    assert (walls.contact_level, walls.contact_mode) == (1000.0, "mark")
-    assert OdometryCore(OdometryConfig(wall_lines=True)).walls.config.contact_level == 0.0  # the plain corrections: off
+def test_the_estimate_leaves_a_touched_sighting_out():
     cal = WheelCalibration(B)
     assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0) is False
     assert cal.sighting(0, Snapshot(0.5, 0.5, 0.0), 0.3, touched=True) is False and cal.touched == 1
     assert cal.scales == (1.0, 1.0)
     assert cal.sighting(0, Snapshot(0.5, 0.5, 0.0), 0.3) is True and cal.scales != (1.0, 1.0)  # control: untouched
+
+
+def test_the_odometry_passes_its_wall_line_and_calibration_tables_on():
+    from khepera.services.odometry import OdometryCore
+    core = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True, walls=(("gain", 0.3),),
+                                       calibration=(("prior", 0.01), ("fix", "scale"))))
+    assert core.walls.config.gain == 0.3 and core.walls.config.contact_level == 1000.0
+    assert (core.calibration.config.prior, core.calibration.config.fix) == (0.01, "scale")
+    plain = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True))  # control: the defaults
+    assert plain.walls.config.gain == 0.4 and plain.calibration.config.prior == 0.02
+    with pytest.raises(ValueError):
+        OdometryConfig(calibration=(("fix", "bogus"),))
