@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args, get_type_hints
 
 
 @dataclass(frozen=True)
@@ -67,8 +67,9 @@ class WheelCalibrationConfig:
     view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
 
     def __post_init__(self):
-        if self.fix not in ("sightings", "scale"):
-            raise ValueError(f"calibration: fix is 'sightings' or 'scale', not {self.fix!r}")
+        allowed = get_args(get_type_hints(WheelCalibrationConfig)["fix"])  # the Literal's values, not a copy of them
+        if self.fix not in allowed:
+            raise ValueError(f"calibration: fix is one of {allowed}, not {self.fix!r}")
         if self.prior <= 0 or self.noise <= 0 or self.limit <= 0 or self.gate <= 0:
             raise ValueError("calibration: prior, noise, limit and gate are > 0")
 
