@@ -114,6 +114,36 @@ def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
     assert info["learn_odometry_error"] > leg.odometry_error and info["learn_heading_error"] >= 0.0
 
 
+def test_a_leg_reports_the_robots_own_stop_apart_from_the_truth_entering_the_circle():
+    """The bench's rule (success: the true centre enters the circle) and the robot's own stop (stopped: the
+    odometry said "reached", the learner halted, and the robot came to rest inside) agree with exact wheels; with
+    wheels that travel 20 % more than counted the robot passes through the circle before its odometry says so
+    and stops beyond it, and with 20 % less it stops short (the positive controls). Each fork leaves the stack
+    where the first rule ended the leg."""
+    import numpy as np
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import run_test
+
+    def leg(scale):
+        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300, wheel_bias=0.0, wall_lines=False))
+        stack.sim.world.wheel_scale = np.array([scale, scale])
+        out = run_test(stack, stack.arena.goal, 300)
+        return out, stack
+
+    exact, stack = leg(1.0)
+    assert exact.success and exact.stopped and abs(exact.stop_steps - exact.steps) <= 2
+    assert stack.steps == exact.steps and stack.path_length == exact.path_length  # the stack is at the first rule's end
+    far, _ = leg(1.2)
+    assert far.success and not far.stopped and far.stop_steps > far.steps
+    short, _ = leg(0.8)
+    assert not short.stopped and 0 < short.stop_steps < 300 and short.stop_path_length < exact.stop_path_length
+    record = run_task(Task("fixed", "open", "reactive", 1, 0, 300, wheel_bias=0.0, wall_lines=False))[0]
+    assert record["stopped"] and record["stop_steps"] > 0 and 0.0 < record["stop_spl"] <= 1.0
+    row = bench_stats.row_of([record, {**record, "stopped": False, "stop_spl": 0.0}])
+    assert row["stopped_successes"] == 1 and row["stopped"] == 0.5 and row["stopped_ci"] == bench_stats.wilson(1, 2)
+    assert "stopped" in bench_stats.table([{"protocol": "fixed", "arena": "open", "policy": "reactive", **row}])
+
+
 def test_the_odometry_error_compares_the_pose_of_the_stamp_the_odometry_integrated():
     """A step ends when the sim has published its pose, before the odometry has its encoders: the error is taken
     against the previous true pose. Exact wheels: millirad; against the newest pose (the control) a turning robot

@@ -11,18 +11,33 @@ the cores' requests: ``srv/reset`` (sim back at the start, odometry origin
 there), ``srv/goal`` (the test goal in the odometry frame), ``srv/phase``.
 
 The goal manager decides in the odometry frame, as on the robot: a learning
-goal is reached (and, with changing goals, replaced) when the odometry says so,
-and in the test phase the learner stops when the odometry says the goal is
-reached. The bench judges the test on ground truth (``sim/pose``): success is
-the robot's centre within the goal tolerance in the arena frame; path length,
-contacts and takeovers are read from ``sim/pose`` and ``learner/step``.
+goal is reached (and, with changing goals, replaced) when the odometry says so.
+A test leg is judged on ground truth (``sim/pose``) by two rules, the same for
+both protocols:
+
+- **success** (the bench's headline): the robot's centre enters the goal's
+  tolerance circle within the step budget. The bench ends the leg there, as an
+  episodic environment ends an episode; path length, steps, contacts and
+  takeovers are those of that moment (SPL's P).
+- **stopped** (the robot's own stop, the rule SPL was defined with): the
+  goal manager, on the odometry, said the goal was reached, the learner halted
+  (as in ``khepera demo``), and the robot's centre came to rest within the
+  circle (``stop_steps``, ``stop_path_length``). False when the odometry never
+  said so within the budget. This runs on a copy of the stack taken at the
+  start of the leg; the first rule's run keeps a reached test goal active
+  (``at_goal`` "continue") so that the robot's own verdict does not stop it.
+
+Before both were reported, the changing-goals legs ended at whichever came
+first, the truth entering the circle or the robot stopping itself, and the
+fixed-goal legs only by the first rule. Path length, contacts and takeovers
+are read from ``sim/pose`` and ``learner/step``.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -50,6 +65,9 @@ class Leg:
     contacts: int = 0
     takeovers: int = 0  # steps in which obstacle avoidance chose the action
     odometry_error: float = 0.0  # [m] odometry estimate against ground truth when the leg ended
+    stopped: bool = False  # the robot's own stop: within the circle when the odometry first said the goal was reached
+    stop_steps: int = -1  # learner steps until then (-1: the odometry never said so within the budget)
+    stop_path_length: float = 0.0  # [m] ground truth until then
     trace: list = field(default_factory=list)
 
 
@@ -148,8 +166,10 @@ class Stack:
         self.bus.run()
 
     def start_test(self, goal) -> None:
-        """Stop, robot and odometry back at the start, the test goal (odometry frame), test phase."""
+        """Stop, robot and odometry back at the start, the test goal (odometry frame), test phase. The goal manager
+        keeps a reached test goal active: the leg is judged by both rules of the module's text."""
         self.stop()
+        self.goals.config = replace(self.goals.config, at_goal="continue")
         replies = self.bus.call(ResetRequest())
         gx, gy = to_frame(self.start, goal)
         replies += self.bus.call(GoalRequest(x=gx, y=gy, tolerance=self.arena.goal_tolerance))
@@ -173,8 +193,14 @@ def run_learning(stack: Stack, steps: int) -> dict:
 
 
 def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
-    """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` learner steps."""
+    """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` learner steps; judged by
+    both rules of the module's text. The two runs are the same until the odometry first says the goal is reached:
+    when that came before the bench ended the first run, the robot's own stop is run again from a copy taken at
+    the start of the leg (same state and seed), there with the goal manager saying "reached" and the learner
+    halting, as in ``khepera demo``; otherwise a copy of the first run goes on that way. The stack is left where
+    the first rule ended the leg, so a next leg does not depend on the second."""
     stack.start_test(goal)
+    start = stack.copy()
     stack.trace = [] if trace else None
     leg = Leg(goal=tuple(goal))
     tolerance = stack.arena.goal_tolerance
@@ -186,4 +212,10 @@ def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     leg.odometry_error = stack.odometry_error()[0]
     leg.trace = stack.trace or []
     stack.trace = None
+    own = start if stack.reached else stack.copy()  # parted when the odometry said "reached"; a next leg goes on from here
+    own.goals.config = replace(own.goals.config, at_goal="stop")
+    while own.steps < steps and own.step():  # until the learner halts (nothing left to deliver) or the budget
+        pass
+    if own.reached:
+        leg.stopped, leg.stop_steps, leg.stop_path_length = own.at(goal, tolerance), own.steps, own.path_length
     return leg

@@ -150,7 +150,9 @@ def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:
         "wheel_bias": task.wheel_bias, "learn_steps": learn_steps,
         "goal": list(leg.goal), "success": leg.success, "steps": leg.steps, "path_length": leg.path_length,
         "lstar": ls, "lstar_centre": centre, "spl": (ls / max(ls, leg.path_length)) if leg.success else 0.0,
-        "contacts": leg.contacts, "takeovers": leg.takeovers, "odometry_error": leg.odometry_error, **info,
+        "contacts": leg.contacts, "takeovers": leg.takeovers, "odometry_error": leg.odometry_error,
+        "stopped": leg.stopped, "stop_steps": leg.stop_steps, "stop_path_length": leg.stop_path_length,
+        "stop_spl": (ls / max(ls, leg.stop_path_length)) if leg.stopped else 0.0, **info,
     }
 
 

@@ -51,8 +51,11 @@ def row_of(legs: list[dict]) -> dict:
     """Success (Wilson 95 %) and the means (Student 95 %) of a group of legs (a leg = one test attempt)."""
     k, n = sum(r["success"] for r in legs), len(legs)
     ok = [r for r in legs if r["success"]]
+    s = sum(r.get("stopped", False) for r in legs)  # the robot's own stop (records before it have none)
     return {
         "n": n, "successes": k, "success": k / n if n else float("nan"), "success_ci": wilson(k, n),
+        "stopped_successes": s, "stopped": s / n if n else float("nan"), "stopped_ci": wilson(s, n),
+        "stop_spl": mean_ci([r.get("stop_spl", 0.0) for r in legs]),
         "steps": mean_ci([r["steps"] for r in ok]),
         "spl": mean_ci([r["spl"] for r in legs]),
         "path_ratio": mean_ci([r["path_length"] / r["lstar"] for r in ok]),
@@ -82,18 +85,23 @@ def _pm(pair, digits=2) -> str:
 
 
 HEADER = ("protocol", "arena", "policy", "bias", "n", "success [95% CI]", "steps", "SPL", "P/L*", "contacts", "w/contact",
-          "takeovers")
+          "takeovers", "stopped [95% CI]", "stop SPL")
+
+
+def _rate(row: dict, name: str) -> str:
+    """A success rate with its Wilson 95 % interval, e.g. ``92.0% [81-97]``."""
+    lo, hi = row[f"{name}_ci"]
+    return f"{100 * row[name]:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}]"
 
 
 def table(rows: list[dict]) -> str:
     """Plain-text table of ``summarise`` rows."""
     lines = []
     for r in rows:
-        lo, hi = r["success_ci"]
         lines.append((r["protocol"], r["arena"], r["policy"], f"{100 * r.get('wheel_bias', 0.0):g}%", str(r["n"]),
-                      f"{100 * r['success']:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}]",
+                      _rate(r, "success"),
                       _pm(r["steps"], 0), _pm(r["spl"]), _pm(r["path_ratio"]), _pm(r["contacts"]),
-                      str(r["runs_with_contact"]), _pm(r["takeovers"], 1)))
+                      str(r["runs_with_contact"]), _pm(r["takeovers"], 1), _rate(r, "stopped"), _pm(r["stop_spl"])))
     widths = [max(len(h), *(len(line[i]) for line in lines)) if lines else len(h) for i, h in enumerate(HEADER)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
     out = [fmt.format(*HEADER), fmt.format(*("-" * w for w in widths))]
