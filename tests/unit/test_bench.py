@@ -144,6 +144,24 @@ def test_a_leg_reports_the_robots_own_stop_apart_from_the_truth_entering_the_cir
     assert "stopped" in bench_stats.table([{"protocol": "fixed", "arena": "open", "policy": "reactive", **row}])
 
 
+def test_the_stop_tolerance_moves_only_the_robots_own_stop():
+    """A tighter stop tolerance is what the goal manager is asked for, and the robot then stops itself later and
+    nearer the goal; the first rule's run (success, its steps and path) is the same (the control: the default)."""
+    from khepera.tools.bench.runs import build_stack
+    from khepera.tools.bench.episode import run_test
+
+    def leg(stop):
+        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300, wheel_bias=0.0, wall_lines=False,
+                                 stop_tolerance=stop))
+        return run_test(stack, stack.arena.goal, 300), stack
+
+    wide, _ = leg(0.0)
+    tight, stack = leg(0.015)
+    assert stack.goals.goal.tolerance == 0.015 and stack.stop_tolerance == 0.015
+    assert (tight.success, tight.steps, tight.path_length) == (wide.success, wide.steps, wide.path_length)
+    assert tight.stopped and tight.stop_steps > wide.stop_steps and tight.stop_path_length > wide.stop_path_length
+
+
 def test_the_odometry_error_compares_the_pose_of_the_stamp_the_odometry_integrated():
     """A step ends when the sim has published its pose, before the odometry has its encoders: the error is taken
     against the previous true pose. Exact wheels: millirad; against the newest pose (the control) a turning robot
@@ -253,6 +271,10 @@ def test_cli_json_bad_config_and_bad_bias():
     assert bad.exit_code == 2 and "unknown configuration" in bad.output
     bad = runner.invoke(bench.command, ["--wheel-bias", "one"])
     assert bad.exit_code == 2 and "percentages" in bad.output
+    bad = runner.invoke(bench.command, ["--stop-tolerance", "0.0005"])
+    assert bad.exit_code == 2 and "--stop-tolerance" in bad.output
+    bad = runner.invoke(bench.command, ["--stop-tolerance", "-0.01"])
+    assert bad.exit_code == 2
 
 
 def test_cli_curve_writes_table_json_and_png(tmp_path):

@@ -15,6 +15,7 @@ import time
 
 import click
 
+from khepera.protocol.messages import TOLERANCE_RANGE
 from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, CONTROL_PERIOD
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
 from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
@@ -38,7 +39,7 @@ def changing_arenas_of(arenas) -> list[str]:
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
                 variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None,
-                wall_lines=True, wheel_calibration=False) -> list[Task]:
+                wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
@@ -47,18 +48,19 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
         protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
                           learners + (list(CHANGING_BASELINES) if baselines else [])))
     return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
-                 test_goals if protocol == "changing" else 2, bias, wall_lines, wheel_calibration)
+                 test_goals if protocol == "changing" else 2, bias, wall_lines, wheel_calibration, stop_tolerance)
             for bias in wheel_biases for protocol, where, policies in protocols for arena in where
             for policy in policies for seed in range(seeds)]
 
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=False) -> dict:
+          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=False,
+          stop_tolerance=0.0) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals, wheel_biases, changing_arenas, wall_lines, wheel_calibration)
+                        test_goals, wheel_biases, changing_arenas, wall_lines, wheel_calibration, stop_tolerance)
     learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
     dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
                                       learn_steps, wheel_biases[0], variants, wall_lines,
@@ -70,7 +72,7 @@ def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines
                 "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
                 "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
                 "control_period_s": CONTROL_PERIOD, "wall_lines": wall_lines,
-                "wheel_calibration": wheel_calibration and wall_lines}
+                "wheel_calibration": wheel_calibration and wall_lines, "stop_tolerance": stop_tolerance}
     return {"settings": settings, "rows": summarise(legs), "records": legs,
             "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
 
@@ -104,6 +106,9 @@ def parse_biases(text: str) -> list[float]:
               help="the odometry corrects its pose from the walls the side IR follows (as the odometry service does)")
 @click.option("--wheel-calibration/--no-wheel-calibration", default=False, show_default=True,
               help="with the wall lines, the odometry also estimates each wheel's scale error from them (docs/algorithm.md 10.6)")
+@click.option("--stop-tolerance", default=0.0, show_default=True, type=click.FloatRange(0.0, TOLERANCE_RANGE[1]),
+              help="[m] the tolerance the test goal is requested with, where the robot's own stop counts it reached "
+              "(the 'stopped' column; success is always the arena's circle); 0: the arena's goal tolerance")
 @click.option("--baselines/--no-baselines", default=True, show_default=True)
 @click.option("--changing-goals/--no-changing-goals", default=True, show_default=True)
 @click.option("--goal-dependence/--no-goal-dependence", default=True, show_default=True,
@@ -118,23 +123,25 @@ def parse_biases(text: str) -> list[float]:
 @click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
-def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, wheel_calibration, baselines,
-            changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir, progress,
-            quick):
+def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, wheel_calibration, stop_tolerance,
+            baselines, changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir,
+            progress, quick):
     """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
     biases = parse_biases(wheel_bias)
+    if 0.0 < stop_tolerance < TOLERANCE_RANGE[0]:
+        raise click.BadParameter(f"0 (the arena's) or at least {TOLERANCE_RANGE[0]} m", param_hint="--stop-tolerance")
     if quick:
         seeds, learn_steps, test_steps = 2, 200, 100
     if curve:
         from khepera.tools.bench.curve import curve_command
         return curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                             wall_lines, wheel_calibration)
+                             wall_lines, wheel_calibration, stop_tolerance)
     config_names = check_configs(split(configs) if configs is not None else default_configs())
     arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
                    progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
                    changing_arenas=split(changing_arenas) if changing_arenas is not None else None,
-                   wall_lines=wall_lines, wheel_calibration=wheel_calibration)
+                   wall_lines=wall_lines, wheel_calibration=wheel_calibration, stop_tolerance=stop_tolerance)
     if json_out != "-":
         click.echo(table(result["rows"]))
         for line in goal_lines(result["goal_dependence"]):

@@ -38,6 +38,7 @@ class CurveTask:
     config: SomQConfig | None = None
     wall_lines: bool = True
     wheel_calibration: bool = False
+    stop_tolerance: float = 0.0  # [m] (runs.Task)
 
     @property
     def learn_steps(self) -> int:  # for run_tasks' ordering
@@ -46,7 +47,7 @@ class CurveTask:
 
 def run_curve_task(t: CurveTask) -> list[dict]:
     task = Task("fixed", t.arena, t.policy, t.seed, max(t.budgets), t.test_steps, t.config, wheel_bias=t.wheel_bias,
-                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
+                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration, stop_tolerance=t.stop_tolerance)
     stack = build_stack(task)
     out, done = [], 0
     for budget in sorted(t.budgets):
@@ -59,9 +60,9 @@ def run_curve_task(t: CurveTask) -> list[dict]:
 
 
 def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True,
-                wheel_calibration=False) -> list[CurveTask]:
+                wheel_calibration=False, stop_tolerance=0.0) -> list[CurveTask]:
     return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines,
-                      wheel_calibration=wheel_calibration) for a in arenas
+                      wheel_calibration=wheel_calibration, stop_tolerance=stop_tolerance) for a in arenas
             for p in policies for s in range(seeds)]
 
 
@@ -130,17 +131,17 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
 
 
 def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS,
-          wall_lines=True, wheel_calibration=False) -> dict:
+          wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> dict:
     import time
 
     from khepera.tools.bench.tasks import run_tasks
     t0 = time.monotonic()
     records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets, wall_lines,
-                                    wheel_calibration), jobs, progress,
+                                    wheel_calibration, stop_tolerance), jobs, progress,
                         fn=run_curve_task, label="curve")
     settings = {"arenas": list(arenas), "policies": list(policies), "seeds": seeds, "budgets": list(budgets),
                 "test_steps": test_steps, "wheel_bias": wheel_bias, "wall_lines": wall_lines,
-                "wheel_calibration": wheel_calibration and wall_lines}
+                "wheel_calibration": wheel_calibration and wall_lines, "stop_tolerance": stop_tolerance}
     return {"settings": settings, "rows": curve_rows(records), "records": records, "seconds": time.monotonic() - t0}
 
 
@@ -152,7 +153,7 @@ def odometry_note(wall_lines: bool, wheel_calibration: bool) -> str:
 
 
 def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                  wall_lines=True, wheel_calibration=False) -> None:
+                  wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> None:
     from khepera.services.somq.map import CONFIGS
 
     from khepera.tools.bench.tasks import check_configs, split, write_json
@@ -164,7 +165,7 @@ def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, pl
     arena_names = split(arenas) if arenas else list(CURVE_ARENAS)
     budgets = (0, 100, 200) if quick else BUDGETS
     result = curve(arena_names, policies, seeds, test_steps, biases[0], jobs, progress, budgets, wall_lines,
-                   wheel_calibration)
+                   wheel_calibration, stop_tolerance)
     if json_out != "-":
         click.echo(curve_table(result["rows"]))
         click.echo(f"{len(result['records'])} tests in {result['seconds']:.0f} s", err=True)

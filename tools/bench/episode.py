@@ -92,8 +92,9 @@ class Stack:
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
                  wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True,
-                 wheel_calibration: bool = False):
+                 wheel_calibration: bool = False, stop_tolerance: float = 0.0):
         self.arena, self.start = arena, tuple(arena.start)
+        self.stop_tolerance = stop_tolerance or arena.goal_tolerance  # [m] the test goal's, as requested (the robot's own stop)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))
         self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
@@ -172,7 +173,7 @@ class Stack:
         self.goals.config = replace(self.goals.config, at_goal="continue")
         replies = self.bus.call(ResetRequest())
         gx, gy = to_frame(self.start, goal)
-        replies += self.bus.call(GoalRequest(x=gx, y=gy, tolerance=self.arena.goal_tolerance))
+        replies += self.bus.call(GoalRequest(x=gx, y=gy, tolerance=self.stop_tolerance))
         replies += self.bus.call(PhaseRequest(phase="test"))
         assert len(replies) == 4 and all(r["ok"] for r in replies), f"a phase switch failed: {replies}"
         self._begin()

@@ -43,6 +43,7 @@ class Task:
     wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
     wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
     wheel_calibration: bool = False  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
+    stop_tolerance: float = 0.0  # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached (0: the arena's goal tolerance, the success radius)
 
 
 def base_name(policy: str) -> str:
@@ -140,7 +141,7 @@ def build_stack(task: Task, goals=None, map_period: float = 0.0) -> Stack:
     policy = make_policy(task, arena, goals or test_goals_of(task, arena))
     return Stack(arena, task.seed, policy, learning_goals(task, arena), changing=task.protocol == "changing",
                  wheel_bias=task.wheel_bias, map_period=map_period, wall_lines=task.wall_lines,
-                 wheel_calibration=task.wheel_calibration)
+                 wheel_calibration=task.wheel_calibration, stop_tolerance=task.stop_tolerance)
 
 
 def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:
