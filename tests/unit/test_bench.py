@@ -133,15 +133,46 @@ def test_a_leg_reports_the_robots_own_stop_apart_from_the_truth_entering_the_cir
     exact, stack = leg(1.0)
     assert exact.success and exact.stopped and abs(exact.stop_steps - exact.steps) <= 2
     assert stack.steps == exact.steps and stack.path_length == exact.path_length  # the stack is at the first rule's end
-    far, _ = leg(1.2)
+    far, stack = leg(1.2)
     assert far.success and not far.stopped and far.stop_steps > far.steps
-    short, _ = leg(0.8)
+    assert stack.steps == far.steps and stack.path_length == far.path_length
+    short, stack = leg(0.8)
     assert not short.stopped and 0 < short.stop_steps < 300 and short.stop_path_length < exact.stop_path_length
+    assert stack.steps == short.steps == 300  # the first rule's run went on after the odometry said "reached"
     record = run_task(Task("fixed", "open", "reactive", 1, 0, 300, wheel_bias=0.0, wall_lines=False))[0]
     assert record["stopped"] and record["stop_steps"] > 0 and 0.0 < record["stop_spl"] <= 1.0
     row = bench_stats.row_of([record, {**record, "stopped": False, "stop_spl": 0.0}])
     assert row["stopped_successes"] == 1 and row["stopped"] == 0.5 and row["stopped_ci"] == bench_stats.wilson(1, 2)
     assert "stopped" in bench_stats.table([{"protocol": "fixed", "arena": "open", "policy": "reactive", **row}])
+    unmeasured = {k: v for k, v in record.items() if k not in ("stopped", "stop_steps", "stop_spl")}
+    old = bench_stats.row_of([unmeasured])  # a record made before the robot's own stop was measured
+    assert old["successes"] == 1 and math.isnan(old["stopped"]) and bench_stats._rate(old, "stopped") == "-"
+
+
+def test_held_out_legs_are_judged_by_the_fixed_goals_rule_whatever_the_robot_stops_at():
+    """Changing goals, two held-out goals on one stack: each leg's success, steps and path are those of a run that
+    never lets the robot stop itself (the goal manager keeping the goal active) and ends when the truth enters the
+    circle, the second leg going on from where that rule ended the first. The control: in the first leg the
+    odometry says "reached" a step before the truth enters, so a robot that stopped itself would have failed
+    there (stopped False), and a rule that let it would differ."""
+    from dataclasses import replace
+    from khepera.tools.bench.runs import arena_of, build_stack, test_goals_of
+    from khepera.tools.bench.episode import run_test
+
+    task = Task("changing", "wall", "reactive", 0, 0, 300)
+    goals = test_goals_of(task, arena_of("wall"))
+    stack = build_stack(task, goals)
+    legs = [run_test(stack, g, 300) for g in goals]
+    expected = build_stack(task, goals)
+    for g, leg in zip(goals, legs):
+        expected.start_test(g)
+        expected.goals.config = replace(expected.goals.config, at_goal="continue")
+        while expected.steps < 300 and not expected.at(g, 0.03) and expected.step():
+            pass
+        assert (leg.success, leg.steps, leg.path_length) == (expected.at(g, 0.03), expected.steps,
+                                                              expected.path_length)
+    first = legs[0]
+    assert first.success and 0 < first.stop_steps < first.steps and not first.stopped
 
 
 def test_the_stop_tolerance_moves_only_the_robots_own_stop():

@@ -23,9 +23,12 @@ both protocols:
   goal manager, on the odometry, said the goal was reached, the learner halted
   (as in ``khepera demo``), and the robot's centre came to rest within the
   circle (``stop_steps``, ``stop_path_length``). False when the odometry never
-  said so within the budget. This runs on a copy of the stack taken at the
-  start of the leg; the first rule's run keeps a reached test goal active
-  (``at_goal`` "continue") so that the robot's own verdict does not stop it.
+  said so within the budget. The first rule's run keeps a reached test goal
+  active (``at_goal`` "continue") so that the robot's own verdict does not
+  stop it; the two runs are the same until the odometry first says "reached",
+  so the second is a copy of the stack taken at the start of the leg (when
+  that came first) or of the first run's end, going on with the goal manager
+  saying it.
 
 Before both were reported, the changing-goals legs ended at whichever came
 first, the truth entering the circle or the robot stopping itself, and the
@@ -65,9 +68,9 @@ class Leg:
     contacts: int = 0
     takeovers: int = 0  # steps in which obstacle avoidance chose the action
     odometry_error: float = 0.0  # [m] odometry estimate against ground truth when the leg ended
-    stopped: bool = False  # the robot's own stop: within the circle when the odometry first said the goal was reached
-    stop_steps: int = -1  # learner steps until then (-1: the odometry never said so within the budget)
-    stop_path_length: float = 0.0  # [m] ground truth until then
+    stopped: bool = False  # the robot's own stop: its odometry said the goal was reached, and it came to rest inside
+    stop_steps: int = -1  # learner steps until it halted, its last command included (-1: the odometry never said so)
+    stop_path_length: float = 0.0  # [m] ground truth until it came to rest
     trace: list = field(default_factory=list)
 
 
@@ -98,7 +101,8 @@ class Stack:
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
                       motion=MotionConfig(wheel_bias=wheel_bias))
         self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
-        self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal="next" if changing else "continue"),
+        self.learn_at_goal = "next" if changing else "continue"  # the test phase keeps a reached goal active (start_test)
+        self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal=self.learn_at_goal),
                               source=lambda start=self.start: to_frame(start, learning_goals()))
         # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
@@ -109,7 +113,9 @@ class Stack:
         self._begin()
 
     def copy(self) -> Stack:
-        """An independent copy (cores, sim state, queued messages) sharing the arena's geometry."""
+        """An independent copy (cores, sim state, queued messages) sharing the arena's geometry. The goal manager's
+        source of learning goals (a function, with the changing goals' generator) is shared, not copied: a copy
+        that learns on draws from the same generator as the original."""
         memo = {id(self.arena): self.arena, id(self.sim.world._walls): self.sim.world._walls}
         return copy.deepcopy(self, memo)
 
@@ -183,6 +189,8 @@ class Stack:
 def run_learning(stack: Stack, steps: int) -> dict:
     """Learning phase of ``steps`` steps from the stack's current state (the goal manager holds the goal)."""
     steps0, takeovers0, reached0, contacts0 = stack.steps, stack.takeovers, stack.reached, stack.contacts
+    if stack.goals.config.at_goal != stack.learn_at_goal:  # learning again after a test
+        stack.goals.config = replace(stack.goals.config, at_goal=stack.learn_at_goal)
     if stack.pose is None:
         stack.settle()
     while stack.steps - steps0 < steps and stack.step():

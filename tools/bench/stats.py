@@ -51,11 +51,12 @@ def row_of(legs: list[dict]) -> dict:
     """Success (Wilson 95 %) and the means (Student 95 %) of a group of legs (a leg = one test attempt)."""
     k, n = sum(r["success"] for r in legs), len(legs)
     ok = [r for r in legs if r["success"]]
-    s = sum(r.get("stopped", False) for r in legs)  # the robot's own stop (records before it have none)
+    judged = [r for r in legs if "stopped" in r]  # the robot's own stop (records made before it was measured have none)
+    s, m = sum(r["stopped"] for r in judged), len(judged)
     return {
         "n": n, "successes": k, "success": k / n if n else float("nan"), "success_ci": wilson(k, n),
-        "stopped_successes": s, "stopped": s / n if n else float("nan"), "stopped_ci": wilson(s, n),
-        "stop_spl": mean_ci([r.get("stop_spl", 0.0) for r in legs]),
+        "stopped_successes": s, "stopped": s / m if m else float("nan"), "stopped_ci": wilson(s, m),
+        "stop_spl": mean_ci([r["stop_spl"] for r in judged]),
         "steps": mean_ci([r["steps"] for r in ok]),
         "spl": mean_ci([r["spl"] for r in legs]),
         "path_ratio": mean_ci([r["path_length"] / r["lstar"] for r in ok]),
@@ -90,6 +91,8 @@ HEADER = ("protocol", "arena", "policy", "bias", "n", "success [95% CI]", "steps
 
 def _rate(row: dict, name: str) -> str:
     """A success rate with its Wilson 95 % interval, e.g. ``92.0% [81-97]``."""
+    if math.isnan(row[name]):
+        return "-"
     lo, hi = row[f"{name}_ci"]
     return f"{100 * row[name]:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}]"
 

@@ -155,6 +155,8 @@ def summarise(watch: Watch, arena, tolerance: float) -> dict:
         "learn_steps": len(watch.steps["learn"]),
         "odometry_says_reached": bool(episode and episode.success),
         "odometry_steps": episode.steps if episode else None,
+        # the bench's second rule: the robot stopped itself (its odometry said reached) with its centre inside
+        "stopped_inside": bool(episode and episode.success) and bool(dists) and dists[-1] < tolerance,
         "goal_manager_episode": P.to_dict(episode) if episode else None,
     }
 
@@ -168,6 +170,13 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
     click.echo(f"test, ground truth:     {truth}; {s['test_steps']} test steps")
     odo = f"reached after {s['odometry_steps']} steps" if s["odometry_says_reached"] else "not reached"
     click.echo(f"test, robot's odometry: {odo} (what the goal manager decides on; it stops the robot there)")
+    if s["final_distance_m"] is not None and s["odometry_says_reached"]:
+        where = "inside" if s["stopped_inside"] else "outside"
+        click.echo(f"where it stopped:       {s['final_distance_m'] * 100:.1f} cm from the goal ({where} the "
+                   f"{s['tolerance_m'] * 100:.0f}-cm circle; the bench's 'stopped')")
+    elif s["final_distance_m"] is not None:
+        click.echo(f"where it stopped:       it did not stop itself; it ended {s['final_distance_m'] * 100:.1f} cm "
+                   f"from the goal")
     click.echo(f"path length:            {s['path_length_m'] * 100:.1f} cm (shortest possible "
                f"{s['shortest_path_m'] * 100:.1f} cm; SPL {s['spl']:.2f})")
     click.echo(f"wall contacts in test:  {s['test_contacts']}; avoidance took over {s['avoidance_steps_test']} steps")
