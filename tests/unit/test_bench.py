@@ -317,6 +317,13 @@ def test_cli_curve_writes_table_json_and_png(tmp_path):
     assert {(r["policy"], r["learn_steps"]) for r in data["rows"]} == {(p, n) for p in ("graph", "tabq")
                                                                        for n in (0, 100, 200)}
     assert (tmp_path / "bench_curve.png").stat().st_size > 0 and "100 steps" in out.stdout
+    assert all(0.0 <= r["stopped"] <= 1.0 and len(r["stopped_ci"]) == 2 for r in data["rows"])
+    from khepera.tools.bench.curve import plot_curve
+    import matplotlib.image as mpimg
+    three = mpimg.imread(plot_curve(data["rows"], str(tmp_path / "with.png")))  # success, SPL and stopped rows
+    older = [{k: v for k, v in r.items() if not k.startswith("stop")} for r in data["rows"]]
+    two = mpimg.imread(plot_curve(older, str(tmp_path / "without.png")))  # records from before the second rule
+    assert three.shape[0] > 1.3 * two.shape[0]
 
 
 def test_the_first_test_step_sees_the_start_pose_not_the_last_learning_pose(monkeypatch):

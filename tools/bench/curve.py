@@ -9,6 +9,7 @@ seed, same noise), tested the same way.
 
 from __future__ import annotations
 
+import math
 import os
 from collections import defaultdict
 from dataclasses import dataclass
@@ -90,13 +91,17 @@ def curve_table(rows: list[dict]) -> str:
 
 
 def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
-    """Success (Wilson 95 %) and SPL (Student 95 %) against learning steps, one column per arena."""
+    """Success (Wilson 95 %), SPL (Student 95 %) and the robot's own stop (``stopped``, Wilson 95 %) against
+    learning steps, one column per arena (the third row only when the rows carry it)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     arenas = sorted({r["arena"] for r in rows})
-    fig, axes = plt.subplots(2, len(arenas), figsize=(3.6 * len(arenas), 6), sharex=True, sharey=True, squeeze=False)
+    stops = all(not math.isnan(r.get("stopped", math.nan)) for r in rows)  # the robot's own stop measured everywhere
+    n_rows = 3 if stops else 2
+    fig, axes = plt.subplots(n_rows, len(arenas), figsize=(3.6 * len(arenas), 3 * n_rows), sharex=True, sharey=True,
+                             squeeze=False)
     for col, arena in enumerate(arenas):
         for policy in sorted({r["policy"] for r in rows if r["arena"] == arena}):
             rs = sorted((r for r in rows if r["arena"] == arena and r["policy"] == policy),
@@ -110,10 +115,16 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
             axes[1][col].plot(xs, spl, marker="o", color=line.get_color())
             axes[1][col].fill_between(xs, [m - h for m, h in zip(spl, half)], [m + h for m, h in zip(spl, half)],
                                       alpha=0.15, color=line.get_color())
+            if stops:
+                ci = [wilson(r["stopped_successes"], r["n"]) for r in rs]
+                axes[2][col].plot(xs, [r["stopped"] for r in rs], marker="o", color=line.get_color())
+                axes[2][col].fill_between(xs, [c[0] for c in ci], [c[1] for c in ci], alpha=0.15, color=line.get_color())
         axes[0][col].set_title(arena)
-        axes[1][col].set_xlabel("learning steps")
+        axes[-1][col].set_xlabel("learning steps")
     axes[0][0].set_ylabel("success (Wilson 95 %)")
     axes[1][0].set_ylabel("SPL (mean, 95 %)")
+    if stops:
+        axes[2][0].set_ylabel("stopped inside (Wilson 95 %)")
     budgets = sorted({r["learn_steps"] for r in rows})
     for ax in axes.ravel():
         ax.set_xscale("symlog", linthresh=max(1, min((b for b in budgets if b), default=1)))
