@@ -67,7 +67,7 @@ class OdometryConfig:
     reset_jump: int = 512  # [pulses] ... of more than this on a wheel: a counter reset
     warn_interval: float = 5.0  # [s] at most one warning of each kind per interval
     wall_lines: bool = False  # correct the pose from the walls the side IR follows (services/wall_lines.py; the bench's default)
-    wheel_calibration: bool = False  # with wall_lines: estimate each wheel's scale error from the wall-line sightings and integrate with it (services/wheel_calibration.py; off: it helps somq and hurts graph on the maze and long_wall, docs/algorithm.md 10.6)
+    wheel_calibration: bool = False  # with wall_lines: estimate each wheel's scale error from the wall-line sightings and integrate with it (services/wheel_calibration.py; off here as the wall lines are, on in the bench, docs/algorithm.md 10.6)
     pair_window: float = 0.06  # [s] an IR reading is paired with the pose of an encoder reading at most this far off
     pair_wait: float = 0.25  # [s] (wall clock) Encoders that came before their IR reading wait at most this long for it (the next Encoders end the wait too)
     pair_expect: float = 1.0  # [s] (wall clock) ... and wait at all only if a reading came this recently

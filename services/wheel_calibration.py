@@ -61,9 +61,9 @@ class WheelCalibrationConfig:
     gate: float = 0.15  # [rad] residual beyond which a sighting is an outlier ...
     min_matches: int = 5  # ... once this many were used
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
-    fix_after: int = 0  # ... only once this many sightings entered the estimate
+    fix_after: int = 20  # ... only once this many sightings entered the estimate (scale_after's reason)
     fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
-    scale_after: int = 0  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them)
+    scale_after: int = 20  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them): a learner that sees few walls (graph: 5-20 sightings in 1000 steps) got estimates off by 1-2 %, worse than none
     view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
 
     def __post_init__(self):

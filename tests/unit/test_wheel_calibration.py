@@ -10,6 +10,9 @@ from khepera.services.robot import constants as K
 from khepera.services.wheel_calibration import Snapshot, WheelCalibration, WheelCalibrationConfig
 
 B = K.WHEEL_BASE
+# the estimate applied from its first sighting on (the default waits for 20, which the tests of the waits check)
+AT_ONCE = dict(scale_after=0, fix_after=0)
+EAGER = WheelCalibrationConfig(**AT_ONCE)
 
 
 class Robot:
@@ -67,23 +70,23 @@ def drift_over(robot: Robot, laps: int) -> float:
 
 
 def test_the_scales_converge_to_the_true_wheel_errors_and_the_heading_stops_drifting():
-    cal = WheelCalibration(B)
+    cal = WheelCalibration(B, EAGER)
     robot = Robot(-0.008, 0.012, cal)
     robot.tour(12)
     assert cal.left_error == pytest.approx(-0.008, abs=0.002)
     assert cal.right_error == pytest.approx(0.012, abs=0.002)
     assert drift_over(robot, 4) < 0.03  # 3.2 m more
     # control: the same tour without using the estimate (a prior so tight that nothing moves it) drifts
-    frozen = Robot(-0.008, 0.012, WheelCalibration(B, WheelCalibrationConfig(prior=1e-9)))
+    frozen = Robot(-0.008, 0.012, WheelCalibration(B, WheelCalibrationConfig(prior=1e-9, **AT_ONCE)))
     frozen.tour(12)
     assert frozen.cal.scales == pytest.approx((1.0, 1.0)) and drift_over(frozen, 4) > 0.5
 
 
 def test_a_uniform_scale_error_shows_in_the_turns_and_a_difference_in_the_straight_runs():
-    both = WheelCalibration(B)
+    both = WheelCalibration(B, EAGER)
     Robot(0.01, 0.01, both).tour(12)
     assert both.left_error == pytest.approx(0.01, abs=0.002) and both.right_error == pytest.approx(0.01, abs=0.002)
-    apart = WheelCalibration(B)
+    apart = WheelCalibration(B, EAGER)
     Robot(-0.01, 0.01, apart).tour(12)
     assert apart.left_error == pytest.approx(-0.01, abs=0.002) and apart.right_error == pytest.approx(0.01, abs=0.002)
 
@@ -92,7 +95,7 @@ def test_a_uniform_scale_error_shows_in_the_turns_and_a_difference_in_the_straig
 def test_the_fixes_turn_each_landmark_to_the_true_wall(fix):
     """A landmark first seen with the drift of its time is turned back to within noise of the true normal, by
     the error its sightings show or by the drift the estimated scales explain."""
-    cal = WheelCalibration(B, WheelCalibrationConfig(fix=fix))
+    cal = WheelCalibration(B, WheelCalibrationConfig(fix=fix, **AT_ONCE))
     robot = Robot(0.0, 0.015, cal, noise=0.005)
     for _ in range(20):
         robot.move(0.02, 0.02)
@@ -102,7 +105,7 @@ def test_the_fixes_turn_each_landmark_to_the_true_wall(fix):
     robot.tour(12)
     assert abs(robot.stored[7]) < 0.03 and abs(robot.stored[0]) < 0.03
     # control: without the fixes the landmark keeps the drift it was seen with
-    plain = Robot(0.0, 0.015, WheelCalibration(B, WheelCalibrationConfig(fix_landmarks=False)), noise=0.005)
+    plain = Robot(0.0, 0.015, WheelCalibration(B, WheelCalibrationConfig(fix_landmarks=False, **AT_ONCE)), noise=0.005)
     for _ in range(20):
         plain.move(0.02, 0.02)
     plain.see(7)
@@ -111,7 +114,7 @@ def test_the_fixes_turn_each_landmark_to_the_true_wall(fix):
 
 
 def test_an_outlier_is_left_out_once_the_estimate_stands():
-    cal = WheelCalibration(B)
+    cal = WheelCalibration(B, EAGER)
     robot = Robot(0.0, 0.01, cal, noise=0.0)
     robot.tour(6)
     before, used = cal.scales, cal.used
@@ -120,7 +123,7 @@ def test_an_outlier_is_left_out_once_the_estimate_stands():
     robot.see(0)
     assert cal.outliers == 1 and cal.used == used and cal.scales == before
     # control: the same jump before min_matches sightings is taken in
-    early = WheelCalibration(B)
+    early = WheelCalibration(B, EAGER)
     young = Robot(0.0, 0.01, early, noise=0.0)
     young.see(0)
     young.move(0.1, 0.1)
@@ -130,7 +133,7 @@ def test_an_outlier_is_left_out_once_the_estimate_stands():
 
 
 def test_after_a_reset_a_landmark_seen_before_starts_a_new_group():
-    cal = WheelCalibration(B)
+    cal = WheelCalibration(B, EAGER)
     now = Snapshot(0.5, 0.5, 0.0)
     assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0) is False  # the first sighting: no equation yet
     assert cal.sighting(0, now, 0.05) is True
@@ -144,6 +147,17 @@ def test_the_odometry_calibrates_only_when_asked_and_with_wall_lines():
     assert OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True)).calibration is not None
     assert OdometryCore(OdometryConfig(wall_lines=True)).calibration is None  # off by default (algorithm.md 10.6)
     assert OdometryCore(OdometryConfig(wheel_calibration=True)).calibration is None
+
+
+def test_the_bench_calibrates_by_default_and_not_with_its_flag_off():
+    from khepera.tools.bench.bench import build_tasks
+    from khepera.tools.bench.runs import build_stack
+
+    on, = build_tasks(["paper"], ["somq"], 1, 10, 10, baselines=False, changing_goals=False)
+    off, = build_tasks(["paper"], ["somq"], 1, 10, 10, baselines=False, changing_goals=False, wheel_calibration=False)
+    calibration = build_stack(on).odometry.calibration
+    assert calibration is not None and build_stack(off).odometry.calibration is None
+    assert (calibration.config.scale_after, calibration.config.fix_after) == (20, 20)
 
 
 def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_heading():
@@ -166,7 +180,7 @@ def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_
 
 
 def test_fixes_wait_for_fix_after_sightings():
-    cal = WheelCalibration(B, WheelCalibrationConfig(fix_after=10))
+    cal = WheelCalibration(B, WheelCalibrationConfig(fix_after=10, scale_after=0))
     robot = Robot(0.0, 0.015, cal, noise=0.0)
     for _ in range(20):
         robot.move(0.02, 0.02)
@@ -183,7 +197,7 @@ def test_a_view_with_its_own_bias_is_a_group_of_its_own():
     reads an oblique wall nearer): in one group per landmark that looks like drift and biases the estimate; with
     view_tolerance each view is its own group and the estimate stays on the wheels."""
     def estimate(tolerance: float) -> float:
-        cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=tolerance))
+        cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=tolerance, **AT_ONCE))
         robot = Robot(0.0, 0.01, cal, noise=0.005)
         robot.tour(4)
         robot.view, robot.bias = (4, 0.8), 0.1
@@ -195,7 +209,7 @@ def test_a_view_with_its_own_bias_is_a_group_of_its_own():
 
 
 def test_a_view_is_the_sensor_and_the_bearing_within_the_tolerance():
-    cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=0.1))
+    cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=0.1, **AT_ONCE))
     assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0, (5, 0.0)) is False  # first of view (5, 0)
     assert cal.sighting(0, Snapshot(0.1, 0.1, 0.0), 0.01, (5, 0.08)) is True  # the same view
     assert cal.sighting(0, Snapshot(0.2, 0.2, 0.0), 0.02, (5, 0.2)) is False  # bearing 0.2 off: a new group
@@ -204,7 +218,7 @@ def test_a_view_is_the_sensor_and_the_bearing_within_the_tolerance():
 
 
 def test_the_scales_wait_for_scale_after_sightings():
-    cal = WheelCalibration(B, WheelCalibrationConfig(scale_after=10))
+    cal = WheelCalibration(B, WheelCalibrationConfig(scale_after=10, fix_after=0))
     robot = Robot(0.0, 0.015, cal, noise=0.0)
     robot.tour(2)
     assert 0 < cal.used < 10 and cal.scales == (1.0, 1.0) and cal.right_error != 0.0  # estimated, not yet used
@@ -213,7 +227,7 @@ def test_the_scales_wait_for_scale_after_sightings():
 
 
 def test_the_estimate_leaves_a_touched_sighting_out():
-    cal = WheelCalibration(B)
+    cal = WheelCalibration(B, EAGER)
     assert cal.sighting(0, Snapshot(0.0, 0.0, 0.0), 0.0) is False
     assert cal.sighting(0, Snapshot(0.5, 0.5, 0.0), 0.3, touched=True) is False and cal.touched == 1
     assert cal.scales == (1.0, 1.0)

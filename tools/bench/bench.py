@@ -16,7 +16,7 @@ import time
 import click
 
 from khepera.protocol.messages import TOLERANCE_RANGE
-from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, CONTROL_PERIOD
+from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
 from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
 from khepera.tools.bench.runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, run_task
@@ -39,7 +39,7 @@ def changing_arenas_of(arenas) -> list[str]:
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
                 variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None,
-                wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> list[Task]:
+                wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
@@ -55,7 +55,7 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=False,
+          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION,
           stop_tolerance=0.0) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
     t0 = time.monotonic()
@@ -104,7 +104,7 @@ def parse_biases(text: str) -> list[float]:
               help="per-wheel scale error (SD, percent, drawn per seed); several: 0,1,2")
 @click.option("--wall-lines/--no-wall-lines", default=True, show_default=True,
               help="the odometry corrects its pose from the walls the side IR follows (as the odometry service does)")
-@click.option("--wheel-calibration/--no-wheel-calibration", default=False, show_default=True,
+@click.option("--wheel-calibration/--no-wheel-calibration", default=BENCH_WHEEL_CALIBRATION, show_default=True,
               help="with the wall lines, the odometry also estimates each wheel's scale error from them (docs/algorithm.md 10.6)")
 @click.option("--stop-tolerance", default=0.0, show_default=True, type=click.FloatRange(0.0, TOLERANCE_RANGE[1]),
               help="[m] the tolerance the test goal is requested with, where the robot's own stop counts it reached "

@@ -18,7 +18,7 @@ import click
 
 from khepera.services.somq.config import SomQConfig
 
-from khepera.tools.bench.episode import run_learning, run_test
+from khepera.tools.bench.episode import BENCH_WHEEL_CALIBRATION, run_learning, run_test
 from khepera.tools.bench.runs import BASELINES, Task, build_stack, leg_record
 from khepera.tools.bench.stats import row_of, wilson
 
@@ -38,7 +38,7 @@ class CurveTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
-    wheel_calibration: bool = False
+    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION
     stop_tolerance: float = 0.0  # [m] (runs.Task)
 
     @property
@@ -61,7 +61,7 @@ def run_curve_task(t: CurveTask) -> list[dict]:
 
 
 def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True,
-                wheel_calibration=False, stop_tolerance=0.0) -> list[CurveTask]:
+                wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> list[CurveTask]:
     return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines,
                       wheel_calibration=wheel_calibration, stop_tolerance=stop_tolerance) for a in arenas
             for p in policies for s in range(seeds)]
@@ -142,7 +142,7 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
 
 
 def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS,
-          wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> dict:
+          wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> dict:
     import time
 
     from khepera.tools.bench.tasks import run_tasks
@@ -164,7 +164,7 @@ def odometry_note(wall_lines: bool, wheel_calibration: bool) -> str:
 
 
 def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                  wall_lines=True, wheel_calibration=False, stop_tolerance=0.0) -> None:
+                  wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> None:
     from khepera.services.somq.map import CONFIGS
 
     from khepera.tools.bench.tasks import check_configs, split, write_json

@@ -55,6 +55,9 @@ from khepera.sim.world import MotionConfig, World
 
 CONTROL_PERIOD = 0.1  # [s] one bench step
 BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
+# the odometry estimates each wheel's scale error from the walls its side IR follows (services/wheel_calibration.py),
+# applied once 20 sightings are in the estimate (docs/algorithm.md 10.6); --no-wheel-calibration: the wall lines alone
+BENCH_WHEEL_CALIBRATION = True
 
 
 @dataclass
@@ -95,7 +98,7 @@ class Stack:
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
                  wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True,
-                 wheel_calibration: bool = False, stop_tolerance: float = 0.0):
+                 wheel_calibration: bool = BENCH_WHEEL_CALIBRATION, stop_tolerance: float = 0.0):
         self.arena, self.start = arena, tuple(arena.start)
         self.stop_tolerance = stop_tolerance or arena.goal_tolerance  # [m] the test goal's, as requested (the robot's own stop)
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,

@@ -18,7 +18,7 @@ import numpy as np
 
 from khepera.services.somq.config import SomQConfig
 
-from khepera.tools.bench.episode import Stack, run_learning
+from khepera.tools.bench.episode import BENCH_WHEEL_CALIBRATION, Stack, run_learning
 from khepera.tools.bench.runs import Task, arena_of, held_out_goals, make_policy
 
 GOAL_DEP_SEEDS = 5  # seeds per learner (at most the bench's)
@@ -34,11 +34,11 @@ class GoalDepTask:
     wheel_bias: float
     config: SomQConfig | None = None
     wall_lines: bool = True
-    wheel_calibration: bool = False
+    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION
 
 
 def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None,
-                          wall_lines: bool = True, wheel_calibration: bool = False) -> list[GoalDepTask]:
+                          wall_lines: bool = True, wheel_calibration: bool = BENCH_WHEEL_CALIBRATION) -> list[GoalDepTask]:
     """On the first arena that has held-out goals (paper if given)."""
     arena = "paper" if "paper" in arenas else next((a for a in arenas if arena_of(a).goals), None)
     if arena is None or learn_steps == 0:

@@ -21,7 +21,7 @@ from khepera.services.robot.constants import BODY_RADIUS
 from khepera.tools.bench import baselines
 
 from khepera.tools.bench import planner
-from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, Stack, odom_bounds, run_learning, run_test, to_frame
+from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, Stack, odom_bounds, run_learning, run_test, to_frame
 
 BASELINES = ("random", "avoid", "reactive", "tabq", "planner")
 LEARNING_BASELINES = ("tabq",)
@@ -42,7 +42,7 @@ class Task:
     test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
     wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
     wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
-    wheel_calibration: bool = False  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
+    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
     stop_tolerance: float = 0.0  # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached (0: the arena's goal tolerance, the success radius)
 
 
