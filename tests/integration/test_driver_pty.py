@@ -9,6 +9,7 @@ the protocol records every command line the robot received.
 from __future__ import annotations
 
 import json
+import os
 import math
 import logging
 import signal
@@ -235,8 +236,22 @@ def free_endpoint() -> str:
 
 
 def driver_process(port: str, endpoint: str, *extra: str) -> subprocess.Popen:
+    """The driver as a process; with faulthandler on, so SIGABRT prints every thread's stack (``stop_within``)."""
     cmd = [sys.executable, "-m", "khepera.tools.cli.cli", "driver", "--port", port, "-m", "peer", "-l", endpoint, *extra]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})
+
+
+def stop_within(proc: subprocess.Popen, signum: int, timeout: float = 20.0) -> str:
+    """Send ``signum`` and return the process's output once it has ended. A process still running after
+    ``timeout`` fails the test with its threads' stacks (where it hangs), taken with SIGABRT."""
+    proc.send_signal(signum)
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        out = proc.communicate(timeout=10)[0]
+        pytest.fail(f"still running {timeout:g} s after signal {signum}; its output and stacks:\n{out}")
 
 
 def session_to(*endpoints: str) -> zenoh.Session:
@@ -266,8 +281,7 @@ def test_driver_process_stops_the_wheels_on_signal(robot, signum):
                 session.put(key(WheelCommand), encode(WheelCommand(left=50, right=-4, source="test")))
                 time.sleep(0.05)
         assert robot.world.speeds == (10, -4)  # clamped to the default limit of 10
-        proc.send_signal(signum)
-        out, _ = proc.communicate(timeout=20)
+        out = stop_within(proc, signum)
     finally:
         proc.kill()
     assert proc.returncode == 0, out
