@@ -20,7 +20,7 @@ from khepera.services.somq.config import SomQConfig
 
 from khepera.tools.bench.episode import BENCH_WHEEL_CALIBRATION, run_learning, run_test
 from khepera.tools.bench.runs import BASELINES, Task, build_stack, leg_record
-from khepera.tools.bench.stats import row_of, wilson
+from khepera.tools.bench.stats import row_of
 
 BUDGETS = (0, 250, 500, 1000, 2000, 4000)
 CURVE_POLICIES = ("somq", "graph", "paper", "tabq")  # those that exist
@@ -107,7 +107,7 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
             rs = sorted((r for r in rows if r["arena"] == arena and r["policy"] == policy),
                         key=lambda r: r["learn_steps"])
             xs = [r["learn_steps"] for r in rs]
-            ci = [wilson(r["successes"], r["n"]) for r in rs]
+            ci = [r["success_ci"] for r in rs]
             line, = axes[0][col].plot(xs, [r["success"] for r in rs], marker="o", label=policy)
             axes[0][col].fill_between(xs, [c[0] for c in ci], [c[1] for c in ci], alpha=0.15, color=line.get_color())
             spl = [r["spl"][0] for r in rs]
@@ -116,7 +116,7 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
             axes[1][col].fill_between(xs, [m - h for m, h in zip(spl, half)], [m + h for m, h in zip(spl, half)],
                                       alpha=0.15, color=line.get_color())
             if stops:
-                ci = [wilson(r["stopped_successes"], r["n"]) for r in rs]
+                ci = [r["stopped_ci"] for r in rs]
                 axes[2][col].plot(xs, [r["stopped"] for r in rs], marker="o", color=line.get_color())
                 axes[2][col].fill_between(xs, [c[0] for c in ci], [c[1] for c in ci], alpha=0.15, color=line.get_color())
         axes[0][col].set_title(arena)
