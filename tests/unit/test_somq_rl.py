@@ -200,13 +200,14 @@ def test_seeded_learning_reaches_the_goal_more_often_than_a_random_policy():
     1000 learning steps against the paper's a_rand policy, both tested from the start for 300 steps; 8 seeds,
     deterministic in lockstep. (At the bench's 1 % bias the margin is smaller: docs/algorithm.md §10.)"""
     from khepera.tools.bench.episode import run_learning, run_test
+    from khepera.tools.bench.episode import Conditions
     from khepera.tools.bench.runs import Task, arena_of, build_stack
     arena = arena_of("paper")
     goal, tol = tuple(arena.goal), arena.goal_tolerance
     reached = {"somq": 0, "random": 0}
     for seed in range(8):
         for policy in reached:
-            stack = build_stack(Task("fixed", "paper", policy, seed, 1000, 300, wheel_bias=0.002))
+            stack = build_stack(Task("fixed", "paper", policy, seed, 1000, 300, conditions=Conditions(wheel_bias=0.002)))
             if policy == "somq":
                 run_learning(stack, 1000)
             run_test(stack, goal, 300)

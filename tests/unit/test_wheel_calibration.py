@@ -151,10 +151,12 @@ def test_the_odometry_calibrates_only_when_asked_and_with_wall_lines():
 
 def test_the_bench_calibrates_by_default_and_not_with_its_flag_off():
     from khepera.tools.bench.bench import build_tasks
+    from khepera.tools.bench.episode import Conditions
     from khepera.tools.bench.runs import build_stack
 
     on, = build_tasks(["paper"], ["somq"], 1, 10, 10, baselines=False, changing_goals=False)
-    off, = build_tasks(["paper"], ["somq"], 1, 10, 10, baselines=False, changing_goals=False, wheel_calibration=False)
+    off, = build_tasks(["paper"], ["somq"], 1, 10, 10, baselines=False, changing_goals=False,
+                      conditions=Conditions(wheel_calibration=False))
     calibration = build_stack(on).odometry.calibration
     assert calibration is not None and build_stack(off).odometry.calibration is None
     assert (calibration.config.scale_after, calibration.config.fix_after) == (20, 20)
@@ -164,11 +166,13 @@ def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_
     """A learning phase on the paper arena with 1.5 % between the wheels: the odometry's estimate of the wheel
     difference is within 0.4 % of the sim's and its heading error is smaller than without the calibration."""
     from khepera.tools.bench import episode
+    from khepera.tools.bench.episode import Conditions
     from khepera.tools.bench.runs import Task, build_stack
 
     errors = {}
     for calibrate in (True, False):
-        stack = build_stack(Task("fixed", "paper", "avoid", 0, 600, 300, wheel_calibration=calibrate))
+        stack = build_stack(Task("fixed", "paper", "avoid", 0, 600, 300,
+                                 conditions=Conditions(wheel_calibration=calibrate)))
         stack.sim.world.wheel_scale = np.array([0.9925, 1.0075])
         info = episode.run_learning(stack, 600)
         errors[calibrate] = info["learn_heading_error"], stack.odometry.integrator.scales

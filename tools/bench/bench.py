@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 
 import click
 
 from khepera.protocol.messages import TOLERANCE_RANGE
-from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD
+from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD, Conditions
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
 from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
 from khepera.tools.bench.runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, run_task
@@ -38,9 +39,10 @@ def changing_arenas_of(arenas) -> list[str]:
 
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
-                variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,), changing_arenas=None,
-                wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> list[Task]:
-    """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations)."""
+                variants=None, test_goals=2, wheel_biases=None, changing_arenas=None,
+                conditions: Conditions = Conditions()) -> list[Task]:
+    """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations). Each of
+    ``wheel_biases`` (default: the conditions' own) replaces the conditions' wheel bias in its runs."""
     variants = variants or {}
     learners = list(configs) + list(variants)
     protocols = [("fixed", arenas, learners + (list(BASELINES) if baselines else []))]
@@ -48,31 +50,31 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
         protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
                           learners + (list(CHANGING_BASELINES) if baselines else [])))
     return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
-                 test_goals if protocol == "changing" else 2, bias, wall_lines, wheel_calibration, stop_tolerance)
-            for bias in wheel_biases for protocol, where, policies in protocols for arena in where
-            for policy in policies for seed in range(seeds)]
+                 test_goals if protocol == "changing" else 2, replace(conditions, wheel_bias=bias))
+            for bias in wheel_biases or (conditions.wheel_bias,) for protocol, where, policies in protocols
+            for arena in where for policy in policies for seed in range(seeds)]
 
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
-          jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=(BENCH_WHEEL_BIAS,),
-          goal_dependence=True, changing_arenas=None, wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION,
-          stop_tolerance=0.0) -> dict:
-    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}."""
+          jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=None, goal_dependence=True,
+          changing_arenas=None, conditions: Conditions = Conditions()) -> dict:
+    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}.
+    ``wheel_biases``: several biases, each replacing the conditions' own (the goal dependence runs at the first)."""
     t0 = time.monotonic()
+    wheel_biases = tuple(wheel_biases or (conditions.wheel_bias,))
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals, wheel_biases, changing_arenas, wall_lines, wheel_calibration, stop_tolerance)
+                        test_goals, wheel_biases, changing_arenas, conditions)
     learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
     dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
-                                      learn_steps, wheel_biases[0], variants, wall_lines,
-                                      wheel_calibration) if goal_dependence else []
+                                      learn_steps, replace(conditions, wheel_bias=wheel_biases[0]),
+                                      variants) if goal_dependence else []
     records = run_tasks(tasks + dep_tasks, jobs, progress, fn=_run_any)
     legs = [r for r in records if "protocol" in r]
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
                 "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
                 "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
-                "control_period_s": CONTROL_PERIOD, "wall_lines": wall_lines,
-                "wheel_calibration": wheel_calibration and wall_lines, "stop_tolerance": stop_tolerance}
+                "control_period_s": CONTROL_PERIOD, **conditions.settings()}
     return {"settings": settings, "rows": summarise(legs), "records": legs,
             "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
 
@@ -132,16 +134,17 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
         raise click.BadParameter(f"0 (the arena's) or at least {TOLERANCE_RANGE[0]} m", param_hint="--stop-tolerance")
     if quick:
         seeds, learn_steps, test_steps = 2, 200, 100
+    conditions = Conditions(wheel_bias=biases[0], wall_lines=wall_lines, wheel_calibration=wheel_calibration,
+                            stop_tolerance=stop_tolerance)
     if curve:
         from khepera.tools.bench.curve import curve_command
-        return curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                             wall_lines, wheel_calibration, stop_tolerance)
+        return curve_command(arenas, configs, seeds, test_steps, conditions, jobs, json_out, plot_dir, progress, quick)
     config_names = check_configs(split(configs) if configs is not None else default_configs())
     arena_names = split(arenas) if arenas is not None else list(DEFAULT_ARENAS)
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
                    progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
                    changing_arenas=split(changing_arenas) if changing_arenas is not None else None,
-                   wall_lines=wall_lines, wheel_calibration=wheel_calibration, stop_tolerance=stop_tolerance)
+                   conditions=conditions)
     if json_out != "-":
         click.echo(table(result["rows"]))
         for line in goal_lines(result["goal_dependence"]):

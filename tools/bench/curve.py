@@ -18,7 +18,7 @@ import click
 
 from khepera.services.somq.config import SomQConfig
 
-from khepera.tools.bench.episode import BENCH_WHEEL_CALIBRATION, run_learning, run_test
+from khepera.tools.bench.episode import Conditions, run_learning, run_test
 from khepera.tools.bench.runs import BASELINES, Task, build_stack, leg_record
 from khepera.tools.bench.stats import row_of
 
@@ -35,11 +35,8 @@ class CurveTask:
     seed: int
     budgets: tuple[int, ...]
     test_steps: int
-    wheel_bias: float
+    conditions: Conditions = Conditions()
     config: SomQConfig | None = None
-    wall_lines: bool = True
-    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION
-    stop_tolerance: float = 0.0  # [m] (runs.Task)
 
     @property
     def learn_steps(self) -> int:  # for run_tasks' ordering
@@ -47,8 +44,7 @@ class CurveTask:
 
 
 def run_curve_task(t: CurveTask) -> list[dict]:
-    task = Task("fixed", t.arena, t.policy, t.seed, max(t.budgets), t.test_steps, t.config, wheel_bias=t.wheel_bias,
-                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration, stop_tolerance=t.stop_tolerance)
+    task = Task("fixed", t.arena, t.policy, t.seed, max(t.budgets), t.test_steps, t.config, conditions=t.conditions)
     stack = build_stack(task)
     out, done = [], 0
     for budget in sorted(t.budgets):
@@ -60,11 +56,10 @@ def run_curve_task(t: CurveTask) -> list[dict]:
     return out
 
 
-def curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets=BUDGETS, wall_lines=True,
-                wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> list[CurveTask]:
-    return [CurveTask(a, p, s, tuple(budgets), test_steps, wheel_bias, wall_lines=wall_lines,
-                      wheel_calibration=wheel_calibration, stop_tolerance=stop_tolerance) for a in arenas
-            for p in policies for s in range(seeds)]
+def curve_tasks(arenas, policies, seeds, test_steps, conditions: Conditions = Conditions(),
+                budgets=BUDGETS) -> list[CurveTask]:
+    return [CurveTask(a, p, s, tuple(budgets), test_steps, conditions) for a in arenas for p in policies
+            for s in range(seeds)]
 
 
 def curve_rows(records: list[dict]) -> list[dict]:
@@ -141,30 +136,28 @@ def plot_curve(rows: list[dict], path: str, title: str = "") -> str:
     return path
 
 
-def curve(arenas, policies, seeds, test_steps, wheel_bias, jobs=2, progress=True, budgets=BUDGETS,
-          wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> dict:
+def curve(arenas, policies, seeds, test_steps, conditions: Conditions = Conditions(), jobs=2, progress=True,
+          budgets=BUDGETS) -> dict:
     import time
 
     from khepera.tools.bench.tasks import run_tasks
     t0 = time.monotonic()
-    records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, wheel_bias, budgets, wall_lines,
-                                    wheel_calibration, stop_tolerance), jobs, progress,
+    records = run_tasks(curve_tasks(arenas, policies, seeds, test_steps, conditions, budgets), jobs, progress,
                         fn=run_curve_task, label="curve")
     settings = {"arenas": list(arenas), "policies": list(policies), "seeds": seeds, "budgets": list(budgets),
-                "test_steps": test_steps, "wheel_bias": wheel_bias, "wall_lines": wall_lines,
-                "wheel_calibration": wheel_calibration and wall_lines, "stop_tolerance": stop_tolerance}
+                "test_steps": test_steps, "wheel_bias": conditions.wheel_bias, **conditions.settings()}
     return {"settings": settings, "rows": curve_rows(records), "records": records, "seconds": time.monotonic() - t0}
 
 
-def odometry_note(wall_lines: bool, wheel_calibration: bool) -> str:
-    """What the plot's title says of the odometry when it is not the default (wall lines, no wheel calibration)."""
-    if not wall_lines:
+def odometry_note(conditions: Conditions) -> str:
+    """What the plot's title says of the odometry: no wall-line corrections, or the wheels calibrated from them."""
+    if not conditions.wall_lines:
         return ", no wall-line corrections"
-    return ", wheels calibrated" if wheel_calibration else ""
+    return ", wheels calibrated" if conditions.wheel_calibration else ""
 
 
-def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, plot_dir, progress, quick,
-                  wall_lines=True, wheel_calibration=BENCH_WHEEL_CALIBRATION, stop_tolerance=0.0) -> None:
+def curve_command(arenas, configs, seeds, test_steps, conditions: Conditions, jobs, json_out, plot_dir, progress,
+                  quick) -> None:
     from khepera.services.somq.map import CONFIGS
 
     from khepera.tools.bench.tasks import check_configs, split, write_json
@@ -175,14 +168,13 @@ def curve_command(arenas, configs, seeds, test_steps, biases, jobs, json_out, pl
         policies = [p for p in CURVE_POLICIES if p in CONFIGS or p in BASELINES]
     arena_names = split(arenas) if arenas else list(CURVE_ARENAS)
     budgets = (0, 100, 200) if quick else BUDGETS
-    result = curve(arena_names, policies, seeds, test_steps, biases[0], jobs, progress, budgets, wall_lines,
-                   wheel_calibration, stop_tolerance)
+    result = curve(arena_names, policies, seeds, test_steps, conditions, jobs, progress, budgets)
     if json_out != "-":
         click.echo(curve_table(result["rows"]))
         click.echo(f"{len(result['records'])} tests in {result['seconds']:.0f} s", err=True)
     if json_out:
         write_json(result, json_out)
     title = (f"fixed goal, {result['settings']['seeds']} seeds, {test_steps} test steps, "
-             f"{100 * biases[0]:g} % wheel bias{odometry_note(wall_lines, wheel_calibration)}")
+             f"{100 * conditions.wheel_bias:g} % wheel bias{odometry_note(conditions)}")
     path = plot_curve(result["rows"], os.path.join(plot_dir or "docs/img", CURVE_PNG), title)
     click.echo(f"wrote {path}", err=True)

@@ -60,6 +60,22 @@ BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
 BENCH_WHEEL_CALIBRATION = True
 
 
+@dataclass(frozen=True)
+class Conditions:
+    """The robot and its odometry in a bench run, apart from arena, policy and seed: one object that every kind of
+    task (a bench run, a learning curve, the goal-dependence pair) and ``Stack`` take."""
+
+    wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error drawn per seed
+    wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
+    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
+    stop_tolerance: float = 0.0  # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached (0: the arena's goal tolerance, the success radius)
+
+    def settings(self) -> dict:
+        """What a result's ``settings`` say of the odometry (the calibration runs only with the wall lines)."""
+        return {"wall_lines": self.wall_lines, "wheel_calibration": self.wheel_calibration and self.wall_lines,
+                "stop_tolerance": self.stop_tolerance}
+
+
 @dataclass
 class Leg:
     """Test-phase measurements of one goal attempt."""
@@ -97,19 +113,20 @@ class Stack:
     """The five service cores on one in-process bus; ``learning_goals()`` gives arena-frame goals."""
 
     def __init__(self, arena, seed: int, policy, learning_goals, *, changing: bool = False,
-                 wheel_bias: float = BENCH_WHEEL_BIAS, map_period: float = 0.0, wall_lines: bool = True,
-                 wheel_calibration: bool = BENCH_WHEEL_CALIBRATION, stop_tolerance: float = 0.0):
+                 conditions: Conditions = Conditions(), map_period: float = 0.0):
         self.arena, self.start = arena, tuple(arena.start)
-        self.stop_tolerance = stop_tolerance or arena.goal_tolerance  # [m] the test goal's, as requested (the robot's own stop)
+        # [m] the test goal's tolerance, as requested (the robot's own stop)
+        self.stop_tolerance = conditions.stop_tolerance or arena.goal_tolerance
         world = World(arena, seed=seed, noise=True, control_period=CONTROL_PERIOD,
-                      motion=MotionConfig(wheel_bias=wheel_bias))
+                      motion=MotionConfig(wheel_bias=conditions.wheel_bias))
         self.sim = SimCore(SimConfig(arena=arena.name, seed=seed, control_period=CONTROL_PERIOD), world=world)
         self.learn_at_goal = "next" if changing else "continue"  # the test phase keeps a reached goal active (start_test)
         self.goals = GoalCore(GoalConfig(tolerance=arena.goal_tolerance, at_goal=self.learn_at_goal),
                               source=lambda start=self.start: to_frame(start, learning_goals()))
         # map_period 0: no viewer in a bench, so no learner/map (planning its route costs tens of ms)
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
-        self.odometry = OdometryCore(OdometryConfig(wall_lines=wall_lines, wheel_calibration=wheel_calibration))
+        self.odometry = OdometryCore(OdometryConfig(wall_lines=conditions.wall_lines,
+                                                    wheel_calibration=conditions.wheel_calibration))
         self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None

@@ -18,7 +18,7 @@ import numpy as np
 
 from khepera.services.somq.config import SomQConfig
 
-from khepera.tools.bench.episode import BENCH_WHEEL_CALIBRATION, Stack, run_learning
+from khepera.tools.bench.episode import Conditions, Stack, run_learning
 from khepera.tools.bench.runs import Task, arena_of, held_out_goals, make_policy
 
 GOAL_DEP_SEEDS = 5  # seeds per learner (at most the bench's)
@@ -31,22 +31,18 @@ class GoalDepTask:
     policy: str
     seed: int
     learn_steps: int
-    wheel_bias: float
+    conditions: Conditions = Conditions()
     config: SomQConfig | None = None
-    wall_lines: bool = True
-    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION
 
 
-def goal_dependence_tasks(arenas, policies, seeds, learn_steps, wheel_bias, variants=None,
-                          wall_lines: bool = True, wheel_calibration: bool = BENCH_WHEEL_CALIBRATION) -> list[GoalDepTask]:
+def goal_dependence_tasks(arenas, policies, seeds, learn_steps, conditions: Conditions = Conditions(),
+                          variants=None) -> list[GoalDepTask]:
     """On the first arena that has held-out goals (paper if given)."""
     arena = "paper" if "paper" in arenas else next((a for a in arenas if arena_of(a).goals), None)
     if arena is None or learn_steps == 0:
         return []
     variants = variants or {}
-    return [GoalDepTask(arena, p, s, learn_steps, wheel_bias, variants.get(p), wall_lines,
-                        wheel_calibration) for p in policies
-            for s in range(seeds)]
+    return [GoalDepTask(arena, p, s, learn_steps, conditions, variants.get(p)) for p in policies for s in range(seeds)]
 
 
 def goal_pair(arena) -> tuple[tuple, tuple]:
@@ -66,12 +62,10 @@ def learned_state(policy) -> dict[str, np.ndarray]:
 
 def run_goal_dependence(t: GoalDepTask) -> list[dict]:
     arena = arena_of(t.arena)
-    task = Task("fixed", t.arena, t.policy, t.seed, t.learn_steps, 1, t.config, wheel_bias=t.wheel_bias,
-                wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
+    task = Task("fixed", t.arena, t.policy, t.seed, t.learn_steps, 1, t.config, conditions=t.conditions)
     states = []
     for goal in goal_pair(arena):
-        stack = Stack(arena, t.seed, make_policy(task, arena, [goal]), lambda g=goal: g, wheel_bias=t.wheel_bias,
-                      wall_lines=t.wall_lines, wheel_calibration=t.wheel_calibration)
+        stack = Stack(arena, t.seed, make_policy(task, arena, [goal]), lambda g=goal: g, conditions=t.conditions)
         run_learning(stack, t.learn_steps)
         states.append(learned_state(stack.learner.somq))
     a, b = states

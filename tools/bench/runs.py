@@ -21,7 +21,7 @@ from khepera.services.robot.constants import BODY_RADIUS
 from khepera.tools.bench import baselines
 
 from khepera.tools.bench import planner
-from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, Stack, odom_bounds, run_learning, run_test, to_frame
+from khepera.tools.bench.episode import Conditions, Stack, odom_bounds, run_learning, run_test, to_frame
 
 BASELINES = ("random", "avoid", "reactive", "tabq", "planner")
 LEARNING_BASELINES = ("tabq",)
@@ -40,10 +40,7 @@ class Task:
     test_steps: int
     config: SomQConfig | None = None  # for SOM-Q policies not in CONFIGS (ablations)
     test_goals: int = 2  # changing goals: held-out goals tested per seed (rotating through the arena's list)
-    wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error
-    wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
-    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
-    stop_tolerance: float = 0.0  # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached (0: the arena's goal tolerance, the success radius)
+    conditions: Conditions = Conditions()  # wheel bias, the odometry's wall lines and calibration, stop tolerance
 
 
 def base_name(policy: str) -> str:
@@ -140,15 +137,14 @@ def build_stack(task: Task, goals=None, map_period: float = 0.0) -> Stack:
     arena = arena_of(task.arena)
     policy = make_policy(task, arena, goals or test_goals_of(task, arena))
     return Stack(arena, task.seed, policy, learning_goals(task, arena), changing=task.protocol == "changing",
-                 wheel_bias=task.wheel_bias, map_period=map_period, wall_lines=task.wall_lines,
-                 wheel_calibration=task.wheel_calibration, stop_tolerance=task.stop_tolerance)
+                 conditions=task.conditions, map_period=map_period)
 
 
 def leg_record(task: Task, leg, learn_steps: int, info: dict) -> dict:
     ls, centre = lstar(task.arena, arena_of(task.arena).start, leg.goal)
     return {
         "protocol": task.protocol, "arena": task.arena, "policy": task.policy, "seed": task.seed,
-        "wheel_bias": task.wheel_bias, "learn_steps": learn_steps,
+        "wheel_bias": task.conditions.wheel_bias, "learn_steps": learn_steps,
         "goal": list(leg.goal), "success": leg.success, "steps": leg.steps, "path_length": leg.path_length,
         "lstar": ls, "lstar_centre": centre, "spl": (ls / max(ls, leg.path_length)) if leg.success else 0.0,
         "contacts": leg.contacts, "takeovers": leg.takeovers, "odometry_error": leg.odometry_error,
