@@ -241,6 +241,8 @@ def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     leg.odometry_error = stack.odometry_error()[0]
     leg.trace = stack.trace or []
     stack.trace = None
+    if not stack.reached and stack.steps >= steps:
+        return leg  # the budget is spent and the odometry never said "reached": the robot's own stop cannot come
     own = start if stack.reached else stack.copy()  # parted when the odometry said "reached"; a next leg goes on from here
     own.goals.config = replace(own.goals.config, at_goal="stop")
     while own.steps < steps and own.step():  # until the learner halts (nothing left to deliver) or the budget
