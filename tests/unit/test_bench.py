@@ -3,6 +3,7 @@
 import io
 import json
 import math
+from dataclasses import replace
 
 import pytest
 from click.testing import CliRunner
@@ -13,6 +14,8 @@ from khepera.services.somq.policy import Percept
 from khepera.tools.bench import stats as bench_stats
 from khepera.tools.bench.episode import Conditions
 from khepera.tools.bench.runs import Task, run_task
+
+PLAIN = Conditions(wheel_bias=0.0, wall_lines=False)  # exact wheels, plain dead reckoning
 
 
 def test_wilson_known_values():
@@ -64,7 +67,8 @@ def test_the_trap_arenas_hold_the_reactive_baseline_and_not_the_planner():
     """Four seeds per trap, no wheel bias: reactive (go-to-goal + avoidance) reaches the goal at most once, the
     planner's path follower always (with bias, its open-loop following drifts: the bench reports that)."""
     for arena in ("u_trap", "long_wall", "zigzag"):
-        reached = {p: sum(run_task(Task("fixed", arena, p, s, 0, 300, conditions=Conditions(wheel_bias=0.0)))[0]["success"]
+        exact = Conditions(wheel_bias=0.0)
+        reached = {p: sum(run_task(Task("fixed", arena, p, s, 0, 300, conditions=exact))[0]["success"]
                           for s in range(4)) for p in ("reactive", "planner")}
         assert reached["reactive"] <= 1 and reached["planner"] == 4, (arena, reached)
 
@@ -89,7 +93,8 @@ def test_held_out_goals_are_never_learning_goals():
 
 def test_wheel_bias_draws_the_configured_spread():
     from khepera.tools.bench.runs import build_stack
-    scales = {b: [build_stack(Task("fixed", "open", "reactive", s, 0, 1, conditions=Conditions(wheel_bias=b))).sim.world.wheel_scale
+    scales = {b: [build_stack(Task("fixed", "open", "reactive", s, 0, 1,
+                                   conditions=Conditions(wheel_bias=b))).sim.world.wheel_scale
                   for s in range(40)] for b in (0.0, 0.02)}
     assert all(list(s) == [1.0, 1.0] for s in scales[0.0])
     spread = math.sqrt(sum((v - 1.0) ** 2 for s in scales[0.02] for v in s) / 80)
@@ -100,8 +105,8 @@ def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
     """The odometry error at the end of learning grows with the wheel bias (same seeds and policy, bias 0 as the
     control), and the test leg's error is measured from the reset at the start, so it is the smaller one."""
     def drift(bias):
-        records = [run_task(Task("fixed", "open", "avoid", s, 0, 300, conditions=Conditions(wheel_bias=bias, wall_lines=False)))[0]
-                   for s in range(4)]
+        records = [run_task(Task("fixed", "open", "avoid", s, 0, 300,
+                                 conditions=replace(PLAIN, wheel_bias=bias)))[0] for s in range(4)]
         return [r["odometry_error"] for r in records]
 
     exact, biased = drift(0.0), drift(0.03)
@@ -109,7 +114,7 @@ def test_the_records_report_the_odometry_drift_that_the_wheel_bias_causes():
     assert sorted(biased)[2] > 3 * sorted(exact)[2] and max(biased) > 0.01
     from khepera.tools.bench.runs import build_stack
     from khepera.tools.bench.episode import run_learning, run_test
-    stack = build_stack(Task("fixed", "open", "reactive", 1, 400, 20, conditions=Conditions(wheel_bias=0.03, wall_lines=False)))
+    stack = build_stack(Task("fixed", "open", "reactive", 1, 400, 20, conditions=replace(PLAIN, wheel_bias=0.03)))
     info = run_learning(stack, 400)
     leg = run_test(stack, stack.arena.goal, 20)
     assert info["learn_odometry_error"] > leg.odometry_error and info["learn_heading_error"] >= 0.0
@@ -126,7 +131,7 @@ def test_a_leg_reports_the_robots_own_stop_apart_from_the_truth_entering_the_cir
     from khepera.tools.bench.episode import run_test
 
     def leg(scale):
-        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300, conditions=Conditions(wheel_bias=0.0, wall_lines=False)))
+        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300, conditions=PLAIN))
         stack.sim.world.wheel_scale = np.array([scale, scale])
         out = run_test(stack, stack.arena.goal, 300)
         return out, stack
@@ -140,7 +145,7 @@ def test_a_leg_reports_the_robots_own_stop_apart_from_the_truth_entering_the_cir
     short, stack = leg(0.8)
     assert not short.stopped and 0 < short.stop_steps < 300 and short.stop_path_length < exact.stop_path_length
     assert stack.steps == short.steps == 300  # the first rule's run went on after the odometry said "reached"
-    record = run_task(Task("fixed", "open", "reactive", 1, 0, 300, conditions=Conditions(wheel_bias=0.0, wall_lines=False)))[0]
+    record = run_task(Task("fixed", "open", "reactive", 1, 0, 300, conditions=PLAIN))[0]
     assert record["stopped"] and record["stop_steps"] > 0 and 0.0 < record["stop_spl"] <= 1.0
     row = bench_stats.row_of([record, {**record, "stopped": False, "stop_spl": 0.0}])
     assert row["stopped_successes"] == 1 and row["stopped"] == 0.5 and row["stopped_ci"] == bench_stats.wilson(1, 2)
@@ -183,7 +188,8 @@ def test_the_stop_tolerance_moves_only_the_robots_own_stop():
     from khepera.tools.bench.episode import run_test
 
     def leg(stop):
-        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300, conditions=Conditions(wheel_bias=0.0, wall_lines=False, stop_tolerance=stop)))
+        stack = build_stack(Task("fixed", "open", "reactive", 1, 0, 300,
+                                 conditions=replace(PLAIN, stop_tolerance=stop)))
         return run_test(stack, stack.arena.goal, 300), stack
 
     wide, _ = leg(0.0)
@@ -200,7 +206,7 @@ def test_the_odometry_error_compares_the_pose_of_the_stamp_the_odometry_integrat
     from khepera.services.odometry import pose_error
     from khepera.tools.bench.runs import build_stack
     from khepera.tools.bench.episode import to_frame
-    stack = build_stack(Task("fixed", "open", "random", 2, 0, 60, conditions=Conditions(wheel_bias=0.0, wall_lines=False)))
+    stack = build_stack(Task("fixed", "open", "random", 2, 0, 60, conditions=PLAIN))
     stack.settle()
     errors, ahead = [], []
     for _ in range(60):
@@ -219,7 +225,9 @@ def test_the_wall_lines_take_out_most_of_the_heading_drift():
     from khepera.tools.bench.episode import run_learning
 
     def heading_errors(wall_lines):
-        return [run_learning(build_stack(Task("fixed", "wall", "avoid", s, 600, 20, conditions=Conditions(wheel_bias=0.015, wall_lines=wall_lines))), 600)["learn_heading_error"] for s in range(8)]
+        conditions = Conditions(wheel_bias=0.015, wall_lines=wall_lines)
+        return [run_learning(build_stack(Task("fixed", "wall", "avoid", s, 600, 20, conditions=conditions)),
+                             600)["learn_heading_error"] for s in range(8)]
 
     plain, corrected = heading_errors(False), heading_errors(True)
     assert sum(c < p for c, p in zip(corrected, plain)) >= 6

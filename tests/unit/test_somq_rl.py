@@ -207,7 +207,8 @@ def test_seeded_learning_reaches_the_goal_more_often_than_a_random_policy():
     reached = {"somq": 0, "random": 0}
     for seed in range(8):
         for policy in reached:
-            stack = build_stack(Task("fixed", "paper", policy, seed, 1000, 300, conditions=Conditions(wheel_bias=0.002)))
+            stack = build_stack(Task("fixed", "paper", policy, seed, 1000, 300,
+                                     conditions=Conditions(wheel_bias=0.002)))
             if policy == "somq":
                 run_learning(stack, 1000)
             run_test(stack, goal, 300)

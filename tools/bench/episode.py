@@ -67,8 +67,11 @@ class Conditions:
 
     wheel_bias: float = BENCH_WHEEL_BIAS  # SD of the per-wheel scale error drawn per seed
     wall_lines: bool = True  # the odometry corrects its pose from the walls the side IR follows
-    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION  # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
-    stop_tolerance: float = 0.0  # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached (0: the arena's goal tolerance, the success radius)
+    # ... and, with them, estimates each wheel's scale error (services/wheel_calibration.py)
+    wheel_calibration: bool = BENCH_WHEEL_CALIBRATION
+    # [m] the test goal's tolerance as requested from the goal manager: where the robot's own stop counts it reached
+    # (0: the arena's goal tolerance, the success radius)
+    stop_tolerance: float = 0.0
 
     def settings(self) -> dict:
         """What a result's ``settings`` say of the odometry (the calibration runs only with the wall lines)."""
