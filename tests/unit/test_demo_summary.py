@@ -31,3 +31,23 @@ def test_the_summary_says_whether_the_robot_stopped_itself_inside_the_circle(cap
     assert "outside the 3-cm circle" in capsys.readouterr().out
     print_summary(never, "open", "graph")
     assert "did not stop itself" in capsys.readouterr().out
+
+
+def test_the_summary_spl_takes_l_star_to_the_tolerance_circle_as_the_bench_does(capsys):
+    from khepera.services.robot.constants import BODY_RADIUS
+    from khepera.tools.bench.planner import path_length, shortest_path, until_circle
+
+    arena = load_arena("open")
+    gx, gy = arena.goal
+    route = shortest_path(arena, arena.start, arena.goal, BODY_RADIUS)
+    s = summarise(_watch((gx, gy), True), arena, arena.goal_tolerance)  # a straight run onto the goal's centre
+    to_circle = path_length(until_circle(route, arena.goal, arena.goal_tolerance))
+    assert s["lstar_m"] == round(to_circle, 4)
+    assert s["shortest_path_m"] == round(path_length(route), 4)
+    # the control: the route to the centre is one tolerance longer on this open arena, so SPL against it
+    # would be higher than the bench's
+    assert s["shortest_path_m"] - s["lstar_m"] > 0.9 * arena.goal_tolerance
+    assert s["spl"] == round(s["lstar_m"] / max(s["lstar_m"], s["path_length_m"]), 3)
+    assert s["spl"] < round(s["shortest_path_m"] / max(s["shortest_path_m"], s["path_length_m"]), 3)
+    print_summary(s, "open", "graph")
+    assert f"shortest possible {s['lstar_m'] * 100:.1f} cm to the circle" in capsys.readouterr().out

@@ -133,14 +133,16 @@ def _drive(bus, watch: Watch, goal_xy, learn: int, test: int, failed) -> None:
 def summarise(watch: Watch, arena, tolerance: float) -> dict:
     """The test run judged like the bench: on the sim's ground truth; and as the goal manager saw it (odometry)."""
     from khepera.services.robot.constants import BODY_RADIUS
-    from khepera.tools.bench.planner import path_length, shortest_path
+    from khepera.tools.bench.planner import path_length, shortest_path, until_circle
 
     test = list({p.stamp: p for ph, p in watch.poses if ph == "test"}.values())  # a repeated observation once
     pts = [(p.x, p.y) for p in test]
     dists = [math.dist(p, arena.goal) for p in pts]
     reached_at = next((i for i, d in enumerate(dists) if d < tolerance), None)
     travelled = pts[: reached_at + 1] if reached_at is not None else pts
-    shortest = path_length(shortest_path(arena, arena.start, arena.goal, BODY_RADIUS))
+    route = shortest_path(arena, arena.start, arena.goal, BODY_RADIUS)
+    shortest = path_length(route)  # to the goal's centre
+    lstar = path_length(until_circle(route, arena.goal, tolerance))  # SPL's L*: to the circle, as in the bench
     length = path_length(travelled)
     episode = next((e for e in watch.episodes if e.phase == "test"), None)
     success = reached_at is not None
@@ -148,8 +150,8 @@ def summarise(watch: Watch, arena, tolerance: float) -> dict:
         "reached": success, "test_steps": len(watch.steps["test"]),
         "steps_to_goal": reached_at, "closest_to_goal_m": round(min(dists), 4) if dists else None,
         "final_distance_m": round(dists[-1], 4) if dists else None, "tolerance_m": tolerance,
-        "path_length_m": round(length, 4), "shortest_path_m": round(shortest, 4),
-        "spl": round(shortest / max(shortest, length), 3) if success else 0.0,
+        "path_length_m": round(length, 4), "shortest_path_m": round(shortest, 4), "lstar_m": round(lstar, 4),
+        "spl": round(lstar / max(lstar, length), 3) if success else 0.0,
         "test_contacts": sum(max(0, b.collisions - a.collisions) for a, b in zip(test, test[1:])),
         "avoidance_steps_test": sum(s.avoiding for s in watch.steps["test"]),
         "learn_steps": len(watch.steps["learn"]),
@@ -178,7 +180,7 @@ def print_summary(s: dict, arena_name: str, config: str) -> None:
         click.echo(f"where it stopped:       it did not stop itself; it ended {s['final_distance_m'] * 100:.1f} cm "
                    f"from the goal")
     click.echo(f"path length:            {s['path_length_m'] * 100:.1f} cm (shortest possible "
-               f"{s['shortest_path_m'] * 100:.1f} cm; SPL {s['spl']:.2f})")
+               f"{s['lstar_m'] * 100:.1f} cm to the circle; SPL {s['spl']:.2f})")
     click.echo(f"wall contacts in test:  {s['test_contacts']}; avoidance took over {s['avoidance_steps_test']} steps")
 
 
