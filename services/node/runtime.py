@@ -259,12 +259,44 @@ def valid_key_expr(text: str) -> bool:
     return True
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_stop_target: list[threading.Event] = []  # the event the last install_stop_handlers call named
+_wakeup_watched = False
+
+
 def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop`` (main thread only)."""
+    """SIGINT and SIGTERM set ``stop`` (main thread only).
+
+    Two paths, so a stop signal is never lost: the Python-level handler, and the signal's number written by
+    CPython's C-level handler to a wakeup pipe that a small thread reads. CPython runs Python-level handlers
+    only in the main thread, and a signal the kernel hands to another thread (one of zenoh's) is only flagged;
+    a driver was seen in CI to loop 20 s after its SIGTERM with the flag never acted on, its stop unset. The C
+    handler writes the pipe in whichever thread takes the signal."""
+    global _wakeup_watched
     if threading.current_thread() is not threading.main_thread():
         return
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    _stop_target[:] = [stop]
+    for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: stop.set())
+    if not _wakeup_watched:
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)  # the C handler must never block
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        threading.Thread(target=_watch_wakeup, args=(read_fd,), name="stop-signals", daemon=True).start()
+        _wakeup_watched = True
+
+
+def _watch_wakeup(read_fd: int) -> None:
+    """Set the stop event for every SIGINT / SIGTERM number the wakeup pipe carries."""
+    while True:
+        try:
+            data = os.read(read_fd, 64)
+        except OSError:
+            return
+        if not data:
+            return
+        if any(b in STOP_SIGNALS for b in data) and _stop_target:
+            _stop_target[0].set()
 
 
 @dataclass(frozen=True, slots=True)
