@@ -260,8 +260,7 @@ def valid_key_expr(text: str) -> bool:
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-_stop_target: list[threading.Event] = []  # the event the last install_stop_handlers call named
-_wakeup_watched = False
+_stop_target: list[threading.Event] = []  # the event the last install_stop_handlers call named (empty: no call yet)
 
 
 def install_stop_handlers(stop: threading.Event) -> None:
@@ -272,18 +271,17 @@ def install_stop_handlers(stop: threading.Event) -> None:
     only in the main thread, and a signal the kernel hands to another thread (one of zenoh's) is only flagged;
     a driver was seen in CI to loop 20 s after its SIGTERM with the flag never acted on, its stop unset. The C
     handler writes the pipe in whichever thread takes the signal."""
-    global _wakeup_watched
     if threading.current_thread() is not threading.main_thread():
         return
+    first = not _stop_target
     _stop_target[:] = [stop]
     for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: stop.set())
-    if not _wakeup_watched:
+    if first:  # one pipe and one watcher per process
         read_fd, write_fd = os.pipe()
         os.set_blocking(write_fd, False)  # the C handler must never block
         signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
         threading.Thread(target=_watch_wakeup, args=(read_fd,), name="stop-signals", daemon=True).start()
-        _wakeup_watched = True
 
 
 def _watch_wakeup(read_fd: int) -> None:

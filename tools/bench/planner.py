@@ -118,6 +118,12 @@ def shortest_path(arena, start, goal, radius: float, resolution: float = 0.0025)
     return string_pull(pts, np.asarray(arena.segments, dtype=float), radius * 0.999)
 
 
+def lstar(path, goal, tolerance: float) -> tuple[float, float]:
+    """SPL's L* from a shortest path to ``goal``: its length to the tolerance circle (the stopping rule the
+    robot's path P is measured with), and to the centre."""
+    return path_length(until_circle(path, goal, tolerance)), path_length(path)
+
+
 def until_circle(points, centre, radius: float) -> list[tuple[float, float]]:
     """The polyline up to where it first comes within ``radius`` of ``centre`` (the robot's stopping rule).
 

@@ -76,9 +76,7 @@ def follow_path(name: str, start, goal) -> tuple:
 
 def lstar(name: str, start, goal) -> tuple[float, float]:
     """Shortest collision-free path [m] for the robot's radius: to the tolerance circle (SPL's L*), to the goal."""
-    path = planned(name, tuple(start), tuple(goal), BODY_RADIUS)
-    circle = planner.until_circle(path, goal, arena_of(name).goal_tolerance)
-    return planner.path_length(circle), planner.path_length(path)
+    return planner.lstar(planned(name, tuple(start), tuple(goal), BODY_RADIUS), goal, arena_of(name).goal_tolerance)
 
 
 def make_policy(task: Task, arena, goals):

@@ -133,16 +133,15 @@ def _drive(bus, watch: Watch, goal_xy, learn: int, test: int, failed) -> None:
 def summarise(watch: Watch, arena, tolerance: float) -> dict:
     """The test run judged like the bench: on the sim's ground truth; and as the goal manager saw it (odometry)."""
     from khepera.services.robot.constants import BODY_RADIUS
-    from khepera.tools.bench.planner import path_length, shortest_path, until_circle
+    from khepera.tools.bench.planner import lstar as lstar_of, path_length, shortest_path
 
     test = list({p.stamp: p for ph, p in watch.poses if ph == "test"}.values())  # a repeated observation once
     pts = [(p.x, p.y) for p in test]
     dists = [math.dist(p, arena.goal) for p in pts]
     reached_at = next((i for i, d in enumerate(dists) if d < tolerance), None)
     travelled = pts[: reached_at + 1] if reached_at is not None else pts
-    route = shortest_path(arena, arena.start, arena.goal, BODY_RADIUS)
-    shortest = path_length(route)  # to the goal's centre
-    lstar = path_length(until_circle(route, arena.goal, tolerance))  # SPL's L*: to the circle, as in the bench
+    # SPL's L*: to the circle, as in the bench (and the route's length to the goal's centre)
+    lstar, shortest = lstar_of(shortest_path(arena, arena.start, arena.goal, BODY_RADIUS), arena.goal, tolerance)
     length = path_length(travelled)
     episode = next((e for e in watch.episodes if e.phase == "test"), None)
     success = reached_at is not None
