@@ -147,6 +147,7 @@ class SomQConfig:
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
+    test_gamma: float = 0.0  # test: the replay's discount for the test goal (0: gamma, the learning phase's)
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: Literal["nearest", "soft", "probe"] = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
     probe_q: float = 1.0  # selection = probe: weight of (1 - q)^2 (q: utility scaled to [0, 1] over the map)
@@ -231,6 +232,13 @@ SOMQ = replace(
     # instead of the learning phase's 0.6, so a learned route through a trap fits in the 300 test steps (seeds
     # 50-99: 248 of 300 against 243; seeds 10-49: 204 of 240 against 185; contacts do not rise)
     test_speed=1.0,
+    # test: the test goal's utilities are replayed with a longer horizon (2000 steps against the learning phase's 200):
+    # at 0.995 a route out of a trap, much of it under the avoidance, was worth less than staying put (a turn the
+    # avoidance cuts short is a self-transition, worth the loop's -100 unshaped; north round u_trap's arm -102.6), so
+    # the greedy choice stayed; the learning phase keeps 0.995 (a longer one there lost: 0.998 / 0.999 gave 235 / 245
+    # of 300 against 248). Trap arenas, seeds 0-199: 479 of 600 against 459; seeds 50-139, six arenas: 429 of 660
+    # against 416; held-out goals, seeds 50-99: 328 of 400 against 325 (docs/algorithm.md 10.6)
+    test_gamma=0.9995,
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
     # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
     test_untried=2.0,

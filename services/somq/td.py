@@ -175,9 +175,15 @@ class SomQTD(SomQ):
         row += eta * (x[:6] - row)
 
     # ------------------------------------------------------------------ values
+    @property
+    def _gamma(self) -> float:
+        """The discount of the phase: ``test_gamma`` for the test goal's values when set."""
+        c = self.config
+        return c.test_gamma if self._phase == "test" and c.test_gamma > 0 else c.gamma
+
     def _reward_args(self):
         c = self.config
-        return dict(gamma=c.gamma, step_length=c.step_length, step_cost=c.step_cost, avoid_cost=c.avoid_cost,
+        return dict(gamma=self._gamma, step_length=c.step_length, step_cost=c.step_cost, avoid_cost=c.avoid_cost,
                     goal_reward=c.goal_reward, goal_radius=c.goal_radius, shaping=c.shaping == "potential")
 
     def _optimism(self, goal, row: int | None = None) -> np.ndarray:
@@ -219,11 +225,11 @@ class SomQTD(SomQ):
             speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
             walls = self.freespace if self._phase == "learn" or c.test_walls else None  # test: no path search unless test_walls
             v = somq_rl.heading_optimism(pos, heading, self._world_all(pos, rows), goal, c.hold_steps, speed,
-                                         c.wheel_base, c.gamma, c.step_length, c.top_step * c.optimism_speed,
+                                         c.wheel_base, self._gamma, c.step_length, c.top_step * c.optimism_speed,
                                          c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
                                          directions, walls, c.through_goal)
             return v if rows is not None else self._ablate_optimism(v)
-        return somq_rl.optimistic_values(pos, goal, c.gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
+        return somq_rl.optimistic_values(pos, goal, self._gamma, c.step_length, c.top_step * c.optimism_speed, c.step_cost,
                                          c.goal_reward, c.goal_radius, c.shaping == "potential")
 
     def _world_all(self, pos, rows=None) -> np.ndarray:
@@ -348,7 +354,7 @@ class SomQTD(SomQ):
             rel = d - d.min(axis=1, keepdims=True)
             kernel = np.where(rel <= 3 * c.q_kernel, np.exp(-rel / c.q_kernel), 0.0) * weight[:, None]
             self.proto_q, tried, sweeps = somq_rl.kernel_replay(
-                self.proto_q, kernel, self.seg_cell[:t, 1], nxt, r, done, seg[2], c.gamma, untried,
+                self.proto_q, kernel, self.seg_cell[:t, 1], nxt, r, done, seg[2], self._gamma, untried,
                 c.replay_sweeps, c.replay_tol, c.kernel_support)
             self.proto_n = tried.astype(np.int64)  # pairs without samples now are untried (stale values unused)
             self._values_for = (tuple(goal), optimistic)
@@ -356,7 +362,7 @@ class SomQTD(SomQ):
             return sweeps
         horizon = c.test_horizon if not optimistic and c.test_horizon > 0 else 0
         start = np.zeros_like(self.proto_q) if horizon else self.proto_q  # test_horizon: from the initial utilities
-        self.proto_q, sweeps = somq_rl.replay(start, cell, nxt, r, done, seg[2], c.gamma, untried,
+        self.proto_q, sweeps = somq_rl.replay(start, cell, nxt, r, done, seg[2], self._gamma, untried,
                                               horizon or c.replay_sweeps, 0.0 if horizon else c.replay_tol,
                                               weight, c.backup)
         counts = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)

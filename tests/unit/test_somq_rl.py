@@ -739,8 +739,8 @@ def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_
     assert with_wall[east] < without[east] - 1.0  # through the wall: no longer the straight run
     assert with_wall[north] < without[north]  # every way now goes round...
     assert with_wall[north] - with_wall[east] > without[north] - without[east]  # ...but along it is now the better
-    m._phase = "test"  # at test no path search: the straight-line optimism (test_untried uses it)
-    assert m._optimism_rows(goal, row)[0] == pytest.approx(without)
+    m._phase = plain._phase = "test"  # at test no path search: the straight-line optimism (test_untried uses it)
+    assert m._optimism_rows(goal, row)[0] == pytest.approx(plain._optimism_rows(goal, row)[0])
 
 
 @pytest.mark.parametrize("option, ablation, want", [(True, "none", "toward"), (False, "none", "away"),
@@ -806,3 +806,55 @@ def test_home_patience_gives_the_start_up_for_the_goal_after_that_many_steps(pat
     else:
         assert switched is not None and patience < switched <= patience + DEFAULT.hold_steps + 1
         assert m._pursued == goal
+
+
+def test_a_stall_beats_a_long_avoided_route_at_the_learning_discount_but_not_at_the_test_one():
+    """Why the test phase replays with ``test_gamma``: at neuron 0 one direction is a turn the avoidance cuts short
+    (a 1-step self-transition, no motion), the other the way out, ten 30-step segments with 20 steps under the
+    avoidance each, the last at the goal. At the learning phase's 0.995 staying put (-100, the loop's fixed point)
+    is worth more than the way out; at the test's 0.9995 the way out wins."""
+    n = 11  # neuron 0 .. 9 along the route, 10 the goal's
+    cell = np.array([0 * 2 + 0] + [i * 2 + 1 for i in range(10)])  # (neuron, prototype): 0 = the stall, 1 = onward
+    nxt = np.array([0] + list(range(1, 11)))
+    steps = np.array([1] + [30] * 10)
+    avoided = np.array([0] + [20] * 10)
+    done = np.array([False] * 10 + [True])
+    origin = np.zeros((11, 3))
+    best = {}
+    for gamma in (DEFAULT.gamma, DEFAULT.test_gamma):
+        args = dict(gamma=gamma, step_length=DEFAULT.step_length, step_cost=DEFAULT.step_cost,
+                    avoid_cost=DEFAULT.avoid_cost, goal_reward=DEFAULT.goal_reward, goal_radius=DEFAULT.goal_radius)
+        ends = origin.copy()
+        ends[-1, :2] = (0.5, 0.0)  # the last segment ends at the goal; the others' poses do not matter unshaped
+        r, _ = somq_rl.segment_rewards(origin, ends, steps, avoided, (0.5, 0.0), shaping=False, **args)
+        q, _ = somq_rl.replay(np.zeros((n, 2)), cell, nxt, r, done, steps, gamma, None, 20000, 1e-9)
+        best[gamma] = int(np.argmax(q[0]))
+        g30 = gamma ** 30
+        seg = -DEFAULT.step_cost * (1 - g30) / (1 - gamma) - DEFAULT.avoid_cost * 20 * g30
+        route = seg * (1 - g30 ** 10) / (1 - g30) + g30 ** 10 * DEFAULT.goal_reward
+        assert q[0, 1] == pytest.approx(route, rel=1e-6)  # the way out: its discounted costs and the goal
+        loop = -DEFAULT.step_cost / (1 - gamma)  # staying put for ever
+        stall = loop if loop > route else -DEFAULT.step_cost + gamma * route  # one step, then the best again
+        assert q[0, 0] == pytest.approx(stall, rel=1e-6)
+    assert DEFAULT.test_gamma > DEFAULT.gamma
+    assert best == {DEFAULT.gamma: 0, DEFAULT.test_gamma: 1}
+
+
+def test_test_gamma_discounts_the_test_goals_replay_only():
+    """The same learning with and without ``test_gamma`` (identical utilities, the option is not used in learning);
+    at test the default's utilities are the replay at ``test_gamma``, the control's at ``gamma``."""
+    import copy
+    import dataclasses
+    goal = (0.2, 0.0)
+    m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    control = SomQ(variant(DEFAULT, "learning-gamma", test_gamma=0.0), seed=3, bounds=BOUNDS)
+    for learner in (m, control):
+        _drive(learner, goal, 300)
+    assert np.array_equal(m.proto_q, control.proto_q) and np.array_equal(m.proto_n, control.proto_n)
+    long = copy.deepcopy(control)
+    long.config = dataclasses.replace(control.config, gamma=DEFAULT.test_gamma)  # what the default's test replays
+    for learner in (m, control, long):
+        learner.act(Percept(0.05, 0.02, 1.0, *goal, False, 5, 5, "test"))
+    tried = m.proto_n > 0
+    assert np.allclose(m.proto_q[tried], long.proto_q[tried])
+    assert not np.allclose(m.proto_q[tried], control.proto_q[tried])  # control: at gamma the values differ

@@ -63,6 +63,7 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "-top speed at test (the learning phase's 0.6)": dict(test_speed=0.0),
     "-optimism for a goal never reached nor pursued (the neuron gate only)": dict(untried_unreached=False),
     "-runs through the goal end there (the optimism overshoots)": dict(through_goal=False),
+    "-long test horizon (the test replays at the learning phase's gamma 0.995)": dict(test_gamma=0.0),
 }
 SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
     "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
