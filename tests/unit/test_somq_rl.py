@@ -1,6 +1,8 @@
 """The somq learner's rules (services/somq/rules.py, somq_td.py): reward, TD update, replay, relabelling,
 selection, Wa pull, ablations, goal dependence, and a seeded learning run against a random policy."""
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -843,8 +845,6 @@ def test_a_stall_beats_a_long_avoided_route_at_the_learning_discount_but_not_at_
 def test_test_gamma_discounts_the_test_goals_replay_only():
     """The same learning with and without ``test_gamma`` (identical utilities, the option is not used in learning);
     at test the default's utilities are the replay at ``test_gamma``, the control's at ``gamma``."""
-    import copy
-    import dataclasses
     goal = (0.2, 0.0)
     m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
     control = SomQ(variant(DEFAULT, "learning-gamma", test_gamma=0.0), seed=3, bounds=BOUNDS)
