@@ -18,7 +18,8 @@ same TD rule is swept over all stored segments (Dyna-style replay), with the
 rewards recomputed for the goal being pursued (hindsight relabelling).
 
 Test phase: the stored segments are replayed once for the test goal
-(relabelled), untried prototypes no longer count; each step the action is
+(relabelled, at the discount ``test_gamma`` when set: a longer horizon than
+learning's), untried prototypes no longer count; each step the action is
 ``Wa`` of the best tried prototype of the neuron the selection rule picks (the
 paper's probe (p, d, g, q = 1) in the default, or the nearest neuron) -- wheel
 speeds, or a direction of travel held by a heading controller -- or the
