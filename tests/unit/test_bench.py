@@ -246,6 +246,21 @@ def test_a_curve_point_is_the_run_learned_that_long():
     assert [r["learn_steps"] for r in rows] == [0, 40, 80] and all(r["n"] == 1 for r in rows)
 
 
+def test_a_bench_with_curves_takes_its_fixed_goal_runs_from_the_curves_points():
+    """The curve's point at the bench's budget is the bench's fixed-goal run: made once, the same legs."""
+    kw = dict(seeds=1, learn_steps=40, test_steps=30, baselines=False, changing_goals=False, goal_dependence=False,
+              jobs=1, progress=False)
+    alone = bench.bench(["paper"], ["graph"], **kw)
+    both = bench.bench(["paper"], ["graph"], curves=True, curve_budgets=(0, 40), **kw)
+    apart = bench.bench(["paper"], ["graph"], curves=True, curve_budgets=(0, 30), **kw)  # 40 is no point of that curve
+    assert "curve" not in alone and both["shared"] == 1 and apart["shared"] == 0
+    assert both["records"] == alone["records"] == apart["records"] and len(alone["records"]) == 1
+    point = [r for r in both["curve"]["records"] if r["learn_steps"] == 40]
+    assert [{**r, "protocol": "fixed"} for r in point] == alone["records"]
+    assert alone["records"][0]["learn_takeovers"] > 0  # the learning phase's figures come with the point too
+    assert [r["learn_steps"] for r in both["curve"]["rows"]] == [0, 40]
+
+
 def test_goal_dependence_tells_a_goal_blind_learner_from_a_rewarded_one():
     from khepera.tools.bench.goals import GoalDepTask, goal_lines, run_goal_dependence
     graph = run_goal_dependence(GoalDepTask("paper", "graph", 0, 80, Conditions(wheel_bias=0.01)))[0]

@@ -3,13 +3,17 @@
 Arenas x seeds x (SOM-Q configurations + baselines) x wheel biases, the
 fixed-goal protocol (learn N steps, test from the start for at most M steps),
 the changing-goals protocol (learn with random goals, test on held-out goals)
-and whether what is learned depends on the goal. ``--curve``: success and SPL
-against learning steps instead. Runs are spread over worker processes
-(``spawn`` context). Output: a table on stdout, ``--json``, ``--plot DIR``.
+and whether what is learned depends on the goal, with the learning curves
+(success and SPL against learning steps; ``--no-curves``: without them): a
+curve's point at the bench's learning budget is the bench's fixed-goal run of
+that arena, policy and seed (the same learner, tested the same way), so it is
+made once. ``--curve``: the curves alone. Runs are spread over worker processes
+(``spawn`` context). Output: tables on stdout, ``--json``, ``--plot DIR``.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import replace
@@ -17,6 +21,9 @@ from dataclasses import replace
 import click
 
 from khepera.protocol.messages import TOLERANCE_RANGE
+from khepera.tools.bench.curve import (BUDGETS, CURVE_ARENAS, CURVE_PNG, CURVE_POLICIES, QUICK_BUDGETS, CurveTask,
+                                       bench_legs, curve_rows, curve_settings, curve_table, curve_tasks, odometry_note,
+                                       plot_curve, run_curve_task, shared_runs)
 from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD, Conditions
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
 from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
@@ -57,30 +64,48 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
 
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=None, goal_dependence=True,
-          changing_arenas=None, conditions: Conditions = Conditions()) -> dict:
-    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"}.
+          changing_arenas=None, conditions: Conditions = Conditions(), curves: bool = False,
+          curve_budgets=BUDGETS) -> dict:
+    """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"},
+    with ``curves`` also "curve" (what ``curve.curve`` returns: the learning curves on the curve's arenas among
+    ``arenas``, for the curve's policies among those benched, at the first wheel bias) and "shared" (how many
+    fixed-goal runs the curves' points stood in for: the same learner, tested the same way, run once).
     ``wheel_biases``: several biases, each replacing the conditions' own (the goal dependence runs at the first)."""
     t0 = time.monotonic()
     wheel_biases = tuple(wheel_biases or (conditions.wheel_bias,))
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
                         test_goals, wheel_biases, changing_arenas, conditions)
+    first = replace(conditions, wheel_bias=wheel_biases[0])
+    curve_list, shared = [], set()
+    if curves:
+        policies = [p for p in CURVE_POLICIES if p in configs or (baselines and p in BASELINES)]
+        curve_list = curve_tasks([a for a in CURVE_ARENAS if a in arenas], policies, seeds, test_steps, first,
+                                 curve_budgets)
+        tasks, shared = shared_runs(tasks, curve_list)
     learned = [c for c in list(configs) + list(variants or {}) if not c.endswith(UNTRAINED)]
     dep_tasks = goal_dependence_tasks(arenas, learned + (["tabq"] if baselines else []), min(seeds, GOAL_DEP_SEEDS),
-                                      learn_steps, replace(conditions, wheel_bias=wheel_biases[0]),
-                                      variants) if goal_dependence else []
-    records = run_tasks(tasks + dep_tasks, jobs, progress, fn=_run_any)
-    legs = [r for r in records if "protocol" in r]
+                                      learn_steps, first, variants) if goal_dependence else []
+    records = run_tasks(tasks + dep_tasks + curve_list, jobs, progress, fn=_run_any)
+    points = [r for r in records if r.get("protocol") == "curve"]
+    legs = [r for r in records if r.get("protocol") in ("fixed", "changing")] + bench_legs(points, shared)
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
                 "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
                 "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
                 "control_period_s": CONTROL_PERIOD, **conditions.settings()}
-    return {"settings": settings, "rows": summarise(legs), "records": legs,
-            "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
+    result = {"settings": settings, "rows": summarise(legs), "records": legs,
+              "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
+    if curves:
+        result["curve"] = {"settings": curve_settings(curve_list, first), "rows": curve_rows(points),
+                           "records": points}
+        result["shared"] = len(shared)
+    return result
 
 
 def _run_any(task) -> list[dict]:
-    return run_task(task) if isinstance(task, Task) else run_goal_dependence(task)
+    if isinstance(task, Task):
+        return run_task(task)
+    return run_curve_task(task) if isinstance(task, CurveTask) else run_goal_dependence(task)
 
 
 def parse_biases(text: str) -> list[float]:
@@ -120,14 +145,17 @@ def parse_biases(text: str) -> list[float]:
 @click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
               help="changing goals: held-out goals tested per seed")
 @click.option("--curve", is_flag=True, help="learning curves instead: success and SPL against learning steps")
+@click.option("--curves/--no-curves", default=True, show_default=True,
+              help="the bench with its learning curves (those of --curve, on the curve's arenas among --arenas): "
+              "their runs at --learn-steps are the bench's fixed-goal runs, made once")
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(1), help="worker processes")
 @click.option("--json", "json_out", default=None, help="write results as JSON to FILE ('-' = stdout)")
 @click.option("--plot", "plot_dir", default=None, type=click.Path(file_okay=False), help="write figures to DIR")
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
 def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, wheel_calibration, stop_tolerance,
-            baselines, changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, jobs, json_out, plot_dir,
-            progress, quick):
+            baselines, changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, curves, jobs, json_out,
+            plot_dir, progress, quick):
     """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
     biases = parse_biases(wheel_bias)
     if 0.0 < stop_tolerance < TOLERANCE_RANGE[0]:
@@ -144,18 +172,27 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
                    progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
                    changing_arenas=split(changing_arenas) if changing_arenas is not None else None,
-                   conditions=conditions)
+                   conditions=conditions, curves=curves, curve_budgets=QUICK_BUDGETS if quick else BUDGETS)
+    points = result.get("curve", {}).get("rows")
     if json_out != "-":
         click.echo(table(result["rows"]))
         for line in goal_lines(result["goal_dependence"]):
             click.echo(line)
-        click.echo(f"{len(result['records'])} legs in {result['seconds']:.0f} s", err=True)
+        if points:
+            click.echo("\nlearning curves (fixed goal, the bench's seeds and test steps):")
+            click.echo(curve_table(points))
+        shared = f", {result['shared']} of them the curves' points" if points else ""
+        click.echo(f"{len(result['records'])} legs{shared} in {result['seconds']:.0f} s", err=True)
     if json_out:
         write_json(result, json_out)
     if plot_dir:
         from khepera.tools.bench.plot import plot_bench
         for path in plot_bench(result, plot_dir):
             click.echo(f"wrote {path}", err=True)
+        if points:
+            title = (f"fixed goal, {seeds} seeds, {test_steps} test steps, {100 * conditions.wheel_bias:g} % wheel "
+                     f"bias{odometry_note(conditions)}")
+            click.echo(f"wrote {plot_curve(points, os.path.join(plot_dir, CURVE_PNG), title)}", err=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

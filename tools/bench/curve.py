@@ -23,6 +23,7 @@ from khepera.tools.bench.runs import BASELINES, Task, build_stack, leg_record
 from khepera.tools.bench.stats import row_of
 
 BUDGETS = (0, 250, 500, 1000, 2000, 4000)
+QUICK_BUDGETS = (0, 100, 200)  # --quick: its 200 learning steps are the last point
 CURVE_POLICIES = ("somq", "graph", "paper", "tabq")  # those that exist
 CURVE_ARENAS = ("paper", "u_trap", "long_wall", "zigzag")
 CURVE_PNG = "bench_curve.png"
@@ -46,14 +47,42 @@ class CurveTask:
 def run_curve_task(t: CurveTask) -> list[dict]:
     task = Task("fixed", t.arena, t.policy, t.seed, max(t.budgets), t.test_steps, t.config, conditions=t.conditions)
     stack = build_stack(task)
-    out, done = [], 0
+    out, done, info = [], 0, {}
     for budget in sorted(t.budgets):
         if budget > done:
-            run_learning(stack, budget - done)
+            info = _summed(info, run_learning(stack, budget - done))
             done = budget
         leg = run_test(stack.copy(), stack.arena.goal, t.test_steps)
-        out.append({**leg_record(task, leg, budget, {}), "protocol": "curve"})
+        out.append({**leg_record(task, leg, budget, info), "protocol": "curve"})
     return out
+
+
+def _summed(before: dict, step: dict) -> dict:
+    """The learning phase's figures up to now from those of its last stretch: counts add up, the odometry's errors
+    are the latest (as one ``run_learning`` of the whole budget reports them)."""
+    counts = ("learn_reached", "learn_contacts", "learn_takeovers")
+    return {k: (before.get(k, 0) + v if k in counts else v) for k, v in step.items()}
+
+
+def shared_runs(tasks: list, curves: list[CurveTask]) -> tuple[list, set]:
+    """The bench's tasks without the fixed-goal runs a learning curve also makes (same arena, policy, seed, budget
+    among its points, test steps and conditions): the curve's point at that budget is the same learner tested the
+    same way. Returns (the tasks left, the (arena, policy, seed, learn_steps) keys the curves stand in for)."""
+    made = {(c.arena, c.policy, c.seed, c.test_steps, c.conditions, c.config): set(c.budgets) for c in curves}
+    keep, shared = [], set()
+    for t in tasks:
+        budgets = made.get((t.arena, t.policy, t.seed, t.test_steps, t.conditions, t.config), ())
+        if t.protocol == "fixed" and t.learn_steps in budgets:
+            shared.add((t.arena, t.policy, t.seed, t.learn_steps))
+        else:
+            keep.append(t)
+    return keep, shared
+
+
+def bench_legs(curve_records: list[dict], shared: set) -> list[dict]:
+    """The fixed-goal legs of the bench that the curves' points stand in for (``shared_runs``)."""
+    return [{**r, "protocol": "fixed"} for r in curve_records
+            if (r["arena"], r["policy"], r["seed"], r["learn_steps"]) in shared]
 
 
 def curve_tasks(arenas, policies, seeds, test_steps, conditions: Conditions = Conditions(),
@@ -149,6 +178,14 @@ def curve(arenas, policies, seeds, test_steps, conditions: Conditions = Conditio
     return {"settings": settings, "rows": curve_rows(records), "records": records, "seconds": time.monotonic() - t0}
 
 
+def curve_settings(tasks: list[CurveTask], conditions: Conditions) -> dict:
+    """``curve``'s settings, of the curve tasks a bench ran beside its own."""
+    return {"arenas": sorted({t.arena for t in tasks}), "policies": sorted({t.policy for t in tasks}),
+            "seeds": len({t.seed for t in tasks}), "budgets": sorted({b for t in tasks for b in t.budgets}),
+            "test_steps": tasks[0].test_steps if tasks else 0, "wheel_bias": conditions.wheel_bias,
+            **conditions.settings()}
+
+
 def odometry_note(conditions: Conditions) -> str:
     """What the plot's title says of the odometry: no wall-line corrections, or the wheels calibrated from them."""
     if not conditions.wall_lines:
@@ -167,7 +204,7 @@ def curve_command(arenas, configs, seeds, test_steps, conditions: Conditions, jo
     else:
         policies = [p for p in CURVE_POLICIES if p in CONFIGS or p in BASELINES]
     arena_names = split(arenas) if arenas else list(CURVE_ARENAS)
-    budgets = (0, 100, 200) if quick else BUDGETS
+    budgets = QUICK_BUDGETS if quick else BUDGETS
     result = curve(arena_names, policies, seeds, test_steps, conditions, jobs, progress, budgets)
     if json_out != "-":
         click.echo(curve_table(result["rows"]))
