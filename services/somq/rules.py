@@ -179,27 +179,36 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
     running-mean rate 1 / count). ``weight`` (T,): a weighted mean instead
     (segments trusted less count less). Returns (utilities, sweeps done).
     """
-    n, k = q.shape
-    count = np.bincount(cell, minlength=n * k).reshape(n, k)
-    tried = count > 0
     q = q.copy()
     if not len(cell):
         return q, 0
+    k = q.shape[1]
+    # the sweeps run on the neurons the segments start or end at (the others keep their utilities and no target
+    # reads them; each row's values are computed as over the whole map, so the result is the same)
+    rows, index = np.unique(np.concatenate([cell // k, nxt]), return_inverse=True)
+    n = len(rows)
+    cell, nxt = index[:len(cell)] * k + cell % k, index[len(cell):]
+    if untried_value is not None:
+        untried_value = untried_value[rows]
+    count = np.bincount(cell, minlength=n * k).reshape(n, k)
+    tried = count > 0
     if weight is None:
         weight = np.ones(len(cell))
     total = np.bincount(cell, weights=weight, minlength=n * k).reshape(n, k)
     inv = 1.0 / np.maximum(total, 1e-300)
     disc = np.where(done, 0.0, np.power(gamma, steps))  # td_target's discount, the same every sweep
+    sub = q[rows]
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
-        v = best_values(q, tried, untried_value, backup)
+        v = best_values(sub, tried, untried_value, backup)
         target = rewards + disc * v[nxt]  # td_target (v is finite, so a terminal segment adds exactly 0)
         mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * inv
-        new = np.where(tried, mean, q)
-        change = float(np.abs(new - q).max())
-        q = new
+        new = np.where(tried, mean, sub)
+        change = float(np.abs(new - sub).max())
+        sub = new
         if change < tol:
             break
+    q[rows] = sub
     return q, done_sweeps
 
 

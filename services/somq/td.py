@@ -402,10 +402,29 @@ class SomQTD(SomQ):
         """Utilities of neuron j's prototypes (untried: optimistic value for ``goal``, default the pursued one,
         or -inf)."""
         tried = self.proto_n[j] > 0
+        if optimistic and tried.all():  # no untried prototype: nothing of the optimism is used
+            self._keep_field(self._pursued if goal is None else goal)
+            return self.proto_q[j].copy()
         if optimistic:
             untried = self._optimism(self._pursued if goal is None else goal, j)
             return np.where(tried, self.proto_q[j], untried)
         return np.where(tried, self.proto_q[j], -np.inf)
+
+    def _value(self, j: int, k: int) -> float:
+        """``_values(j, optimistic=True)[k]`` for the pursued goal, without the optimism when k is tried."""
+        if self.proto_n[j, k] > 0:
+            self._keep_field(self._pursued)
+            return float(self.proto_q[j, k])
+        return float(self._values(j, optimistic=True)[k])
+
+    def _keep_field(self, goal) -> None:
+        """Where the optimism is skipped, what it would have done to the sensed walls: their distance grid is made
+        at the first need after a commit (``FreespaceMap.field``, from the walls then), so a skipped need must not
+        move that moment."""
+        c, walls = self.config, self.freespace
+        if (walls is not None and walls.version and c.optimism == "heading" and c.reward_ablation != "zero"
+                and (self._phase == "learn" or c.test_walls)):
+            walls.field(goal)
 
     # ------------------------------------------------------------------ the step
     def act(self, p: Percept) -> StepResult:
@@ -715,7 +734,7 @@ class SomQTD(SomQ):
     def _labelled(self, seg: dict, end) -> dict:
         k, a = self._performed(seg, seg["start"], end)
         return {**seg, "proto": k, "action": (float(a[0]), float(a[1])),
-                "value": float(self._values(seg["neuron"], optimistic=True)[k])}
+                "value": self._value(seg["neuron"], k)}
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
