@@ -7,9 +7,13 @@ from ``services/node/runtime.py`` (``Bus`` and ``ServiceRunner``):
 
 - publish: each message is validated like ``P.encode`` does before a put (the
   same field checks, with ``seq`` counted per publisher and key, from 0); an
-  invalid message is a core bug: logged, counted, dropped;
+  invalid message is a core bug: logged, counted, dropped. A bus built with
+  ``validate=False`` (the bench's, whose cores' messages the validating bus
+  passes unchanged) only stamps ``seq`` on a copy: nothing is checked there,
+  an invalid message is delivered as it is;
 - receive: subscribers get the validated message object (what ``P.decode``
-  returns on the other side; there are no bytes to decode, so nothing is invalid);
+  returns on the other side; there are no bytes to decode, so nothing is invalid),
+  or with ``validate=False`` the stamped copy;
 - a core that raises is logged (rate-limited), counted in ``core_errors`` and
   goes on, unless the bus was built with ``guard=False`` (the bench wants the bug);
 - ticks: ``advance(dt)`` moves the bus clock and calls ``on_tick`` of each core
@@ -48,12 +52,26 @@ def stamped(msg: P.Message, seq: int) -> P.Message:
     return c.build(c.values(data))  # as from_dict builds it: without __init__ where that is safe
 
 
+def with_seq(msg: P.Message, seq: int) -> P.Message:
+    """``msg`` with ``seq``, not validated: a copy of its fields (the messages are plain frozen dataclasses)."""
+    out = _new(type(msg))
+    fields = out.__dict__
+    fields.update(msg.__dict__)
+    fields["seq"] = seq
+    return out
+
+
+_new = object.__new__
+
+
 class InProcessBus:
     """Cores in one process: lockstep delivery by declared inputs, requests by declared handlers."""
 
-    def __init__(self, cores: Iterable[Core], *, guard: bool = True, robot: str = P.DEFAULT_ROBOT):
+    def __init__(self, cores: Iterable[Core], *, guard: bool = True, validate: bool = True,
+                 robot: str = P.DEFAULT_ROBOT):
         self.cores = list(cores)
-        self.robot, self.guard = robot, guard
+        self.robot, self.guard, self.validate = robot, guard, validate
+        self._stamp = stamped if validate else with_seq  # with_seq: seq only, no check (module docstring)
         self.now = 0.0  # [s] the bus clock given to the cores
         self.queue: deque[P.Message] = deque()
         self.taps: list[Tap] = []
@@ -74,13 +92,15 @@ class InProcessBus:
         return self._keys[type(msg)]
 
     def publish(self, msgs: Iterable[P.Message], source: str = "") -> list[P.Message]:
-        """Validate and stamp ``seq`` per (source, key), queue for delivery; returns what was queued."""
+        """Validate (unless ``validate=False``) and stamp ``seq`` per (source, key), queue for delivery; returns
+        what was queued."""
         out = []
+        stamp = self._stamp
         for msg in msgs:
             k = self._keys.get(type(msg)) or self.key_of(msg)
             n = self._seq[source, k]
             try:
-                msg = stamped(msg, n)
+                msg = stamp(msg, n)
             except P.ProtocolError as exc:  # a core bug: say it, keep running
                 self.counters[k]["invalid_published"] += 1
                 log.error("%s produced an invalid message: %s", source or "a caller", exc)

@@ -72,6 +72,20 @@ def test_an_invalid_message_from_a_core_is_dropped_and_counted():
         assert bus.snapshot().get(P.key(P.Goal), {}).get("invalid_published", 0) == 1 - expected
 
 
+def test_an_unvalidating_bus_only_stamps_seq_on_a_copy():
+    bad = Echo(make=lambda m: [P.Goal(id=0, x=m.x, y=m.y, tolerance=0.03, status="lost")])
+    seen = []
+    bus = InProcessBus([bad], validate=False)
+    bus.taps.append(lambda msg, source: seen.append(msg))
+    sent = [P.Odometry(stamp=0.1 * i, x=0.1, y=0.2, theta=0.0, v=0.0, omega=0.0) for i in range(2)]
+    assert bus.publish(sent, source="test") == seen
+    bus.run()
+    assert [m.seq for m in seen] == [0, 1, 0, 1] and all(m.seq == 0 for m in sent)  # the originals are not touched
+    assert seen[:2] == [P.Odometry(stamp=0.1 * i, seq=i, x=0.1, y=0.2, theta=0.0, v=0.0, omega=0.0) for i in range(2)]
+    assert [m.status for m in seen[2:]] == ["lost", "lost"]  # not checked: delivered as they are
+    assert bus.snapshot()[P.key(P.Goal)] == {"published": 2}
+
+
 def test_a_raising_core_is_counted_and_the_others_go_on_unless_unguarded():
     def boom(_msg):
         raise RuntimeError("core bug")
@@ -115,3 +129,31 @@ def test_the_stack_runs_in_lockstep_one_wheel_command_per_observation():
         assert stack.step()
     assert stack.sim.counts["steps"] == 40 == stack.learner.counts["steps"] == stack.steps
     assert stack.bus.core_errors == 0 and stack.learner.counts["unpaired"] == 0
+
+
+def test_the_bench_stack_publishes_what_the_validating_bus_passes_unchanged():
+    """The bench's bus does not validate (``validate=False``): what its cores publish is valid and already in the
+    validated form, the same field objects, so the validation it skips would change nothing."""
+    from khepera.services.node.inprocess import stamped, with_seq
+    from khepera.tools.bench.runs import Task, build_stack
+    checked = []
+
+    def validating(msg, seq):
+        valid, copy = stamped(msg, seq), with_seq(msg, seq)
+        assert vars(valid).keys() == vars(copy).keys()
+        assert all(vars(valid)[k] is v for k, v in vars(copy).items() if k != "seq"), msg
+        checked.append(type(msg))
+        return copy
+
+    for policy in ("somq", "tabq"):
+        stack = build_stack(Task("fixed", "wall", policy, 0, 0, 10))
+        assert stack.bus.validate is False
+        stack.bus._stamp = validating
+        stack.settle()
+        for _ in range(150):
+            assert stack.step()
+        stack.start_test((0.3, 0.3))
+        for _ in range(20):
+            stack.step()
+    assert {P.Proximity, P.Encoders, P.SimPose, P.Odometry, P.Obstacle, P.WheelCommand, P.LearnerStep,
+            P.Goal, P.Episode} <= set(checked)

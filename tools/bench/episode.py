@@ -130,7 +130,10 @@ class Stack:
         self.learner = LearnerCore(LearnerConfig(phase="learn", map_period=map_period), policy=policy)
         self.odometry = OdometryCore(OdometryConfig(wall_lines=conditions.wall_lines,
                                                     wheel_calibration=conditions.wheel_calibration))
-        self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False)
+        # validate=False: the bus only stamps seq; every message these cores publish passes the validating bus
+        # unchanged (tests/unit/test_inprocess.py), and the validation was 10 % of a step
+        self.bus = InProcessBus([self.goals, self.sim, self.odometry, ObstacleCore(), self.learner], guard=False,
+                                validate=False)
         self.bus.taps.append(self._tap)
         self.trace: list | None = None
         self._begin()
