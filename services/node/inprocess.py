@@ -95,21 +95,21 @@ class InProcessBus:
         """Validate (unless ``validate=False``) and stamp ``seq`` per (source, key), queue for delivery; returns
         what was queued."""
         out = []
-        stamp = self._stamp
+        stamp, keys, seqs, taps = self._stamp, self._keys, self._seq, self.taps
         for msg in msgs:
-            k = self._keys.get(type(msg)) or self.key_of(msg)
-            n = self._seq[source, k]
+            k = keys.get(type(msg)) or self.key_of(msg)
+            n = seqs[source, k]
             try:
                 msg = stamp(msg, n)
             except P.ProtocolError as exc:  # a core bug: say it, keep running
                 self.counters[k]["invalid_published"] += 1
                 log.error("%s produced an invalid message: %s", source or "a caller", exc)
                 continue
-            self._seq[source, k] = n + 1
+            seqs[source, k] = n + 1
             self._published[k] += 1
             self.queue.append(msg)
             out.append(msg)
-            for tap in self.taps:
+            for tap in taps:
                 tap(msg, source)
         return out
 
@@ -127,12 +127,15 @@ class InProcessBus:
 
     def deliver(self, msg: P.Message) -> list[P.Message]:
         """Hand one message to its subscribers; returns what they published."""
+        kind = type(msg)
+        cores = self._routes.get(kind)
+        if not cores:
+            return []
+        self._received[self._keys.get(kind) or self.key_of(msg)] += len(cores)
         out: list[P.Message] = []
-        cores = self._routes.get(type(msg), ())
-        if cores:
-            self._received[self._keys.get(type(msg)) or self.key_of(msg)] += len(cores)
+        now, guard = self.now, self.guard
         for core in cores:
-            res = self._guarded(core, core.on_message, msg, self.now) if self.guard else core.on_message(msg, self.now)
+            res = self._guarded(core, core.on_message, msg, now) if guard else core.on_message(msg, now)
             if res:
                 out += self.publish(res, core.name)
         return out
@@ -144,8 +147,10 @@ class InProcessBus:
             if not queue:
                 return False
             out = deliver(queue.popleft())
-            if until is not None and out and any(until(m) for m in out):
-                return True
+            if until is not None and out:
+                for m in out:
+                    if until(m):
+                        return True
         raise RuntimeError(f"the bus delivered {limit} messages without settling: a loop without a stop")
 
     def clear(self) -> int:
