@@ -134,6 +134,13 @@ class WallLines:
 
     def _fit(self, window, x: float, y: float, theta: float, sensor: int) -> tuple[float, float, float] | None:
         cfg = self.config
+        # fit_line's span (the points' extent along a unit direction) is at most the diagonal of their bounding
+        # box: a box shorter than min_span (less a margin far above the rounding) fails the span test below, so
+        # the fit is skipped (most windows of a robot at rest or moving slowly; nothing has changed before it)
+        xs, ys = [p[0] for p in window], [p[1] for p in window]
+        dx, dy, short = max(xs) - min(xs), max(ys) - min(ys), cfg.min_span * (1.0 - 1e-6)
+        if dx * dx + dy * dy < short * short:
+            return None
         centre, (ux, uy), span, rms = fit_line(window)
         if span < cfg.min_span or rms > cfg.max_rms:
             return None
