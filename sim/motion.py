@@ -58,8 +58,16 @@ def push_out(x: float, y: float, r: float, near):
     """Project a disc centre out of the walls, deepest first -> (x, y, distance before
     the push, or the final clearance); distance None when it cannot be resolved."""
     first = None
+    hypot = math.hypot
     for _ in range(4):
-        px, py, dist = nearest(x, y, near)
+        px, py, dist = x, y, math.inf  # nearest(x, y, near), inlined
+        for x1, y1, dx, dy, inv in near:
+            t = ((x - x1) * dx + (y - y1) * dy) * inv
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            qx, qy = x1 + t * dx, y1 + t * dy
+            d = hypot(x - qx, y - qy)
+            if d < dist:
+                px, py, dist = qx, qy, d
         first = dist if first is None else first
         if dist >= r:
             return x, y, min(first, dist)

@@ -52,7 +52,7 @@ def observation_messages(obs: Observation, collisions: int, sensors: bool = True
     """The messages of one observation: what the driver would publish, plus ground truth."""
     out: list[Message] = []
     if sensors:
-        out += [Proximity(stamp=obs.time, values=tuple(int(v) for v in obs.proximity)),
+        out += [Proximity(stamp=obs.time, values=tuple(map(int, obs.proximity.tolist()))),
                 Encoders(stamp=obs.time, left=int(obs.encoders[0]), right=int(obs.encoders[1]))]
     x, y, th = obs.pose
     out.append(SimPose(stamp=obs.time, x=x, y=y, theta=th, collided=bool(obs.collided), collisions=collisions))

@@ -29,7 +29,7 @@ from khepera.services.robot import constants as K
 from khepera.sim import geometry as geo
 from khepera.sim.arena import Arena
 from khepera.sim.ir import IrConfig, IrModel
-from khepera.sim.motion import arc, integrate, push_out
+from khepera.sim.motion import INV_BASE, integrate, push_out
 
 
 CHUNK_TICKS = 100  # ticks integrated per batch
@@ -243,26 +243,37 @@ class World:
         near = self._near_segments(reach)
         half_base, slip = 0.5 * K.WHEEL_BASE, self.motion.blocked_slip
         cl, cr = cmd
+        per_pulse = K.METRES_PER_PULSE
+        free_l, free_r = cl / per_pulse, cr / per_pulse  # [pulse] a free sub-step's rotation
+        cos, sin = math.cos, math.sin
         x, y, th = self._x, self._y, self._th
-        for gl, gr in ground:
-            cx, cy, th_next, _, mid, dth = arc(x, y, th, gl, gr)
-            nx, ny, dmin = push_out(cx, cy, r, near)
+        enc_l, enc_r = self._enc  # summed here in the same order as on the list, written back below
+        contact = self._in_contact
+        for gl, gr in ground:  # motion.arc() inlined (its cos and sin serve the travel along the heading too)
+            ds, dth = 0.5 * (gl + gr), (gr - gl) * INV_BASE
+            mid = th + 0.5 * dth
+            h2 = dth * dth
+            chord = ds * (1.0 - h2 * (1.0 / 24.0 - h2 * (1.0 / 1920.0)))
+            cm, sm = cos(mid), sin(mid)
+            nx, ny, dmin = push_out(x + chord * cm, y + chord * sm, r, near)
             if dmin is None:  # unresolvable corner: stay, only turn
                 nx, ny, dmin = x, y, 0.0
-            touched = dmin < r or (self._in_contact and dmin < release)
+            touched = dmin < r or (contact and dmin < release)
             if touched:
-                along = (nx - x) * math.cos(mid) + (ny - y) * math.sin(mid)
+                along = (nx - x) * cm + (ny - y) * sm
                 ml, mr = along - dth * half_base, along + dth * half_base
-                self._enc[0] += (ml + slip * (cl - ml)) / K.METRES_PER_PULSE
-                self._enc[1] += (mr + slip * (cr - mr)) / K.METRES_PER_PULSE
-                if not self._in_contact:
+                enc_l += (ml + slip * (cl - ml)) / per_pulse
+                enc_r += (mr + slip * (cr - mr)) / per_pulse
+                if not contact:
                     self.collisions += 1
                 self._touched = True
             else:
-                self._enc[0] += cl / K.METRES_PER_PULSE
-                self._enc[1] += cr / K.METRES_PER_PULSE
-            self._in_contact = touched
-            x, y, th = nx, ny, th_next
+                enc_l += free_l
+                enc_r += free_r
+            contact = touched
+            x, y, th = nx, ny, th + dth
+        self._enc[0], self._enc[1] = enc_l, enc_r
+        self._in_contact = contact
         self._x, self._y, self._th = x, y, math.remainder(th, 2 * math.pi)
         self._clearance = self._walls.distance(x, y)
 
