@@ -147,6 +147,7 @@ class SomQConfig:
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
+    skip_inside: bool = False  # replay: segments that start within goal_radius of the replayed goal are left out
     test_gamma: float = 0.0  # test: the replay's discount for the test goal (0: gamma, the learning phase's)
     test_noise: float = 0.0  # test: Gaussian noise on Wa (the paper's random component), breaks dithering loops
     selection: Literal["nearest", "soft", "probe"] = "nearest"  # test: the nearest experienced neuron's best prototype, or soft over soft_k
@@ -239,6 +240,13 @@ SOMQ = replace(
     # of 300 against 248). Trap arenas, seeds 0-199: 479 of 600 against 459; seeds 50-139, six arenas: 429 of 660
     # against 416; held-out goals, seeds 50-99: 328 of 400 against 325 (docs/algorithm.md 10.6)
     test_gamma=0.9995,
+    # the replay leaves out, for each goal, the segments that start inside its circle: a terminal state has no
+    # decisions. Such a sample (one step from the circle's edge) outranked the way in from the rest of its neuron
+    # (open, held-out goal, seed 58: "north-west" from one 1-step sample at 18.0 over "east", 24 samples at 15.8, and
+    # the robot circled 300 steps 5-10 cm from the goal). Seeds 50-169, not the bench's: held-out goals 744 of 1200
+    # against 733 (the robot's own stop 664 against 624); fixed goal, seeds 50-149, 455 of 500 against 444 (stop 378
+    # against 345) (docs/algorithm.md 10.6)
+    skip_inside=True,
     # test, a goal off the map (no experienced neuron within 2 recruitment radii, as held-out goals often are):
     # untried directions count at their optimistic value too, so the robot can leave the map toward the goal
     test_untried=2.0,

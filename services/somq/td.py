@@ -275,6 +275,16 @@ class SomQTD(SomQ):
             r = r - r.mean()
         return r, done
 
+    def _inside_goal(self, start: np.ndarray, goal) -> np.ndarray:
+        """Whether each segment starts within goal_radius of ``goal``. The flags tell where the goal is, as the
+        terminal flags do: the shuffle ablation permutes them as it permutes those, the zero ablation has none."""
+        inside = np.hypot(start[:, 0] - goal[0], start[:, 1] - goal[1]) <= self.config.goal_radius
+        if self.config.reward_ablation == "zero":
+            return np.zeros(len(inside), dtype=bool)
+        if self.config.reward_ablation == "shuffle":
+            inside = inside[np.random.default_rng(self.config.shuffle_seed + len(inside)).permutation(len(inside))]
+        return inside
+
     def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
         """Per prototype, the mean segment without avoidance in its start frame: (dx, dy, dtheta, steps), count."""
         t = self.stored
@@ -361,6 +371,10 @@ class SomQTD(SomQ):
             self._values_for = (tuple(goal), optimistic)
             self._write_rows(goal)
             return sweeps
+        if c.skip_inside:  # a segment that starts in the goal circle is no decision for this goal: not replayed
+            keep = ~self._inside_goal(seg[0], goal)
+            cell, nxt, r, done, weight = cell[keep], nxt[keep], r[keep], done[keep], weight[keep]
+            seg = tuple(a[keep] for a in seg)
         horizon = c.test_horizon if not optimistic and c.test_horizon > 0 else 0
         start = np.zeros_like(self.proto_q) if horizon else self.proto_q  # test_horizon: from the initial utilities
         self.proto_q, sweeps = somq_rl.replay(start, cell, nxt, r, done, seg[2], self._gamma, untried,

@@ -858,3 +858,32 @@ def test_test_gamma_discounts_the_test_goals_replay_only():
     tried = m.proto_n > 0
     assert np.allclose(m.proto_q[tried], long.proto_q[tried])
     assert not np.allclose(m.proto_q[tried], control.proto_q[tried])  # control: at gamma the values differ
+
+
+def test_skip_inside_leaves_the_segments_that_start_in_the_goal_circle_out_of_that_goals_replay():
+    """A segment that starts within goal_radius of the replayed goal is no decision for it: the pairs count only
+    the others. The shuffle ablation leaves out as many, but permuted; the zero ablation none."""
+    learners = {name: SomQ(variant(DEFAULT, name, **kw), seed=3, bounds=BOUNDS) for name, kw in (
+        ("skip", dict(skip_inside=True)), ("shuffled", dict(skip_inside=True, reward_ablation="shuffle")),
+        ("zero", dict(skip_inside=True, reward_ablation="zero")))}
+    for m in learners.values():
+        _drive(m, (0.2, 0.0), 300)
+    m = learners["skip"]
+    t = m.stored
+    goal = tuple(m.seg_start[t // 2, :2])  # a goal where a stored segment starts
+    starts = m.seg_start[:t]
+    inside = np.hypot(starts[:, 0] - goal[0], starts[:, 1] - goal[1]) <= DEFAULT.goal_radius
+    assert 0 < inside.sum() < t
+    cells = m._assign(starts) * m.proto_q.shape[1] + m.seg_cell[:t, 1]
+    counts = {name: np.bincount(cells[keep], minlength=m.proto_q.size).reshape(m.proto_q.shape)
+              for name, keep in (("skip", ~inside), ("keep", np.ones(t, dtype=bool)))}
+    m.replay_for(goal, optimistic=False)
+    assert np.array_equal(m.proto_n, counts["skip"])
+    keep = copy.deepcopy(m)  # the control: the same stored segments, replayed without the option
+    keep.config = dataclasses.replace(m.config, skip_inside=False)
+    keep.replay_for(goal, optimistic=False)
+    assert np.array_equal(keep.proto_n, counts["keep"]) and not np.array_equal(keep.proto_n, m.proto_n)
+    assert np.array_equal(m._inside_goal(starts, goal), inside)
+    shuffled = learners["shuffled"]._inside_goal(starts, goal)
+    assert shuffled.sum() == inside.sum() and not np.array_equal(shuffled, inside)
+    assert not learners["zero"]._inside_goal(starts, goal).any()

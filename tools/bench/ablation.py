@@ -64,6 +64,7 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "-optimism for a goal never reached nor pursued (the neuron gate only)": dict(untried_unreached=False),
     "-runs through the goal end there (the optimism overshoots)": dict(through_goal=False),
     "-long test horizon (the test replays at the learning phase's gamma 0.995)": dict(test_gamma=0.0),
+    "-no segments from inside the goal circle (the replay keeps them)": dict(skip_inside=False),
 }
 SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
     "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
