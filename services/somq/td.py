@@ -15,7 +15,9 @@ under obstacle avoidance are folded into that segment). At the segment's end
 the TD rule updates its utility and, when the TD error is positive, pulls the
 prototype's action toward the performed one. Every ``replay_every`` steps the
 same TD rule is swept over all stored segments (Dyna-style replay), with the
-rewards recomputed for the goal being pursued (hindsight relabelling).
+rewards recomputed for the goal being pursued (hindsight relabelling), without
+the segments that start inside that goal's circle (``skip_inside``: a terminal
+state has no decisions).
 
 Test phase: the stored segments are replayed once for the test goal
 (relabelled, at the discount ``test_gamma`` when set: a longer horizon than
