@@ -330,6 +330,21 @@ def test_cli_json_bad_config_and_bad_bias():
     assert bad.exit_code == 2
 
 
+def test_cli_default_run_makes_the_curves_and_no_curves_leaves_them_out(tmp_path):
+    args = ["--quick", "--arenas", "paper", "--configs", "graph", "--no-baselines",  # --quick: 2 seeds
+            "--no-changing-goals", "--no-goal-dependence", "--jobs", "1", "--no-progress"]
+    both = CliRunner().invoke(bench.command, [*args, "--json", str(tmp_path / "both.json"), "--plot", str(tmp_path)])
+    assert both.exit_code == 0, both.output
+    data = json.loads((tmp_path / "both.json").read_text())
+    assert data["shared"] == 2 and [r["learn_steps"] for r in data["curve"]["rows"]] == [0, 100, 200]
+    assert "learning curves" in both.stdout and (tmp_path / "bench_curve.png").stat().st_size > 0
+    alone = CliRunner().invoke(bench.command, [*args, "--no-curves", "--json", "-"])
+    assert alone.exit_code == 0, alone.output
+    plain = json.loads(alone.stdout)
+    by_seed = sorted(data["records"], key=lambda r: r["seed"])
+    assert "curve" not in plain and sorted(plain["records"], key=lambda r: r["seed"]) == by_seed  # the same legs
+
+
 def test_cli_curve_writes_table_json_and_png(tmp_path):
     out = CliRunner().invoke(bench.command, ["--curve", "--quick", "--arenas", "open", "--configs", "graph,tabq",
                                              "--seeds", "1", "--jobs", "1", "--no-progress", "--plot", str(tmp_path),
