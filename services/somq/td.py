@@ -206,12 +206,13 @@ class SomQTD(SomQ):
         if i >= len(rows) or rows[i] != row:  # an inactive row is not permuted
             return self._optimism_rows(goal, np.array([row]))[0]
         k = self.proto_q.shape[1]
-        src = self._optimism_order(len(rows) * k)[i * k:(i + 1) * k]
+        src = self._shuffle_order(len(rows) * k)[i * k:(i + 1) * k]
         owners, inverse = np.unique(rows[src // k], return_inverse=True)
         return self._optimism_rows(goal, owners)[inverse, src % k]
 
-    def _optimism_order(self, size: int) -> np.ndarray:
-        """The shuffle ablation's permutation of ``size`` optimistic values (one per block size, as the rewards')."""
+    def _shuffle_order(self, size: int) -> np.ndarray:
+        """The shuffle ablation's permutation of ``size`` values: the segments' rewards, terminal and inside flags,
+        or the optimistic values (one permutation per size)."""
         return np.random.default_rng(self.config.shuffle_seed + size).permutation(size)
 
     def _optimism_rows(self, goal, rows) -> np.ndarray:
@@ -251,7 +252,7 @@ class SomQTD(SomQ):
             return v
         rows = np.flatnonzero(self.active)
         block = v[rows].reshape(-1)
-        order = self._optimism_order(block.size)
+        order = self._shuffle_order(block.size)
         out = v.copy()
         out[rows] = block[order].reshape(len(rows), -1)
         return out
@@ -271,7 +272,7 @@ class SomQTD(SomQ):
         mode = self.config.reward_ablation
         partner = None
         if mode == "shuffle":
-            partner = np.random.default_rng(self.config.shuffle_seed + len(r)).permutation(len(r))
+            partner = self._shuffle_order(len(r))
         r, done = somq_rl.ablate(r, done, mode, partner)
         if mode == "shuffle" and self.config.shuffle_centre and len(r):  # the mean reward no longer leaks through
             r = r - r.mean()
@@ -284,7 +285,7 @@ class SomQTD(SomQ):
         if self.config.reward_ablation == "zero":
             return np.zeros(len(inside), dtype=bool)
         if self.config.reward_ablation == "shuffle":
-            inside = inside[np.random.default_rng(self.config.shuffle_seed + len(inside)).permutation(len(inside))]
+            inside = inside[self._shuffle_order(len(inside))]
         return inside
 
     def motion_model(self) -> tuple[np.ndarray, np.ndarray]:
