@@ -22,7 +22,7 @@ import click
 
 from khepera.protocol.messages import TOLERANCE_RANGE
 from khepera.tools.bench.curve import (BUDGETS, CURVE_ARENAS, CURVE_PNG, CURVE_POLICIES, QUICK_BUDGETS, CurveTask,
-                                       bench_legs, curve_rows, curve_settings, curve_table, curve_tasks, odometry_note,
+                                       bench_legs, curve_rows, curve_settings, curve_table, curve_tasks, curve_title,
                                        plot_curve, run_curve_task, shared_runs)
 from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD, Conditions
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
@@ -190,8 +190,7 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
         for path in plot_bench(result, plot_dir):
             click.echo(f"wrote {path}", err=True)
         if points:
-            title = (f"fixed goal, {seeds} seeds, {test_steps} test steps, {100 * conditions.wheel_bias:g} % wheel "
-                     f"bias{odometry_note(conditions)}")
+            title = curve_title(seeds, test_steps, conditions)  # the curves run at the first bias, the conditions' own
             click.echo(f"wrote {plot_curve(points, os.path.join(plot_dir, CURVE_PNG), title)}", err=True)
 
 

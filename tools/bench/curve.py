@@ -193,6 +193,12 @@ def odometry_note(conditions: Conditions) -> str:
     return ", wheels calibrated" if conditions.wheel_calibration else ""
 
 
+def curve_title(seeds: int, test_steps: int, conditions: Conditions) -> str:
+    """The learning-curve figure's title: the protocol and the robot's conditions."""
+    return (f"fixed goal, {seeds} seeds, {test_steps} test steps, {100 * conditions.wheel_bias:g} % wheel "
+            f"bias{odometry_note(conditions)}")
+
+
 def curve_command(arenas, configs, seeds, test_steps, conditions: Conditions, jobs, json_out, plot_dir, progress,
                   quick) -> None:
     from khepera.services.somq.map import CONFIGS
@@ -211,7 +217,6 @@ def curve_command(arenas, configs, seeds, test_steps, conditions: Conditions, jo
         click.echo(f"{len(result['records'])} tests in {result['seconds']:.0f} s", err=True)
     if json_out:
         write_json(result, json_out)
-    title = (f"fixed goal, {result['settings']['seeds']} seeds, {test_steps} test steps, "
-             f"{100 * conditions.wheel_bias:g} % wheel bias{odometry_note(conditions)}")
+    title = curve_title(result["settings"]["seeds"], test_steps, conditions)
     path = plot_curve(result["rows"], os.path.join(plot_dir or "docs/img", CURVE_PNG), title)
     click.echo(f"wrote {path}", err=True)
