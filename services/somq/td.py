@@ -227,7 +227,7 @@ class SomQTD(SomQ):
             heading = np.arctan2(w[:, 3], w[:, 2])
             directions = c.action_space != "wheels"
             speed = c.metres_per_unit * (c.heading_speed if directions else 1.0)
-            walls = self.freespace if self._phase == "learn" or c.test_walls else None  # test: no path search unless test_walls
+            walls = self._optimism_walls()
             v = somq_rl.heading_optimism(pos, heading, self._world_all(pos, rows), goal, c.hold_steps, speed,
                                          c.wheel_base, self._gamma, c.step_length, c.top_step * c.optimism_speed,
                                          c.step_cost, c.goal_reward, c.goal_radius, c.shaping == "potential",
@@ -438,10 +438,13 @@ class SomQTD(SomQ):
         """Where the optimism is skipped, what it would have done to the sensed walls: their distance grid is made
         at the first need after a commit (``FreespaceMap.field``, from the walls then), so a skipped need must not
         move that moment."""
-        c, walls = self.config, self.freespace
-        if (walls is not None and walls.version and c.optimism == "heading" and c.reward_ablation != "zero"
-                and (self._phase == "learn" or c.test_walls)):
+        c, walls = self.config, self._optimism_walls()
+        if walls is not None and walls.version and c.optimism == "heading" and c.reward_ablation != "zero":
             walls.field(goal)
+
+    def _optimism_walls(self):
+        """The sensed walls the optimism's runs go round: in learning, at test only with test_walls (no path search)."""
+        return self.freespace if self._phase == "learn" or self.config.test_walls else None
 
     # ------------------------------------------------------------------ the step
     def act(self, p: Percept) -> StepResult:
