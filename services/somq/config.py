@@ -144,6 +144,8 @@ class SomQConfig:
     freespace_level: float = 250.0  # [IR units] a reading at least this high marks a surface (about 33 mm)
     test_untried: float = 0.0  # test: when the goal lies farther than this many grow_radius from every experienced neuron, untried prototypes count at their optimistic value (0: never)
     untried_unreached: bool = False  # test_untried: also when no stored segment ended within goal_radius of the test goal and learning never pursued it
+    test_store: bool = False  # test: the choices are stored as segments and replayed with the rest (the test's own experience)
+    untried_replay: bool = False  # test, where test_untried counts untried prototypes: the replay also lets their optimism into the successors' max (R-max planning toward a goal the experience never reached)
     test_td: bool = False  # test: segments and the online TD rule go on (a loop loses value through its reward)
     test_horizon: int = 0  # test: the replay starts from the initial utilities and runs this many sweeps (an H-segment lookahead; 0: converged from the learning values)
     test_hold: int = 0  # test: a selected Wa is kept this many steps (unless avoidance takes over); 0/1: off
@@ -257,6 +259,15 @@ SOMQ = replace(
     # the walls the IR has sensed: the optimism's runs stop at them and go round them to the goal (unknown space
     # counts as free), in learning only; at test the probe picks among the neurons no sensed wall hides
     freespace=True, freespace_probe=True,
+    # test: the robot goes on learning from its own test leg: each choice, held until it changes, is a segment
+    # replayed with the rest by the same TD rule (a loop between two neurons whose best directions point at each
+    # other loses value, and the robot turns elsewhere: open, held-out goal, seed 28); each leg starts from the
+    # learning phase's segments. And where the untried directions count (a goal off the map or never reached),
+    # the test goal's replay lets their optimism into the successors' max (R-max), so a tried direction is worth
+    # the optimism it leads to. Seeds 50-199, not the bench's: held-out goals 998 of 1200 against 967 (+76 / -45
+    # legs, p = 0.006); fixed goal (the R-max part is idle there), 489 of 550 against 479 (+21 / -11); the
+    # shuffled ablation gains on u_trap too (16 of 50 against 10, seeds 50-99) (docs/algorithm.md 10.6)
+    test_store=True, untried_replay=True,
 )
 SOMQ_SHUFFLED = replace(SOMQ, name="somq-shuffled", reward_ablation="shuffle")
 SOMQ_ZERO = replace(SOMQ, name="somq-zero", reward_ablation="zero")

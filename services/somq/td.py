@@ -82,6 +82,10 @@ class SomQTD(SomQ):
 
     def reset_episode(self) -> None:
         super().reset_episode()
+        if getattr(self, "_test_mark", None) is not None:  # test_store: a test leg's segments end with it
+            self.seg_count[0] = self._test_mark
+            self._values_for = None
+        self._test_mark = None  # test_store: segments stored when the test leg began
         self._segment = None  # dict: start pose, neuron, prototype, action, steps, avoided
         self._task_goal = None
         self._pursued = None
@@ -91,6 +95,7 @@ class SomQTD(SomQ):
         self._prev_xy = None
         self._was_avoiding = False
         self._test_held = None  # (neuron, action, steps left) of the test_hold option
+        self._test_seg = None  # test_store: the open test segment (start pose, choice, prototype, steps, avoided)
         self._off_map = (None, False)  # test_untried: ((goal, segments stored), whether the goal lies off the map)
         self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
 
@@ -518,8 +523,36 @@ class SomQTD(SomQ):
         return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
 
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
-        if self._values_for != (self._task_goal, self.config.test_frontier):
-            self.replay_for(self._task_goal, optimistic=self.config.test_frontier)
+        j, a = self._test_choice(x, y, theta)
+        if self.config.test_store and j >= 0:
+            self._test_record(j, a, x, y, theta)
+        return j, a
+
+    def _test_record(self, j: int, a, x, y, theta) -> None:
+        """test_store: the test's choices are segments too (a choice held until it changes, at most hold_steps
+        steps, its avoided steps charged); each one closed is stored, and the test goal's utilities are replayed
+        with it before the next choice. They last until the episode ends (``reset_episode``): each test leg starts
+        from what the learning phase left (past the ring buffer's size they overwrite learning segments)."""
+        seg = self._test_seg
+        if self._test_mark is None:
+            self._test_mark = int(self.seg_count[0])
+        if seg is not None:
+            seg["steps"] += 1
+            seg["avoided"] += int(self._was_avoiding)
+            if seg["choice"] == (j, a) and seg["steps"] < self.config.hold_steps:
+                return
+            start = seg["start"]
+            self._store(start, (x, y, theta), self.nearest(*start), seg["proto"], seg["steps"], seg["avoided"],
+                        seg["travel"])
+            self._values_for = None
+        k = int(np.argmin(((self.proto_a[j] - np.asarray(a)) ** 2).sum(axis=1)))
+        self._test_seg = {"start": (x, y, theta), "choice": (j, a), "proto": k, "steps": 0, "avoided": 0,
+                          "travel": self._travel}
+
+    def _test_choice(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+        optimistic = self._test_optimistic()
+        if self._values_for != (self._task_goal, optimistic):
+            self.replay_for(self._task_goal, optimistic=optimistic)
         held = self._test_held
         if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
             self._test_held = (held[0], held[1], held[2] - 1)
@@ -559,10 +592,7 @@ class SomQTD(SomQ):
         j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
             return -1, (0.0, 0.0)
-        key = (self._task_goal, int(self.seg_count[0]))  # the map changes only with new segments: once per goal
-        if self._off_map[0] != key:
-            self._off_map = (key, self._goal_unmapped())
-        values = self._values(j, optimistic=self._off_map[1], goal=self._task_goal)
+        values = self._values(j, optimistic=self._unmapped(), goal=self._task_goal)
         if self.config.test_lcb > 0:  # a lower confidence bound: a pair with few samples counts for less
             values = values - self.config.test_lcb / np.sqrt(np.maximum(self.proto_n[j], 1))
         k = int(np.argmax(values + self._tie[j]))
@@ -583,6 +613,20 @@ class SomQTD(SomQ):
         """Whether the learning phase pursued this goal (within a millimetre)."""
         kept = self.goals_pursued[:int(min(self.goals_count[0], GOALS_KEPT))]
         return bool(len(kept)) and bool((np.hypot(*(kept - np.asarray(goal, dtype=float)).T) < 1e-3).any())
+
+    def _test_optimistic(self) -> bool:
+        """Whether the test goal's replay lets the untried pairs' optimism into the successors' max: always with
+        test_frontier; with untried_replay where test_untried counts them in the act (a goal off the map or never
+        reached), so a tried direction is worth what the optimism beyond the experience promises (R-max)."""
+        c = self.config
+        return c.test_frontier or (c.untried_replay and self._unmapped())
+
+    def _unmapped(self) -> bool:
+        """``_goal_unmapped`` for the test goal, computed once per goal and stored segment count."""
+        key = (self._task_goal, int(self.seg_count[0]))  # the map changes only with new segments: once per goal
+        if self._off_map[0] != key:
+            self._off_map = (key, self._goal_unmapped())
+        return self._off_map[1]
 
     def _goal_unmapped(self) -> bool:
         """test_untried: the test goal lies farther than ``test_untried`` recruitment radii from every neuron

@@ -286,6 +286,26 @@ def test_test_hold_keeps_the_selected_wa_until_avoidance_takes_over():
     assert res.action == fresh[2]  # selected anew where avoidance left the robot
 
 
+def test_test_store_replays_the_tests_own_choices_as_segments_for_its_leg_only():
+    assert SOMQ.test_store
+    m = SomQ(SOMQ, seed=3, bounds=BOUNDS)
+    free = SomQ(variant(SOMQ, "free", test_store=False), seed=3, bounds=BOUNDS)  # control: the test stores nothing
+    for model in (m, free):
+        _drive(model, (0.2, 0.0), 300)
+        model.reset_episode()
+    learned = m.stored
+    assert free.stored == learned
+    for model in (m, free):
+        _drive(model, (0.2, 0.0), 80, phase="test")
+    assert free.stored == learned
+    assert m.stored > learned  # the test's choices became segments
+    new = slice(learned, m.stored)
+    assert np.all((m.seg_steps[new] >= 1) & (m.seg_steps[new] <= SOMQ.hold_steps))
+    assert m.proto_n.sum() > free.proto_n.sum()  # and the test goal's replay took them in
+    m.reset_episode()  # the leg ends: the next one starts from what the learning phase left
+    assert m.stored == learned
+
+
 @pytest.mark.parametrize("separate", [True, False])
 def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
     m = SomQ(variant(SOMQ, "av", avoid_segments=separate, avoid_hold=0), seed=1, bounds=BOUNDS)
@@ -305,7 +325,7 @@ def test_avoidance_stretches_become_samples_of_the_nearest_prototype(separate):
 
 @pytest.mark.parametrize("online", [True, False])
 def test_test_td_goes_on_updating_utilities_in_the_test_phase(online):
-    m = SomQ(variant(SOMQ, "ttd", test_td=online), seed=3, bounds=BOUNDS)
+    m = SomQ(variant(SOMQ, "ttd", test_td=online, test_store=False), seed=3, bounds=BOUNDS)
     _drive(m, (0.2, 0.0), 300)
     m.reset_episode()
     m.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))  # the test replay for the goal
@@ -675,14 +695,44 @@ def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_va
     assert on_map.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
 
 
+def test_untried_replay_lets_the_optimism_into_the_test_replay_for_a_goal_no_segment_reached():
+    """untried_replay: for a test goal the learning never pursued nor reached, the replay's successors' max takes
+    the untried directions at their optimism too (R-max), so the tried ones are worth at least as much as without,
+    and some more; a goal the learning pursued is replayed without the optimism, the same either way."""
+    assert DEFAULT.untried_replay and DEFAULT.untried_unreached
+    on = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    off = SomQ(variant(DEFAULT, "plain", untried_replay=False), seed=3, bounds=BOUNDS)
+    for learner in (on, off):
+        _drive(learner, (0.2, 0.0), 400)
+    experienced = on.weights[on.proto_n.sum(axis=1) > 0][:, 0:2] * on._span + on._lo
+    ends = on.seg_end[:on.stored, :2]
+    goal = next((float(x), float(y)) for x in np.arange(-0.25, 0.26, 0.01) for y in np.arange(-0.25, 0.26, 0.01)
+                if np.hypot(*(experienced - (x, y)).T).min() <= 2 * DEFAULT.grow_radius
+                and np.hypot(*(ends - (x, y)).T).min() > DEFAULT.goal_radius)
+    pose = (0.05, 0.02, 1.0)
+    for learner in (on, off):
+        learner.reset_episode()
+        learner.act(Percept(*pose, *goal, False, 5, 5, "test"))
+    assert on._values_for == (goal, True) and off._values_for == (goal, False)
+    tried = on.proto_n > 0
+    gain = on.proto_q[tried] - off.proto_q[tried]
+    assert np.all(gain > -1e-3) and np.any(gain > 1.0)
+    for learner in (on, off):  # control: the task goal, pursued in learning
+        learner.reset_episode()
+        learner.act(Percept(*pose, 0.2, 0.0, False, 5, 5, "test"))
+    assert on._values_for == ((0.2, 0.0), False)
+    # the same fixed point (the replays start from different utilities: equal to the replay's tolerance)
+    assert np.allclose(on.proto_q[on.proto_n > 0], off.proto_q[off.proto_n > 0], atol=0.1)
+
+
 def test_a_goal_no_segment_reached_lets_untried_directions_count_at_their_optimistic_value_at_test():
     """untried_unreached: a goal on the map (an experienced neuron within 2 recruitment radii) that the learning
     never pursued and no stored segment ended within goal_radius of has no terminal sample, so its relabelled
     utilities cannot rank a route to it; untried directions then count at their optimistic value, as for a goal
     off the map. A goal the learning pursued keeps the tried directions only (its exploration already tried what
     its optimism proposed)."""
-    on = variant(DEFAULT, "unreached", untried_unreached=True)
-    off = variant(DEFAULT, "reached_only", untried_unreached=False)
+    on = variant(DEFAULT, "unreached", untried_unreached=True, untried_replay=False)  # the act alone (the replay's
+    off = variant(DEFAULT, "reached_only", untried_unreached=False, untried_replay=False)  # part: the next test)
     m, control = SomQ(on, seed=3, bounds=BOUNDS), SomQ(off, seed=3, bounds=BOUNDS)
     for learner in (m, control):
         _drive(learner, (0.2, 0.0), 400)
