@@ -293,10 +293,12 @@ def decides(config: SomQConfig) -> str:
         action = ("the direction of travel Wa (held by a heading controller)" if config.action_space != "wheels"
                   else "the wheel speeds Wa")
         off_map = ("; for a goal off the map" + (" or never reached nor pursued" if config.untried_unreached else "")
-                   + ", untried prototypes count at their optimistic value" if config.test_untried > 0 else "")
+                   + ", untried prototypes count at their optimistic value"
+                   + (" (in the replay too)" if config.untried_replay else "") if config.test_untried > 0 else "")
+        own = " (the test leg's own included)" if config.test_store else ""
         return (f"{action} of the best TD-learned prototype of {picked}, utilities from "
-                f"TD replay of the robot's own segments{ablation}{off_map}; Braitenberg avoidance when an obstacle is "
-                f"near")
+                f"TD replay of the robot's own segments{own}{ablation}{off_map}; Braitenberg avoidance when an obstacle "
+                f"is near")
     if config.test_action == "successor":
         return ("pursuit steering along a shortest path over the experienced transitions (no reward), "
                 "plus the reactive avoidance layer")

@@ -65,6 +65,8 @@ SOMQ_WITHOUT = {  # somq with one option reverted (+: an alternative tried inste
     "-runs through the goal end there (the optimism overshoots)": dict(through_goal=False),
     "-long test horizon (the test replays at the learning phase's gamma 0.995)": dict(test_gamma=0.0),
     "-no segments from inside the goal circle (the replay keeps them)": dict(skip_inside=False),
+    "-the test's own segments (the test only reads the learning phase's)": dict(test_store=False),
+    "-R-max replay for a goal never reached (the optimism in the act only)": dict(untried_replay=False),
 }
 SHUFFLED_WITHOUT = {  # the shuffle ablation with one of its controls reverted
     "-optimism permuted (the ablation keeps the goal prior of the optimism)": dict(shuffle_optimism=False),
