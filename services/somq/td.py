@@ -94,7 +94,7 @@ class SomQTD(SomQ):
         self._pursuit_steps = 0  # learning steps since the pursued point last changed
         self._prev_xy = None
         self._was_avoiding = False
-        self._test_held = None  # (neuron, action, steps left) of the test_hold option
+        self._test_held = None  # (neuron, prototype, action, steps left) of the test_hold option
         self._test_seg = None  # test_store: the open test segment (start pose, choice, prototype, steps, avoided)
         self._off_map = (None, False)  # test_untried: ((goal, segments stored), whether the goal lies off the map)
         self._travel = 0.0  # [m] odometry path length since the phase started (a proxy of the odometry drift)
@@ -523,16 +523,17 @@ class SomQTD(SomQ):
         return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
 
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
-        j, a = self._test_choice(x, y, theta)
+        j, k, a = self._test_choice(x, y, theta)
         if self.config.test_store and j >= 0:
-            self._test_record(j, a, x, y, theta)
+            self._test_record(j, k, a, x, y, theta)
         return j, a
 
-    def _test_record(self, j: int, a, x, y, theta) -> None:
+    def _test_record(self, j: int, k: int, a, x, y, theta) -> None:
         """test_store: the test's choices are segments too (a choice held until it changes, at most hold_steps
         steps, its avoided steps charged); each one closed is stored, and the test goal's utilities are replayed
         with it before the next choice. They last until the episode ends (``reset_episode``): each test leg starts
-        from what the learning phase left (past the ring buffer's size they overwrite learning segments)."""
+        from what the learning phase left (past the ring buffer's size they overwrite learning segments). ``k``:
+        the prototype the selection rule chose, whose sample the segment is (its action ``a`` may carry test_noise)."""
         seg = self._test_seg
         if self._test_mark is None:
             self._test_mark = int(self.seg_count[0])
@@ -545,28 +546,30 @@ class SomQTD(SomQ):
             self._store(start, (x, y, theta), self.nearest(*start), seg["proto"], seg["steps"], seg["avoided"],
                         seg["travel"])
             self._values_for = None
-        k = int(np.argmin(((self.proto_a[j] - np.asarray(a)) ** 2).sum(axis=1)))
         self._test_seg = {"start": (x, y, theta), "choice": (j, a), "proto": k, "steps": 0, "avoided": 0,
                           "travel": self._travel}
 
-    def _test_choice(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+    def _test_choice(self, x, y, theta) -> tuple[int, int, tuple[float, float]]:
+        """(neuron, prototype, action) of the selection rule, after the test goal's replay (test_hold: kept)."""
         optimistic = self._test_optimistic()
         if self._values_for != (self._task_goal, optimistic):
             self.replay_for(self._task_goal, optimistic=optimistic)
         held = self._test_held
-        if held is not None and held[2] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
-            self._test_held = (held[0], held[1], held[2] - 1)
-            return held[0], held[1]
-        j, a = self._select(x, y, theta)
-        self._test_held = (j, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
-        return j, a
+        if held is not None and held[3] > 0 and not self._was_avoiding:  # test_hold: keep the chosen Wa
+            self._test_held = (*held[:3], held[3] - 1)
+            return held[:3]
+        j, k, a = self._select(x, y, theta)
+        self._test_held = (j, k, a, self.config.test_hold - 1) if self.config.test_hold > 1 else None
+        return j, k, a
 
     def _test_td_step(self, x, y, theta, avoiding: bool) -> tuple[int, tuple[float, float]]:
-        """test_td: the test phase keeps the learning phase's segments and its online TD rule (no replay, no
-        exploration): the best tried prototype is held until the winner changes, then its utility is updated."""
+        """test_td: the test phase keeps the learning phase's segments and its online TD rule (no exploration):
+        after one replay for the test goal (optimistic as ``_test_choice``'s, ``_test_optimistic``), the best tried
+        prototype is held until the winner changes, then its utility is updated."""
         c = self.config
-        if self._values_for != (self._task_goal, self.config.test_frontier):
-            self.replay_for(self._task_goal, optimistic=self.config.test_frontier)
+        optimistic = self._test_optimistic()
+        if self._values_for != (self._task_goal, optimistic):
+            self.replay_for(self._task_goal, optimistic=optimistic)
         seg = self._segment
         if seg is not None:
             seg["steps"] += 1
@@ -585,13 +588,14 @@ class SomQTD(SomQ):
                                                     value=float(self.proto_q[j, k]))
         return seg["neuron"], seg["action"]
 
-    def _select(self, x, y, theta) -> tuple[int, tuple[float, float]]:
-        """The selection rule: Wa of the best tried prototype of the nearest neuron (or soft over several)."""
+    def _select(self, x, y, theta) -> tuple[int, int, tuple[float, float]]:
+        """The selection rule: (neuron, prototype, Wa) of the best tried prototype of the nearest neuron (or soft
+        over several); -1, -1 when nothing is experienced."""
         if self.config.selection == "soft":
             return self.soft_action(x, y, theta)
         j = self.probe(x, y, theta) if self.config.selection == "probe" else self.nearest(x, y, theta, tried_only=True)
         if j < 0:
-            return -1, (0.0, 0.0)
+            return -1, -1, (0.0, 0.0)
         values = self._values(j, optimistic=self._unmapped(), goal=self._task_goal)
         if self.config.test_lcb > 0:  # a lower confidence bound: a pair with few samples counts for less
             values = values - self.config.test_lcb / np.sqrt(np.maximum(self.proto_n[j], 1))
@@ -599,7 +603,7 @@ class SomQTD(SomQ):
         a = self.proto_a[j, k]
         if self.config.test_noise > 0:  # the paper's random component added to the proposed action
             a = np.clip(a + self.rng.normal(0.0, self.config.test_noise, 2), -1.0, 1.0)
-        return j, (float(a[0]), float(a[1]))
+        return j, k, (float(a[0]), float(a[1]))
 
     def _note_pursued(self, goal) -> None:
         """Remember a goal the learning phase pursued (its optimism was put to the test by the exploration)."""
@@ -676,7 +680,7 @@ class SomQTD(SomQ):
         pos = self.weights[:, P] * self._span + self._lo
         return q + somq_rl.potential(pos, self._task_goal, c.step_length)
 
-    def soft_action(self, x, y, theta) -> tuple[int, tuple[float, float]]:
+    def soft_action(self, x, y, theta) -> tuple[int, int, tuple[float, float]]:
         """Selection over the ``soft_k`` nearest experienced neurons: utilities of each prototype averaged
         with weights exp(-d / soft_temp) (d: the (p, d) metric), the best prototype, its Wa averaged alike."""
         c = self.config
@@ -685,13 +689,13 @@ class SomQTD(SomQ):
         near = np.argsort(d)[:c.soft_k]
         near = near[np.isfinite(d[near])]
         if not near.size:
-            return -1, (0.0, 0.0)
+            return -1, -1, (0.0, 0.0)
         w = np.exp(-(d[near] - d[near[0]]) / c.soft_temp)[:, None] * tried[near]
         total = w.sum(axis=0)
         q = np.where(total > 0, (w * self.proto_q[near]).sum(axis=0) / np.maximum(total, 1e-300), -np.inf)
         k = int(np.argmax(q + self._tie[near[0]]))
         a = (w[:, k:k + 1] * self.proto_a[near, k]).sum(axis=0) / total[k]
-        return int(near[0]), (float(a[0]), float(a[1]))
+        return int(near[0]), k, (float(a[0]), float(a[1]))
 
     def _learn_step(self, x, y, theta, avoiding: bool, avoid_action=(0.0, 0.0)) -> tuple[int, tuple[float, float]]:
         c = self.config

@@ -695,24 +695,35 @@ def test_a_goal_off_the_map_lets_untried_directions_count_at_their_optimistic_va
     assert on_map.action == pytest.approx(m._along(m.proto_a[j2, k2], *pose))
 
 
-def test_untried_replay_lets_the_optimism_into_the_test_replay_for_a_goal_no_segment_reached():
-    """untried_replay: for a test goal the learning never pursued nor reached, the replay's successors' max takes
-    the untried directions at their optimism too (R-max), so the tried ones are worth at least as much as without,
-    and some more; a goal the learning pursued is replayed without the optimism, the same either way."""
-    assert DEFAULT.untried_replay and DEFAULT.untried_unreached
-    on = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
-    off = SomQ(variant(DEFAULT, "plain", untried_replay=False), seed=3, bounds=BOUNDS)
-    for learner in (on, off):
-        _drive(learner, (0.2, 0.0), 400)
-    experienced = on.weights[on.proto_n.sum(axis=1) > 0][:, 0:2] * on._span + on._lo
-    ends = on.seg_end[:on.stored, :2]
+def _tested_at_an_unreached_goal(*learners, pose=(0.05, 0.02, 1.0)) -> tuple[float, float]:
+    """A goal on the first learner's map (an experienced neuron within 2 recruitment radii) that no stored segment
+    ended at; each learner takes one test step toward it from ``pose``. Returns the goal."""
+    first = learners[0]
+    experienced = first.weights[first.proto_n.sum(axis=1) > 0][:, 0:2] * first._span + first._lo
+    ends = first.seg_end[:first.stored, :2]
     goal = next((float(x), float(y)) for x in np.arange(-0.25, 0.26, 0.01) for y in np.arange(-0.25, 0.26, 0.01)
                 if np.hypot(*(experienced - (x, y)).T).min() <= 2 * DEFAULT.grow_radius
                 and np.hypot(*(ends - (x, y)).T).min() > DEFAULT.goal_radius)
-    pose = (0.05, 0.02, 1.0)
-    for learner in (on, off):
+    for learner in learners:
         learner.reset_episode()
         learner.act(Percept(*pose, *goal, False, 5, 5, "test"))
+    return goal
+
+
+@pytest.mark.parametrize("test_td", [False, True])
+def test_untried_replay_lets_the_optimism_into_the_test_replay_for_a_goal_no_segment_reached(test_td):
+    """untried_replay: for a test goal the learning never pursued nor reached, the replay's successors' max takes
+    the untried directions at their optimism too (R-max), so the tried ones are worth at least as much as without,
+    and some more; a goal the learning pursued is replayed without the optimism, the same either way. The test_td
+    path takes its replay from the same rule (``_test_optimistic``)."""
+    config = variant(DEFAULT, "td", test_td=True) if test_td else DEFAULT
+    assert config.untried_replay and config.untried_unreached
+    on = SomQ(config, seed=3, bounds=BOUNDS)
+    off = SomQ(variant(config, "plain", untried_replay=False), seed=3, bounds=BOUNDS)
+    for learner in (on, off):
+        _drive(learner, (0.2, 0.0), 400)
+    goal = _tested_at_an_unreached_goal(on, off)
+    pose = (0.05, 0.02, 1.0)
     assert on._values_for == (goal, True) and off._values_for == (goal, False)
     tried = on.proto_n > 0
     gain = on.proto_q[tried] - off.proto_q[tried]
