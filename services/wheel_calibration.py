@@ -55,15 +55,15 @@ from typing import Literal, get_args, get_type_hints
 
 @dataclass(frozen=True)
 class WheelCalibrationConfig:
-    prior: float = 0.02  # SD of a wheel's scale error before any evidence
+    prior: float = 0.01  # SD of a wheel's scale error before any evidence (1 %: with the scales used after 5 sightings, a tighter prior keeps a few sightings from moving the estimate far; docs/algorithm.md 10.6)
     noise: float = 0.05  # [rad] SD of one sighting's turn (an 8-reading line fit over a few cm)
     limit: float = 0.1  # |e| of the estimate is clipped here (a wheel 10 % off is a broken robot, not a bias)
     gate: float = 0.15  # [rad] residual beyond which a sighting is an outlier ...
     min_matches: int = 5  # ... once this many were used
     fix_landmarks: bool = True  # turn each landmark's normal by its estimated error
-    fix_after: int = 20  # ... only once this many sightings entered the estimate (scale_after's reason)
+    fix_after: int = 5  # ... only once this many sightings entered the estimate (scale_after's reason)
     fix: Literal["sightings", "scale"] = "sightings"  # ... by the error its sightings show, or by the drift the estimated scales alone explain at its first sighting
-    scale_after: int = 20  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them): a learner that sees few walls (graph: 5-20 sightings in 1000 steps) got estimates off by 1-2 %, worse than none
+    scale_after: int = 5  # the scales stay 1 until this many sightings entered the estimate (then the integrator uses them): a learner that sees few walls (graph: 5-20 sightings in 1000 steps) got estimates off by 1-2 % from a handful with the 2 % prior, worse than none; with the 1 % prior 5 are enough, and a drift of 0.3 rad before the first estimate no longer hides the goal from the learning (long_wall)
     view_tolerance: float = 0.0  # [rad] a landmark's sightings form one group per view: the same sensor, the robot's bearing to the line within this of the group's first (0: one group per landmark)
 
     def __post_init__(self):

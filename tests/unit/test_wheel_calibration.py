@@ -159,7 +159,7 @@ def test_the_bench_calibrates_by_default_and_not_with_its_flag_off():
                       conditions=Conditions(wheel_calibration=False))
     calibration = build_stack(on).odometry.calibration
     assert calibration is not None and build_stack(off).odometry.calibration is None
-    assert (calibration.config.scale_after, calibration.config.fix_after) == (20, 20)
+    assert (calibration.config.scale_after, calibration.config.fix_after) == (5, 5)
 
 
 def test_in_the_bench_stack_the_calibration_finds_the_sims_wheels_and_keeps_the_heading():
@@ -201,7 +201,9 @@ def test_a_view_with_its_own_bias_is_a_group_of_its_own():
     reads an oblique wall nearer): in one group per landmark that looks like drift and biases the estimate; with
     view_tolerance each view is its own group and the estimate stays on the wheels."""
     def estimate(tolerance: float) -> float:
-        cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=tolerance, **AT_ONCE))
+        # a wide prior: after these 6 tours the default 1 % prior still shrinks a 1 % estimate by a quarter,
+        # and the grouping, not the prior, is what this test is about
+        cal = WheelCalibration(B, WheelCalibrationConfig(view_tolerance=tolerance, prior=0.02, **AT_ONCE))
         robot = Robot(0.0, 0.01, cal, noise=0.005)
         robot.tour(4)
         robot.view, robot.bias = (4, 0.8), 0.1
@@ -241,10 +243,10 @@ def test_the_estimate_leaves_a_touched_sighting_out():
 def test_the_odometry_passes_its_wall_line_and_calibration_tables_on():
     from khepera.services.odometry import OdometryCore
     core = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True, walls=(("gain", 0.3),),
-                                       calibration=(("prior", 0.01), ("fix", "scale"))))
+                                       calibration=(("prior", 0.03), ("fix", "scale"))))
     assert core.walls.config.gain == 0.3 and core.walls.config.contact_level == 1000.0
-    assert (core.calibration.config.prior, core.calibration.config.fix) == (0.01, "scale")
+    assert (core.calibration.config.prior, core.calibration.config.fix) == (0.03, "scale")
     plain = OdometryCore(OdometryConfig(wall_lines=True, wheel_calibration=True))  # control: the defaults
-    assert plain.walls.config.gain == 0.4 and plain.calibration.config.prior == 0.02
+    assert plain.walls.config.gain == 0.4 and plain.calibration.config.prior == 0.01
     with pytest.raises(ValueError):
         OdometryConfig(calibration=(("fix", "bogus"),))
