@@ -34,10 +34,12 @@ but stays out of the estimate. Measured (docs/algorithm.md 10.6), the planner's 
 from a fresh estimate: 16 successes of 30 with these sightings, 25 with them left out, 28 with no calibration. (The
 wall lines taking no such window at all gave 26, but cost ``somq`` the maze, 16 of 50 against 25, by taking the
 corrections away in its corridors; that option was removed.)
-Two more options trade the estimate's speed against its bias and are off: ``view_tolerance`` puts the sightings of
-one landmark from another sensor or another bearing (the IR cone reads an oblique wall nearer than it is, so each
-view has its own bias) in a group of their own, and ``scale_after`` holds the scales at 1 until enough sightings
-were used.
+Options trade the estimate's speed against its bias: ``view_tolerance`` (off) puts the sightings of one landmark
+from another sensor or another bearing (the IR cone reads an oblique wall nearer than it is, so each view has its
+own bias) in a group of their own; ``scale_after`` and ``fix_after`` hold the scales at 1 and the landmarks
+unturned until 5 sightings were used, and ``prior`` (1 %) keeps those few from moving the estimate far. Waiting
+for 20 (with a 2 % prior) let the heading drift 0.3-0.4 rad first on long_wall, enough to hide from the learning
+a goal the robot passed within a centimetre of (docs/algorithm.md 10.6).
 
 A ``srv/reset`` puts the robot back at the origin by hand: the equations are counted from there again, and a
 landmark's sightings before the reset form another group than those after (the scales stay: they are the wheels').

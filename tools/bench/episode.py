@@ -56,7 +56,7 @@ from khepera.sim.world import MotionConfig, World
 CONTROL_PERIOD = 0.1  # [s] one bench step
 BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
 # the odometry estimates each wheel's scale error from the walls its side IR follows (services/wheel_calibration.py),
-# applied once 20 sightings are in the estimate (docs/algorithm.md 10.6); --no-wheel-calibration: the wall lines alone
+# applied once 5 sightings are in the estimate (docs/algorithm.md 10.6); --no-wheel-calibration: the wall lines alone
 BENCH_WHEEL_CALIBRATION = True
 
 
