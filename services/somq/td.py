@@ -538,8 +538,7 @@ class SomQTD(SomQ):
         if self._test_mark is None:
             self._test_mark = int(self.seg_count[0])
         if seg is not None:
-            seg["steps"] += 1
-            seg["avoided"] += int(self._was_avoiding)
+            self._count_step(seg)
             if seg["choice"] == (j, a) and seg["steps"] < self.config.hold_steps:
                 return
             start = seg["start"]
@@ -572,8 +571,7 @@ class SomQTD(SomQ):
             self.replay_for(self._task_goal, optimistic=optimistic)
         seg = self._segment
         if seg is not None:
-            seg["steps"] += 1
-            seg["avoided"] += int(self._was_avoiding)
+            self._count_step(seg)
             boundary = self.nearest(x, y, theta, tried_only=True) != seg["neuron"] or seg["steps"] >= c.hold_steps
             if (not avoiding and boundary) or seg["steps"] >= c.fold_steps:
                 self._close(seg, (x, y, theta))
@@ -705,8 +703,7 @@ class SomQTD(SomQ):
             self.near_hits[j] += avoiding
         seg = self._segment
         if seg is not None:
-            seg["steps"] += 1
-            seg["avoided"] += int(self._was_avoiding)
+            self._count_step(seg)
             reached = math.dist((x, y), self._pursued) <= c.goal_radius
             boundary = j != seg["neuron"] or seg["steps"] >= c.hold_steps
             if c.avoid_segments:  # avoidance stretches are segments of their own
@@ -803,6 +800,11 @@ class SomQTD(SomQ):
         k, a = self._performed(seg, seg["start"], end)
         return {**seg, "proto": k, "action": (float(a[0]), float(a[1])),
                 "value": self._value(seg["neuron"], k)}
+
+    def _count_step(self, seg: dict) -> None:
+        """One more step of an open segment (learning's or the test's); the last step's avoidance is charged."""
+        seg["steps"] += 1
+        seg["avoided"] += int(self._was_avoiding)
 
     def _close(self, seg: dict, end) -> None:
         """Store the segment, apply the online TD rule to its utility and the Kohonen pull to its action."""
