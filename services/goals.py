@@ -292,6 +292,14 @@ class GoalCore(Core):
     def _stamped(msg: Message, stamp: float) -> Message:
         return replace(msg, stamp=stamp)
 
+    def outside(self) -> float:
+        """[m] how far the last odometry pose lies outside the tolerance circle of the goal an open attempt pursues
+        (negative: inside; inf: no open attempt or no pose yet), the distance ``within`` judges."""
+        if self.attempt is None or self.goal is None or self._last_pose is None:
+            return math.inf
+        x, y = self._last_pose
+        return math.hypot(x - self.goal.x, y - self.goal.y) - self.goal.tolerance
+
     # -- requests and stats -------------------------------------------------------------------------
 
     def requests(self):

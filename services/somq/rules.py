@@ -192,12 +192,59 @@ def replay(q: np.ndarray, cell: np.ndarray, nxt: np.ndarray, rewards: np.ndarray
         untried_value = untried_value[rows]
     count = np.bincount(cell, minlength=n * k).reshape(n, k)
     tried = count > 0
-    if weight is None:
-        weight = np.ones(len(cell))
     total = np.bincount(cell, weights=weight, minlength=n * k).reshape(n, k)
     inv = 1.0 / np.maximum(total, 1e-300)
     disc = np.where(done, 0.0, np.power(gamma, steps))  # td_target's discount, the same every sweep
     sub = q[rows]
+    if backup != "max":
+        return _replay_generic(q, rows, sub, tried, untried_value, backup, rewards, disc, nxt, cell, weight, inv,
+                               sweeps, tol)
+    # backup "max": only the tried pairs change. ``cur`` is the matrix best_values takes the max of (untried pairs
+    # at their optimistic value, or -inf; a row with nothing tried holds its constant value once), kept up to date
+    # in place and stored transposed, (K, rows), so that the max runs over contiguous rows; the targets are summed
+    # into the tried pairs only (bincount adds in the segments' order either way, and a max is exact, so every value
+    # is the one the whole-matrix form computes, bit for bit: tests/unit/test_somq_rules.py)
+    if untried_value is None:
+        cur = np.where(tried, sub, -np.inf)
+        cur[~tried.any(axis=1), 0] = 0.0  # best_values: a neuron with nothing tried is worth 0
+    else:
+        cur = np.where(tried, sub, untried_value if untried_value.ndim == 2 else untried_value[:, None])
+    cur = np.ascontiguousarray(cur.T)
+    flat = cur.reshape(-1)
+    tidx = np.flatnonzero(tried.T)  # the tried pairs' places in ``flat``
+    m = len(tidx)
+    rank = np.empty(n * k, dtype=np.int64)
+    rank[(tidx % n) * k + tidx // n] = np.arange(m)
+    ct = rank[cell]  # each segment's tried pair
+    inv_t = np.ascontiguousarray(inv.T).reshape(-1)[tidx]
+    old = flat[tidx]
+    target = np.empty(len(cell))
+    diff = np.empty(m)
+    done_sweeps = 0
+    for done_sweeps in range(1, sweeps + 1):
+        v = np.maximum.reduce(cur, axis=0)
+        np.take(v, nxt, out=target)
+        np.multiply(disc, target, out=target)
+        np.add(rewards, target, out=target)  # td_target (v is finite, so a terminal segment adds exactly 0)
+        if weight is not None:
+            np.multiply(target, weight, out=target)
+        new = np.bincount(ct, weights=target, minlength=m)
+        np.multiply(new, inv_t, out=new)
+        np.subtract(new, old, out=diff)
+        change = float(np.maximum.reduce(np.abs(diff, out=diff)))
+        flat[tidx] = new
+        old = new
+        if change < tol:
+            break
+    q[rows] = np.where(tried, cur.T, sub)
+    return q, done_sweeps
+
+
+def _replay_generic(q, rows, sub, tried, untried_value, backup, rewards, disc, nxt, cell, weight, inv, sweeps, tol):
+    """``replay``'s sweeps over the whole (rows, K) matrix, for any backup."""
+    n, k = sub.shape
+    if weight is None:
+        weight = np.ones(len(cell))
     done_sweeps = 0
     for done_sweeps in range(1, sweeps + 1):
         v = best_values(sub, tried, untried_value, backup)

@@ -181,6 +181,41 @@ def test_held_out_legs_are_judged_by_the_fixed_goals_rule_whatever_the_robot_sto
     assert first.success and 0 < first.stop_steps < first.steps and not first.stopped
 
 
+@pytest.mark.parametrize("arena, policy, scale", [("open", "reactive", 0.8), ("paper", "somq", 0.8)])
+def test_the_robots_own_stop_parted_at_its_step_is_the_one_run_again_from_the_start(monkeypatch, arena, policy,
+                                                                                     scale):
+    """The second run of a leg goes on from a copy taken at the start of the step in which the odometry said
+    "reached" (PARTING_MARGIN); with no such copy (a margin below any distance) it runs the leg again from the
+    leg's start. Both give the same leg, field for field; the control: the parted run simulates fewer steps."""
+    import numpy as np
+    from khepera.tools.bench import episode
+    from khepera.tools.bench.runs import build_stack
+
+    steps = {"n": 0}
+    step = episode.Stack.step
+
+    def counted(self):
+        steps["n"] += 1
+        return step(self)
+
+    monkeypatch.setattr(episode.Stack, "step", counted)
+
+    def leg(margin):
+        monkeypatch.setattr(episode, "PARTING_MARGIN", margin)
+        stack = build_stack(Task("fixed", arena, policy, 1, 300 if policy == "somq" else 0, 300, conditions=PLAIN))
+        stack.sim.world.wheel_scale = np.array([scale, scale])
+        episode.run_learning(stack, 300 if policy == "somq" else 0)
+        steps["n"] = 0
+        out = episode.run_test(stack, stack.arena.goal, 300)
+        return out, steps["n"]
+
+    parted, fewer = leg(episode.PARTING_MARGIN)
+    again, more = leg(-math.inf)
+    assert parted.stop_steps > 0  # the odometry said "reached": there was a second run
+    assert {**parted.__dict__, "trace": None} == {**again.__dict__, "trace": None}
+    assert fewer < more
+
+
 def test_the_stop_tolerance_moves_only_the_robots_own_stop():
     """A tighter stop tolerance is what the goal manager is asked for, and the robot then stops itself later and
     nearer the goal; the first rule's run (success, its steps and path) is the same (the control: the default)."""

@@ -95,6 +95,18 @@ def test_continue_counts_one_success_and_stays_active():
     assert all(g.status == "active" for g in bus.of_type(Goal))
 
 
+def test_outside_is_the_distance_the_reached_rule_judges_while_an_attempt_is_open():
+    bus = bus_with((0.2, 0.0), at_goal="continue", tolerance=0.03)
+    assert bus.core.outside() == math.inf  # no pose yet
+    bus.send(odo(0.1, 0.0, 0.1))
+    assert bus.core.outside() == pytest.approx(0.07)
+    bus.send(odo(0.16, 0.0, 0.2))
+    assert bus.core.outside() == pytest.approx(0.01) and not bus.of_type(Episode)
+    bus.send(odo(0.18, 0.0, 0.3))
+    assert len(bus.of_type(Episode)) == 1  # inside: reached
+    assert bus.core.outside() == math.inf  # the attempt is closed: no step can say "reached" again
+
+
 def test_phase_change_closes_episode_and_restarts_same_goal():
     bus = bus_with((0.5, 0.0))
     walk_to(bus, 0.1, n=4)

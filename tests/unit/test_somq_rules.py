@@ -192,6 +192,54 @@ def test_replay_is_the_weighted_mean_target_and_counts_its_sweeps():
     assert R.replay(q, cell[:0], nxt[:0], rewards[:0], done[:0], steps[:0], 0.5, None, 5, 1e-12)[1] == 0
 
 
+def _replay_by_definition(q, cell, nxt, rewards, done, steps, gamma, untried, sweeps, tol, weight=None):
+    """The replay as its text defines it: every sweep sets each tried pair to the weighted mean of its segments'
+    TD targets, over the whole map (no row selection, no tried-only bookkeeping)."""
+    n, k = q.shape
+    weight = np.ones(len(cell)) if weight is None else weight
+    tried = np.bincount(cell, minlength=n * k).reshape(n, k) > 0
+    rate = 1.0 / np.maximum(np.bincount(cell, weights=weight, minlength=n * k).reshape(n, k), 1e-300)
+    q, done_sweeps = q.copy(), 0
+    for done_sweeps in range(1, sweeps + 1):
+        target = R.td_target(rewards, done, steps, gamma, R.best_values(q, tried, untried)[nxt])
+        mean = np.bincount(cell, weights=target * weight, minlength=n * k).reshape(n, k) * rate
+        new = np.where(tried, mean, q)
+        change, q = float(np.abs(new - q).max()), new
+        if change < tol:
+            break
+    return q, done_sweeps
+
+
+@pytest.mark.parametrize("untried", ["none", "per_neuron", "per_pair"])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_replay_gives_the_values_of_its_definition_bit_for_bit(untried, weighted):
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        n, k, t = 12, 4, int(rng.integers(1, 60))
+        q = rng.normal(0.0, 2.0, (n, k))
+        cell = rng.integers(0, (n - 3) * k, t)  # the last neurons start no segment (some are only ends)
+        nxt = rng.integers(0, n, t)
+        rewards, done = rng.normal(0.0, 1.0, t), rng.random(t) < 0.2
+        steps = rng.integers(1, 6, t)
+        value = {"none": None, "per_neuron": rng.normal(0.0, 3.0, n), "per_pair": rng.normal(0.0, 3.0, (n, k))}
+        weight = rng.random(t) + 0.05 if weighted else None
+        sweeps, tol = int(rng.integers(0, 40)), float(rng.choice([0.0, 1e-3, 1e-1]))
+        got = R.replay(q, cell, nxt, rewards, done, steps, 0.9, value[untried], sweeps, tol, weight)
+        want = _replay_by_definition(q, cell, nxt, rewards, done, steps, 0.9, value[untried], sweeps, tol, weight)
+        assert got[1] == want[1], trial
+        assert np.array_equal(got[0], want[0]), trial  # the same floats, not merely close ones
+
+
+def test_replay_by_definition_differs_from_a_replay_that_skips_the_weights():
+    """Positive control for the bit-for-bit test: a change in the rule (the weights dropped) is seen."""
+    rng = np.random.default_rng(3)
+    q, cell, nxt = np.zeros((6, 3)), rng.integers(0, 15, 30), rng.integers(0, 6, 30)
+    rewards, done, steps = rng.normal(0.0, 1.0, 30), np.zeros(30, dtype=bool), np.ones(30, dtype=int)
+    weight = rng.random(30) + 0.05
+    want = _replay_by_definition(q, cell, nxt, rewards, done, steps, 0.9, None, 30, 0.0, weight)[0]
+    assert not np.array_equal(R.replay(q, cell, nxt, rewards, done, steps, 0.9, None, 30, 0.0)[0], want)
+
+
 def test_replay_stops_when_the_change_is_below_tol_not_at_it():
     q = np.zeros((1, 1))
     one = (np.array([0]), np.array([0]), np.array([1.0]), np.array([True]), np.array([1]))

@@ -26,9 +26,9 @@ both protocols:
   said so within the budget. The first rule's run keeps a reached test goal
   active (``at_goal`` "continue") so that the robot's own verdict does not
   stop it; the two runs are the same until the odometry first says "reached",
-  so the second is a copy of the stack taken at the start of the leg (when
-  that came first) or of the first run's end, going on with the goal manager
-  saying it.
+  so the second is a copy of the stack taken at the start of the step in
+  which that came (when it came first) or of the first run's end, going on
+  with the goal manager saying it.
 
 Before both were reported, the changing-goals legs ended at whichever came
 first, the truth entering the circle or the robot stopping itself, and the
@@ -58,6 +58,9 @@ BENCH_WHEEL_BIAS = 0.01  # SD of the per-wheel scale error drawn per seed (1 %)
 # the odometry estimates each wheel's scale error from the walls its side IR follows (services/wheel_calibration.py),
 # applied once 5 sightings are in the estimate (docs/algorithm.md 10.6); --no-wheel-calibration: the wall lines alone
 BENCH_WHEEL_CALIBRATION = True
+# [m] a test step that begins this close to the odometry's "reached" is copied first: the robot's own stop parts
+# from the copy instead of running the leg again from its start (the wheels move the odometry 8 mm per step at most)
+PARTING_MARGIN = 0.015
 
 
 @dataclass(frozen=True)
@@ -230,17 +233,27 @@ def run_learning(stack: Stack, steps: int) -> dict:
 def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     """Test phase from the arena start towards ``goal`` (arena frame), at most ``steps`` learner steps; judged by
     both rules of the module's text. The two runs are the same until the odometry first says the goal is reached:
-    when that came before the bench ended the first run, the robot's own stop is run again from a copy taken at
-    the start of the leg (same state and seed), there with the goal manager saying "reached" and the learner
-    halting, as in ``khepera demo``; otherwise a copy of the first run goes on that way. The stack is left where
+    when that came before the bench ended the first run, the robot's own stop goes on from a copy of the stack
+    taken at the start of that step (``PARTING_MARGIN``; or, when the odometry came from farther in one step, from
+    the copy taken at the start of the leg, run again: the same state and seed either way), there with the goal
+    manager saying "reached" and the learner halting, as in ``khepera demo``; otherwise a copy of the first run
+    goes on that way. The stack is left where
     the first rule ended the leg, so a next leg does not depend on the second."""
     stack.start_test(goal)
     start = stack.copy()
     stack.trace = [] if trace else None
     leg = Leg(goal=tuple(goal))
     tolerance = stack.arena.goal_tolerance
-    while stack.steps < steps and not stack.at(goal, tolerance) and stack.step():
-        pass
+    own = start if stack.reached else None  # the robot's own stop parts from the first run here (a copy)
+    while stack.steps < steps and not stack.at(goal, tolerance):
+        # the copy the second run parts from, when the odometry may say "reached" in this step: the same state as the
+        # start copy would reach by running again to here (when the odometry jumped farther, that one runs again)
+        before = stack.copy() if own is None and stack.goals.outside() <= PARTING_MARGIN else None
+        going = stack.step()
+        if own is None and stack.reached:
+            own = before if before is not None else start
+        if not going:
+            break
     leg.success = stack.at(goal, tolerance)
     leg.steps, leg.path_length, leg.takeovers = stack.steps, stack.path_length, stack.takeovers
     leg.contacts = stack.contacts
@@ -249,7 +262,8 @@ def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     stack.trace = None
     if not stack.reached and stack.steps >= steps:
         return leg  # the budget is spent and the odometry never said "reached": the robot's own stop cannot come
-    own = start if stack.reached else stack.copy()  # parted when the odometry said "reached"; a next leg goes on from here
+    if own is None:
+        own = stack.copy()  # the odometry has not said "reached" yet; a next leg goes on from the first run
     own.goals.config = replace(own.goals.config, at_goal="stop")
     while own.steps < steps and own.step():  # until the learner halts (nothing left to deliver) or the budget
         pass
