@@ -38,6 +38,7 @@ class FreespaceMap:
         xmin, ymin, xmax, ymax = (float(b) for b in bounds)
         self.cell, self.level = float(cell), float(level)
         self.lo = np.array([xmin - margin, ymin - margin])
+        self._lo = (float(self.lo[0]), float(self.lo[1]))
         self.shape = (int(math.ceil((xmax - xmin + 2 * margin) / cell)) + 1,
                       int(math.ceil((ymax - ymin + 2 * margin) / cell)) + 1)
         self.blocked = np.zeros(self.shape, dtype=bool)  # near a surface the IR saw
@@ -63,7 +64,8 @@ class FreespaceMap:
     def sense(self, x: float, y: float, theta: float, values) -> int:
         """Mark the robot's own cell free and the cells around every surface the reading sees blocked; returns
         how many cells became blocked or were found free again."""
-        i, j = self._cells(np.array([x, y]))
+        # ``_cells`` of the one point, in floats (the same operations, so the same cell)
+        i, j = math.floor((x - self._lo[0]) / self.cell), math.floor((y - self._lo[1]) / self.cell)
         cleared = 0
         if 0 <= i < self.shape[0] and 0 <= j < self.shape[1] and not self.visited[i, j]:
             self.visited[i, j] = True

@@ -59,6 +59,22 @@ def segment_rewards(start: np.ndarray, end: np.ndarray, steps: np.ndarray, avoid
     return r, done
 
 
+def segment_reward(start, end, steps: int, avoided: int, goal, gamma: float, step_length: float, step_cost: float,
+                   avoid_cost: float, goal_reward: float, goal_radius: float, shaping: bool) -> tuple[float, bool]:
+    """``segment_rewards`` of one segment (poses ``start``, ``end`` (x, y, ...)) as floats, without the arrays:
+    the same operations in the same order (numpy's hypot and power, whose results the arrays' would be), so the
+    same values bit for bit."""
+    g = float(np.power(gamma, steps))
+    done = bool(np.hypot(end[0] - goal[0], end[1] - goal[1]) <= goal_radius)
+    r = -(step_cost * (1.0 - g) / (1.0 - gamma)) - avoid_cost * avoided * g
+    r = r + (g * goal_reward if done else 0.0)
+    if shaping:
+        phi0 = -float(np.hypot(start[0] - goal[0], start[1] - goal[1])) / step_length
+        phi1 = 0.0 if done else -float(np.hypot(end[0] - goal[0], end[1] - goal[1])) / step_length
+        r = r + g * phi1 - phi0
+    return r, done
+
+
 def optimistic_values(pos: np.ndarray, goal, gamma: float, step_length: float, top_step: float, step_cost: float,
                       goal_reward: float, goal_radius: float, shaping: bool) -> np.ndarray:
     """Utility of an untried action at each neuron: as if the goal were straight ahead at full speed.

@@ -516,11 +516,10 @@ class SomQTD(SomQ):
         """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""
         if self._prev_xy is None or self._pursued is None:
             return 0.0
-        start = np.array([[*self._prev_xy, 0.0]])
-        end = np.array([[x, y, 0.0]])
-        r, done = somq_rl.segment_rewards(start, end, np.array([1]), np.array([int(self._was_avoiding)]),
-                                          self._pursued, **self._reward_args())
-        return 0.0 if self.config.reward_ablation == "zero" else float(r[0])
+        if self.config.reward_ablation == "zero":
+            return 0.0
+        return somq_rl.segment_reward(self._prev_xy, (x, y), 1, int(self._was_avoiding), self._pursued,
+                                      **self._reward_args())[0]
 
     def _test_step(self, x, y, theta) -> tuple[int, tuple[float, float]]:
         j, k, a = self._test_choice(x, y, theta)
@@ -846,11 +845,9 @@ class SomQTD(SomQ):
         c = self.config
         if c.reward_ablation == "shuffle":
             i = int(self._partner_rng.integers(self.stored))
-        r, done = somq_rl.segment_rewards(self.seg_start[i:i + 1], self.seg_end[i:i + 1], self.seg_steps[i:i + 1],
-                                          self.seg_avoided[i:i + 1], self._pursued, **self._reward_args())
-        if c.reward_ablation == "zero":
-            return 0.0, bool(done[0])
-        return float(r[0]), bool(done[0])
+        r, done = somq_rl.segment_reward(self.seg_start[i].tolist(), self.seg_end[i].tolist(), int(self.seg_steps[i]),
+                                         int(self.seg_avoided[i]), self._pursued, **self._reward_args())
+        return (0.0 if c.reward_ablation == "zero" else r), done
 
     # ------------------------------------------------------------------ files
     EXTRA_ARRAYS = ("proto_a", "proto_q", "proto_n", "seg_start", "seg_end", "seg_cell", "seg_steps",

@@ -56,6 +56,23 @@ def test_terminal_reward_step_cost_and_avoidance_cost():
     assert shaped[0] == pytest.approx(r[0] + 0.1 / 0.01)  # Phi(terminal) = 0: only -Phi(start) is added
 
 
+@pytest.mark.parametrize("shaping", [False, True])
+def test_one_segments_reward_is_the_array_forms_bit_for_bit(shaping):
+    """``segment_reward`` (the learner's per-step and online rewards) gives the floats ``segment_rewards`` gives
+    for the same segment, terminal ones and avoided steps included; the control: another goal radius differs."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        start, end = rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 3)
+        goal = tuple(end[:2] + rng.normal(0.0, 0.03, 2))
+        steps, avoided = int(rng.integers(1, 9)), int(rng.integers(0, 3))
+        want, wdone = rewards([start], [end], [steps], [avoided], goal, shaping=shaping)
+        got, done = somq_rl.segment_reward(start.tolist(), end.tolist(), steps, avoided, goal, shaping=shaping, **KW)
+        assert (got, done) == (float(want[0]), bool(wdone[0])) and type(got) is float
+    near = (0.0, 0.0, 0.0), (0.015, 0.0, 0.0)
+    assert somq_rl.segment_reward(*near, 1, 0, (0.0, 0.0), shaping=shaping, **KW)[1]
+    assert not somq_rl.segment_reward(*near, 1, 0, (0.0, 0.0), shaping=shaping, **{**KW, "goal_radius": 0.01})[1]
+
+
 def test_td_target_and_update_values():
     t = somq_rl.td_target(np.array([1.0, 1.0]), np.array([False, True]), np.array([2, 2]), 0.5,
                           np.array([8.0, 8.0]))
