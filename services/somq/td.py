@@ -75,6 +75,7 @@ class SomQTD(SomQ):
                           if c.freespace else None)  # the walls the IR has sensed (kept across episodes)
         self._phase = "learn"
         self._last_noted = None  # the pursued goal last recorded in goals_pursued
+        self._assign_cache = None  # (map key, start neurons, end neurons) of the stored segments (``_assigned``)
 
     @property
     def stored(self) -> int:
@@ -331,6 +332,22 @@ class SomQTD(SomQ):
         steps = np.maximum(1, np.round(m[:, 3])).astype(np.int64)
         return start[keep], end[keep], steps[keep], ii[keep], kk[keep], nxt[keep]
 
+    def _assigned(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """``_assign`` of the first ``t`` stored segments' start and end poses. They are kept while the map stands
+        still (as in the test phase) and only segments stored since are assigned: each pose's nearest neuron is
+        its own argmin, so the neurons are the same as assigning all again."""
+        key = (self.weights[:, :4].tobytes(), self._far.tobytes(), self.active.tobytes(), id(self.seg_start),
+               id(self.seg_end))
+        if self._assign_cache is None or self._assign_cache[0] != key:
+            cap = self.config.buffer
+            self._assign_cache = (key, np.full(cap, -1, dtype=np.int64), np.full(cap, -1, dtype=np.int64))
+        _, start, end = self._assign_cache
+        for near, poses in ((start, self.seg_start), (end, self.seg_end)):
+            todo = np.flatnonzero(near[:t] < 0)
+            if len(todo):
+                near[todo] = self._assign(poses[todo])
+        return start[:t].copy(), end[:t].copy()
+
     def _metric_many(self, poses: np.ndarray, idx: np.ndarray) -> np.ndarray:
         c = self.config
         pos = self.weights[idx][:, P] * self._span + self._lo
@@ -347,9 +364,8 @@ class SomQTD(SomQ):
             self._write_rows(goal)
             return 0
         n_proto = self.proto_q.shape[1]
-        start_n = self._assign(self.seg_start[:t])
+        start_n, nxt = self._assigned(t)
         cell = start_n * n_proto + self.seg_cell[:t, 1]
-        nxt = self._assign(self.seg_end[:t])
         real = np.bincount(cell, minlength=self.proto_q.size).reshape(self.proto_q.shape)
         seg = (self.seg_start[:t], self.seg_end[:t], self.seg_steps[:t], self.seg_avoided[:t])
         weight = np.exp(-self.seg_travel[:t] / c.trust_length) if c.trust_length > 0 else np.ones(t)
@@ -835,6 +851,8 @@ class SomQTD(SomQ):
     def _store(self, start, end, neuron: int, proto: int, steps: int, avoided: int, travel: float) -> int:
         i = int(self.seg_count[0] % self.config.buffer)
         self.seg_start[i], self.seg_end[i] = start, end
+        if self._assign_cache is not None:  # the segment stored here is assigned anew
+            self._assign_cache[1][i] = self._assign_cache[2][i] = -1
         self.seg_cell[i] = (neuron, proto)
         self.seg_steps[i], self.seg_avoided[i], self.seg_travel[i] = steps, avoided, travel
         self.seg_count[0] += 1
