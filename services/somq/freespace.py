@@ -41,6 +41,7 @@ class FreespaceMap:
         self._lo = (float(self.lo[0]), float(self.lo[1]))
         self.shape = (int(math.ceil((xmax - xmin + 2 * margin) / cell)) + 1,
                       int(math.ceil((ymax - ymin + 2 * margin) / cell)) + 1)
+        self._top = np.array(self.shape) - 1  # the last cell index on each axis
         self.blocked = np.zeros(self.shape, dtype=bool)  # near a surface the IR saw
         self.visited = np.zeros(self.shape, dtype=bool)  # the robot's centre has been there: free, whatever the IR said
         r = int(math.floor(inflate / cell + 1e-9))
@@ -49,6 +50,7 @@ class FreespaceMap:
         self._disk = np.stack([di[keep], dj[keep]], axis=1)
         self.version = 0  # +1 at each ``commit`` after cells became blocked: the distances follow the committed map
         self.pending = 0  # cells blocked since the last commit
+        self.changes = 0  # +1 whenever a cell became blocked or visited: ``walls`` (and the runs ``clipped`` stops) change
         self._field: tuple | None = None  # (goal, version, distance grid)
         self.fields = 0  # distance grids computed (for the cost figures)
 
@@ -69,6 +71,7 @@ class FreespaceMap:
         cleared = 0
         if 0 <= i < self.shape[0] and 0 <= j < self.shape[1] and not self.visited[i, j]:
             self.visited[i, j] = True
+            self.changes += 1
             cleared = int(self.blocked[i, j])
             self.pending += cleared
         if len(values) != K.N_SENSORS or max(values) < self.level:
@@ -82,6 +85,7 @@ class FreespaceMap:
         fresh = ~self.blocked[ci, cj]
         new = int((fresh & ~self.visited[ci, cj]).sum())
         self.blocked[ci, cj] = True
+        self.changes += bool(fresh.any())
         self.pending += new
         return new + cleared
 
@@ -105,7 +109,7 @@ class FreespaceMap:
         key = (float(goal[0]), float(goal[1]))
         if self._field is not None and self._field[0] == key and self._field[1] == self.version:
             return self._field[2]
-        gi, gj = np.clip(self._cells(np.array([key]))[0], 0, np.array(self.shape) - 1)
+        gi, gj = np.minimum(np.maximum(self._cells(np.array([key]))[0], 0), self._top)
         free = ~self.walls
         free[gi, gj] = True
         n0, n1 = self.shape
@@ -125,6 +129,10 @@ class FreespaceMap:
         self.fields += 1
         return d
 
+    def grid_now(self):
+        """The distance grid ``field`` made last (None before any): an object whose identity says it is the same."""
+        return None if self._field is None else self._field[2]
+
     def distances(self, points: np.ndarray, goal) -> np.ndarray:
         """[m] freespace distance from each point (..., 2) to the goal: the Euclidean distance where nothing sensed
         is in the way, the path around the blocked cells (less the 8-neighbour path's overestimate) where it is."""
@@ -133,7 +141,7 @@ class FreespaceMap:
         if not self.version:
             return straight
         grid = self.field(goal)
-        cells = np.clip(self._cells(pts), 0, np.array(self.shape) - 1)
+        cells = np.minimum(np.maximum(self._cells(pts), 0), self._top)  # np.clip's values, without its wrapper
         around = grid[cells[..., 0], cells[..., 1]] / OCTILE
         return np.where(np.isfinite(around), np.maximum(straight, around - self.cell), straight)
 
@@ -155,8 +163,8 @@ class FreespaceMap:
         path = s + (ends[:, :, None, :] - s) * t[None, None, :, None]  # (N, K, S, 2)
         cells = self._cells(path)
         inside = self._inside(cells)
-        ci = np.clip(cells[..., 0], 0, self.shape[0] - 1)
-        cj = np.clip(cells[..., 1], 0, self.shape[1] - 1)
+        ci = np.minimum(np.maximum(cells[..., 0], 0), self.shape[0] - 1)
+        cj = np.minimum(np.maximum(cells[..., 1], 0), self.shape[1] - 1)
         start_cell = self._cells(starts)[:, None, None, :]
         own = (cells == start_cell).all(axis=-1)
         hit = inside & self.walls[ci, cj] & ~own

@@ -76,6 +76,7 @@ class SomQTD(SomQ):
         self._phase = "learn"
         self._last_noted = None  # the pursued goal last recorded in goals_pursued
         self._assign_cache = None  # (map key, start neurons, end neurons) of the stored segments (``_assigned``)
+        self._row_kept = None  # (what it read, distance grid, value) of the last ``_optimism_row``
 
     @property
     def stored(self) -> int:
@@ -202,7 +203,24 @@ class SomQTD(SomQ):
             return self._optimism_rows(goal, None)
         if c.optimism == "heading" and c.reward_ablation == "shuffle" and c.shuffle_optimism:
             return self._shuffled_row(goal, row)
-        return self._optimism_rows(goal, np.array([row]))[0]
+        return self._optimism_row(goal, row)
+
+    def _optimism_row(self, goal, row: int) -> np.ndarray:
+        """``_optimism_rows(goal, [row])[0]``, the last one kept: a segment's end and the next segment's start often
+        ask for the same neuron in one step. Kept while everything it reads is the same: the goal, the discount,
+        the neuron's weights and prototypes, the sensed walls and the distance grid they made (a kept value still
+        asks for the grid, as the computation would: ``_keep_field``)."""
+        walls = self._optimism_walls()
+        key = (goal, row, self._gamma, self._pursued, self.weights[row].tobytes(), self.proto_a[row].tobytes(),
+               None if walls is None else (id(walls), walls.version, walls.changes))
+        kept = self._row_kept
+        if kept is not None and kept[0] == key:
+            self._keep_field(goal)
+            if walls is None or walls.grid_now() is kept[1]:
+                return kept[2].copy()
+        value = self._optimism_rows(goal, np.array([row]))[0]
+        self._row_kept = (key, None if walls is None else walls.grid_now(), value.copy())
+        return value
 
     def _shuffled_row(self, goal, row: int) -> np.ndarray:
         """Row ``row`` of ``_ablate_optimism(_optimism_rows(goal, None))``, computed from the (at most K) pairs the
@@ -786,7 +804,7 @@ class SomQTD(SomQ):
             k = int(self.rng.integers(len(values)))
         else:
             k = int(self.rng.choice(np.flatnonzero(values >= values.max() - 1e-9)))
-        a = np.clip(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0, 1.0)
+        a = np.minimum(np.maximum(self.proto_a[j, k] + self.rng.normal(0.0, c.action_noise, 2), -1.0), 1.0)  # clip
         return self._new_segment(j, x, y, theta, proto=k, action=(float(a[0]), float(a[1])), value=float(values[k]))
 
     def _novelty_now(self) -> bool:

@@ -823,6 +823,30 @@ def test_sensed_walls_lower_the_optimism_of_directions_through_them_in_learning_
     assert m._optimism_rows(goal, row)[0] == pytest.approx(plain._optimism_rows(goal, row)[0])
 
 
+def test_a_kept_optimism_row_is_the_one_computed_again_and_sensed_walls_renew_it():
+    """The last single-neuron optimism is kept (a segment's end and the next one's start ask for it in one step);
+    whatever it reads changes, it is computed again: here walls sensed in front of the neuron, first only marked
+    (the runs stop at them), then committed (the distances go round them). The controls: each wall changed the
+    value, so a kept stale one would be seen."""
+    goal = (0.2, 0.0)
+    m = SomQ(DEFAULT, seed=3, bounds=BOUNDS)
+    m.act(Percept(0.0, 0.0, 0.0, *goal, False, 5, 5, "learn"))  # a neuron at the origin, nothing sensed
+    j = m.nearest(0.0, 0.0, 0.0)
+    fresh = lambda: m._optimism_rows(goal, np.array([j]))[0]  # noqa: E731
+    first = m._optimism_row(goal, j)
+    assert np.array_equal(m._optimism_row(goal, j), first) and np.array_equal(first, fresh())
+    seen = [first]
+    for commit, heading in ((True, 0.0), (False, math.pi / 2)):  # east of the neuron, committed; north, marked only
+        for t in np.arange(-0.1, 0.1001, 0.01):  # a wall 5 cm from the neuron, sensed 2 cm from it
+            x, y = (0.02, float(t)) if heading == 0.0 else (float(t), 0.02)
+            m.freespace.sense(x, y, heading, (0, 0, 600, 600, 0, 0, 0, 0))
+        if commit:
+            m.freespace.commit()
+        now = m._optimism_row(goal, j)
+        assert np.array_equal(now, fresh()) and not np.array_equal(now, seen[-1])
+        seen.append(now)
+
+
 @pytest.mark.parametrize("option, ablation, want", [(True, "none", "toward"), (False, "none", "away"),
                                                      (True, "shuffle", "away"), (True, "zero", "away")])
 def test_the_probe_compares_returns_not_shaped_utilities_with_probe_return(option, ablation, want):
