@@ -17,10 +17,12 @@ import time
 from dataclasses import dataclass, field
 from typing import IO
 
-from khepera.services.node.zconfig import ZenohOptions
+from khepera.services.node.zconfig import BLOCK_WAIT_BEFORE_CLOSE, ZenohOptions
 
 COLOURS = ("36", "33", "35", "32", "34", "31", "96", "93", "95", "92")
-STOP_GRACE = 5.0  # [s] between SIGTERM and SIGKILL
+# [s] between SIGTERM and SIGKILL: longer than a publish can block on a congested link (a service caught in one when
+# its stop comes still stops cleanly after it; the driver then still sends its D,0,0)
+STOP_GRACE = BLOCK_WAIT_BEFORE_CLOSE + 3.0
 RESTART_BACKOFF = (0.5, 5.0)  # [s] first and longest wait before a restart
 
 

@@ -25,6 +25,9 @@ from khepera.protocol.keys import check_name
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 MODES = ("client", "peer", "router")
+# [s] zenoh's transport/link/tx/queue/congestion_control/block/wait_before_close: how long a publish with blocking
+# congestion control (the bus's) waits on a congested link before zenoh closes that link and the publish returns
+BLOCK_WAIT_BEFORE_CLOSE = 5.0
 LOCATOR = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/[^\s]+$")
 
 

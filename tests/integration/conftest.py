@@ -33,7 +33,7 @@ class Proc:
                                                                                **(env or {})},
                                      start_new_session=True)
 
-    def stop(self, sig=signal.SIGTERM, timeout=10.0) -> str:
+    def stop(self, sig=signal.SIGTERM, timeout=30.0) -> str:  # a launcher gives each service STOP_GRACE
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
         try:

@@ -44,3 +44,19 @@ def test_control_without_the_wakeup_pipe_the_same_signal_leaves_the_event_unset(
 @pytest.mark.parametrize("mode", ["python", "sigint"])
 def test_the_python_handler_still_sets_it(mode):
     assert _run(mode, 30.0) == "set"
+
+
+def test_the_launchers_grace_outlasts_a_publish_blocked_on_a_congested_link():
+    """A service stopped while a blocking publish waits on a congested link gets that publish back after zenoh's
+    wait_before_close; the launcher's SIGKILL must come later, or the driver dies before its D,0,0. The constant
+    is zenoh's own default (the control: the value read from zenoh's default config)."""
+    import json
+
+    import zenoh
+
+    from khepera.services.node.zconfig import BLOCK_WAIT_BEFORE_CLOSE
+    from khepera.tools.launcher import STOP_GRACE
+
+    key = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+    assert json.loads(zenoh.Config().get_json(key)) / 1e6 == BLOCK_WAIT_BEFORE_CLOSE  # [us] in zenoh's config
+    assert STOP_GRACE >= BLOCK_WAIT_BEFORE_CLOSE + 2.0
