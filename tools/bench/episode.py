@@ -237,8 +237,8 @@ def run_test(stack: Stack, goal, steps: int, trace: bool = False) -> Leg:
     taken at the start of that step (``PARTING_MARGIN``; or, when the odometry came from farther in one step, from
     the copy taken at the start of the leg, run again: the same state and seed either way), there with the goal
     manager saying "reached" and the learner halting, as in ``khepera demo``; otherwise a copy of the first run
-    goes on that way. The stack is left where
-    the first rule ended the leg, so a next leg does not depend on the second."""
+    goes on that way. The stack is left where the first rule ended the leg, so a next leg does not depend on the
+    second."""
     stack.start_test(goal)
     start = stack.copy()
     stack.trace = [] if trace else None
