@@ -351,12 +351,18 @@ def first_after(seen: list[tuple[float, bytes]], line: bytes, t: float) -> float
     return next((at for at, got in list(seen) if got == line and at >= t), None)
 
 
+SCHEDULING = 0.15  # [s] how late this test process's pty server may handle a line on a loaded machine
+
+
 def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
     """At --poll-hz 0.2 (and 20 % garbled replies) the stop comes as soon after the last command as at 20 Hz.
 
     Claim: every watchdog stop comes within cmd_timeout (0.5 s) + the control margin after the last put,
-    the margin being the worst of the 20 Hz driver's command latency and stop delay, plus one watchdog tick.
-    Before the watchdog had its own timer the slow driver stopped at its next poll, up to 5 s later.
+    the margin being the worst of the 20 Hz driver's command latency and stop delay, plus one watchdog tick,
+    plus SCHEDULING: the stop's moment is when the pty server, a thread of this test process, handles the line,
+    and on a loaded 2-core machine one server can lag the other by a scheduler slice or more (seen in CI: 0.606 s
+    against a bound of 0.531 s, the other cycles 0.505 s). Before the watchdog had its own timer the slow driver
+    stopped at its next poll, up to 5 s later: all three cycles under 0.7 s had a chance of about 0.3 % then.
     """
     from khepera.services.driver import WATCHDOG_TICK
 
@@ -388,7 +394,7 @@ def test_watchdog_stop_does_not_wait_for_a_slow_poll(tmp_path, capsys):
                 assert stops["fast"] is not None, "the control driver never stopped"
                 control = max(stops["fast"] - last - 0.5, first_after(seen["fast"], moving, first) - first)
                 slow = (stops["slow"] - last) if stops["slow"] is not None else math.inf
-                rows.append((slow, 0.5 + max(control, 0.0) + WATCHDOG_TICK))
+                rows.append((slow, 0.5 + max(control, 0.0) + WATCHDOG_TICK + SCHEDULING))
     finally:
         for proc in procs:
             proc.terminate()
