@@ -10,6 +10,11 @@
   rule hands it control (``AvoidanceGate`` with graph's and somq's caution options:
   near, or the vehicle turning hard or braking, held 4 steps); no learning. What
   learning adds is measured against it (it is graph with 0 learning steps).
+- ``DirectionWalk``: somq's test-phase machinery with values that say nothing: one of
+  somq's 8 directions of travel drawn at random, held ``hold_steps`` steps (and redrawn
+  after each avoidance stretch), steered along as somq steers, with somq's avoidance
+  rule; no goal, no learning. The level a SOM-Q ablation falls to when its reward says
+  nothing, in the same action space (the controls of the ablations, docs/algorithm.md 10.5).
 - ``PurePursuit``: follows the planner's shortest path (odometry frame) with a
   pure-pursuit controller: shows that the sim allows the path. Given one route
   per goal, it follows the route that ends nearest the goal it is asked for.
@@ -25,7 +30,7 @@ import math
 import numpy as np
 
 from khepera.services.somq.avoidance import AvoidanceGate
-from khepera.services.somq.config import GRAPH
+from khepera.services.somq.config import GRAPH, SOMQ
 from khepera.services.somq.map import StepResult
 from khepera.services.somq.plan import steer
 from khepera.services.somq.policy import Percept
@@ -118,6 +123,33 @@ class Reactive:
         if self.gate(p.near, p.avoid_left, p.avoid_right):
             return _result((p.avoid_left / WHEEL, p.avoid_right / WHEEL), avoiding=True)
         return _result(steer(p.x, p.y, p.theta, p.gx, p.gy, self.speed, self.gain))
+
+
+class DirectionWalk:
+    """A random walk over somq's directions of travel: goal-blind, no learning (see the module's docstring)."""
+
+    def __init__(self, seed=None, config=SOMQ):
+        self.rng = np.random.default_rng(seed)
+        self.config = config
+        self.reset_episode()
+
+    def reset_episode(self) -> None:
+        self.gate = AvoidanceGate(self.config)
+        self._direction = None
+        self._left = 0  # steps the direction is still held
+
+    def act(self, p: Percept) -> StepResult:
+        c = self.config
+        if self.gate(p.near, p.avoid_left, p.avoid_right):
+            self._left = 0  # after the avoidance stretch, a new direction
+            return _result((p.avoid_left / WHEEL, p.avoid_right / WHEEL), avoiding=True)
+        if self._left == 0:
+            self._direction = c.proto_actions[int(self.rng.integers(len(c.proto_actions)))]
+            self._left = c.hold_steps
+        self._left -= 1
+        dx, dy = self._direction
+        speed = c.test_speed if c.test_speed > 0 else c.heading_speed
+        return _result(steer(p.x, p.y, p.theta, p.x + dx, p.y + dy, speed, c.heading_gain, c.heading_power))
 
 
 class PurePursuit:

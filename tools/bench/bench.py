@@ -2,8 +2,9 @@
 
 Arenas x seeds x (SOM-Q configurations + baselines) x wheel biases, the
 fixed-goal protocol (learn N steps, test from the start for at most M steps),
-the changing-goals protocol (learn with random goals, test on held-out goals)
-and whether what is learned depends on the goal, with the learning curves
+the changing-goals protocol (learn with random goals, test on held-out goals),
+the moved-goal protocol (learn for another goal, test on the arena's: what the
+learning goal is worth to somq and to its ablations) and whether what is learned depends on the goal, with the learning curves
 (success and SPL against learning steps; ``--no-curves``: without them): a
 curve's point at the bench's learning budget is the bench's fixed-goal run of
 that arena, policy and seed (the same learner, tested the same way), so it is
@@ -26,6 +27,7 @@ from khepera.tools.bench.curve import (BUDGETS, CURVE_ARENAS, CURVE_PNG, CURVE_P
                                        plot_curve, run_curve_task, shared_runs)
 from khepera.tools.bench.episode import BENCH_WHEEL_BIAS, BENCH_WHEEL_CALIBRATION, CONTROL_PERIOD, Conditions
 from khepera.tools.bench.goals import GOAL_DEP_SEEDS, goal_dependence_tasks, goal_lines, run_goal_dependence
+from khepera.tools.bench.moved import moved_arenas, moved_lines, moved_policies, moved_rows
 from khepera.tools.bench.tasks import check_configs, run_tasks, split, write_json
 from khepera.tools.bench.runs import BASELINES, TRAP_ARENAS, UNTRAINED, Task, run_task
 from khepera.tools.bench.stats import summarise, table
@@ -47,15 +49,18 @@ def changing_arenas_of(arenas) -> list[str]:
 
 def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True, changing_goals=True,
                 variants=None, test_goals=2, wheel_biases=None, changing_arenas=None,
-                conditions: Conditions = Conditions()) -> list[Task]:
+                conditions: Conditions = Conditions(), moved_goal=False) -> list[Task]:
     """Every run of a bench; ``variants`` maps extra policy names to SomQConfig (ablations). Each of
-    ``wheel_biases`` (default: the conditions' own) replaces the conditions' wheel bias in its runs."""
+    ``wheel_biases`` (default: the conditions' own) replaces the conditions' wheel bias in its runs.
+    ``moved_goal``: the "moved" protocol too, for the TD configurations (``moved.moved_policies``)."""
     variants = variants or {}
     learners = list(configs) + list(variants)
     protocols = [("fixed", arenas, learners + (list(BASELINES) if baselines else []))]
     if changing_goals:
         protocols.append(("changing", changing_arenas_of(arenas) if changing_arenas is None else changing_arenas,
                           learners + (list(CHANGING_BASELINES) if baselines else [])))
+    if moved_goal and learn_steps > 0:
+        protocols.append(("moved", moved_arenas(arenas), moved_policies(learners, variants)))
     return [Task(protocol, arena, policy, seed, learn_steps, test_steps, variants.get(policy),
                  test_goals if protocol == "changing" else 2, replace(conditions, wheel_bias=bias))
             for bias in wheel_biases or (conditions.wheel_bias,) for protocol, where, policies in protocols
@@ -65,16 +70,17 @@ def build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines=True,
 def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines=True, changing_goals=True,
           jobs=2, progress=True, variants=None, test_goals=2, wheel_biases=None, goal_dependence=True,
           changing_arenas=None, conditions: Conditions = Conditions(), curves: bool = False,
-          curve_budgets=BUDGETS) -> dict:
+          curve_budgets=BUDGETS, moved_goal: bool = False) -> dict:
     """Run a whole bench; returns {"settings", "rows" (summary), "records" (legs), "goal_dependence", "seconds"},
     with ``curves`` also "curve" (what ``curve.curve`` returns: the learning curves on the curve's arenas among
     ``arenas``, for the curve's policies among those benched, at the first wheel bias) and "shared" (how many
-    fixed-goal runs the curves' points stood in for: the same learner, tested the same way, run once).
+    fixed-goal runs the curves' points stood in for: the same learner, tested the same way, run once), with
+    ``moved_goal`` also "moved" (``moved.moved_rows``: each moved leg against its fixed-goal leg).
     ``wheel_biases``: several biases, each replacing the conditions' own (the goal dependence runs at the first)."""
     t0 = time.monotonic()
     wheel_biases = tuple(wheel_biases or (conditions.wheel_bias,))
     tasks = build_tasks(arenas, configs, seeds, learn_steps, test_steps, baselines, changing_goals, variants,
-                        test_goals, wheel_biases, changing_arenas, conditions)
+                        test_goals, wheel_biases, changing_arenas, conditions, moved_goal)
     first = replace(conditions, wheel_bias=wheel_biases[0])
     curve_list, shared = [], set()
     if curves:
@@ -87,14 +93,16 @@ def bench(arenas, configs, seeds=50, learn_steps=1000, test_steps=300, baselines
                                       learn_steps, first, variants) if goal_dependence else []
     records = run_tasks(tasks + dep_tasks + curve_list, jobs, progress, fn=_run_any)
     points = [r for r in records if r.get("protocol") == "curve"]
-    legs = [r for r in records if r.get("protocol") in ("fixed", "changing")] + bench_legs(points, shared)
+    legs = [r for r in records if r.get("protocol") in ("fixed", "changing", "moved")] + bench_legs(points, shared)
     settings = {"arenas": list(arenas), "configs": list(configs), "seeds": seeds, "learn_steps": learn_steps,
                 "test_steps": test_steps, "baselines": baselines, "changing_goals": changing_goals,
-                "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases),
+                "held_out_goals_per_seed": test_goals, "wheel_biases": list(wheel_biases), "moved_goal": moved_goal,
                 "changing_arenas": sorted({t.arena for t in tasks if t.protocol == "changing"}),
                 "control_period_s": CONTROL_PERIOD, **conditions.settings()}
     result = {"settings": settings, "rows": summarise(legs), "records": legs,
               "goal_dependence": [r for r in records if "protocol" not in r], "seconds": time.monotonic() - t0}
+    if moved_goal:
+        result["moved"] = moved_rows(legs)
     if curves:
         result["curve"] = {"settings": curve_settings(curve_list, first), "rows": curve_rows(points),
                            "records": points}
@@ -142,6 +150,9 @@ def parse_biases(text: str) -> list[float]:
               help="learn each seed for two goals and compare the maps")
 @click.option("--changing-arenas", default=None,
               help="arenas of the changing-goals protocol [default: --arenas without the trap arenas]")
+@click.option("--moved-goal/--no-moved-goal", default=False, show_default=True,
+              help="learn somq and its ablations for another goal too, tested on the arena's goal: what the learning "
+              "goal is worth to each (docs/algorithm.md 10.5; about a fifth more time)")
 @click.option("--goals-per-seed", default=2, show_default=True, type=click.IntRange(1),
               help="changing goals: held-out goals tested per seed")
 @click.option("--curve", is_flag=True, help="learning curves instead: success and SPL against learning steps")
@@ -154,7 +165,7 @@ def parse_biases(text: str) -> list[float]:
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @click.option("--quick", is_flag=True, help="smoke run: 2 seeds, 200 learning and 100 test steps")
 def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_lines, wheel_calibration, stop_tolerance,
-            baselines, changing_goals, goal_dependence, changing_arenas, goals_per_seed, curve, curves, jobs, json_out,
+            baselines, changing_goals, goal_dependence, changing_arenas, moved_goal, goals_per_seed, curve, curves, jobs, json_out,
             plot_dir, progress, quick):
     """Learning quality of SOM-Q against baselines: the service cores in-process (one step = one 0.1 s period)."""
     biases = parse_biases(wheel_bias)
@@ -172,11 +183,12 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
     result = bench(arena_names, config_names, seeds, learn_steps, test_steps, baselines, changing_goals, jobs,
                    progress, test_goals=goals_per_seed, wheel_biases=biases, goal_dependence=goal_dependence,
                    changing_arenas=split(changing_arenas) if changing_arenas is not None else None,
-                   conditions=conditions, curves=curves, curve_budgets=QUICK_BUDGETS if quick else BUDGETS)
+                   conditions=conditions, curves=curves, curve_budgets=QUICK_BUDGETS if quick else BUDGETS,
+                   moved_goal=moved_goal)
     points = result.get("curve", {}).get("rows")
     if json_out != "-":
         click.echo(table(result["rows"]))
-        for line in goal_lines(result["goal_dependence"]):
+        for line in goal_lines(result["goal_dependence"]) + moved_lines(result.get("moved", [])):
             click.echo(line)
         if points:
             click.echo("\nlearning curves (fixed goal, the bench's seeds and test steps):")

@@ -10,7 +10,6 @@ different maps; a goal-blind one learns bit-identical maps.
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -19,7 +18,7 @@ import numpy as np
 from khepera.services.somq.config import SomQConfig
 
 from khepera.tools.bench.episode import Conditions, Stack, run_learning
-from khepera.tools.bench.runs import Task, arena_of, held_out_goals, make_policy
+from khepera.tools.bench.runs import Task, arena_of, make_policy, moved_goal
 
 GOAL_DEP_SEEDS = 5  # seeds per learner (at most the bench's)
 A_COLS, Q_COL = slice(6, 8), 8  # SomQ weight columns (somq.py: P, D, G, A, Q)
@@ -46,8 +45,7 @@ def goal_dependence_tasks(arenas, policies, seeds, learn_steps, conditions: Cond
 
 
 def goal_pair(arena) -> tuple[tuple, tuple]:
-    a = tuple(arena.goal)
-    return a, max(held_out_goals(arena), key=lambda g: math.dist(g, a))
+    return tuple(arena.goal), moved_goal(arena)
 
 
 def learned_state(policy) -> dict[str, np.ndarray]:

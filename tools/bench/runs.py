@@ -23,7 +23,7 @@ from khepera.tools.bench import baselines
 from khepera.tools.bench import planner
 from khepera.tools.bench.episode import Conditions, Stack, odom_bounds, run_learning, run_test, to_frame
 
-BASELINES = ("random", "avoid", "reactive", "tabq", "planner")
+BASELINES = ("random", "avoid", "walk", "reactive", "tabq", "planner")
 LEARNING_BASELINES = ("tabq",)
 UNTRAINED = "@0"  # suffix: the configuration tested with 0 learning steps
 TRAP_ARENAS = ("u_trap", "long_wall", "zigzag")  # where go-to-goal steering with avoidance fails
@@ -32,7 +32,8 @@ FOLLOW_MARGIN = 0.012  # [m] extra clearance of the path the planner baseline fo
 
 @dataclass(frozen=True)
 class Task:
-    protocol: str  # "fixed" (the arena's goal) or "changing" (random goals, held-out test goals)
+    protocol: str  # "fixed" (the arena's goal), "changing" (random goals, held-out test goals) or "moved"
+    # (learned for another goal, ``moved_goal``, tested on the arena's goal: what the learning goal is worth)
     arena: str
     policy: str  # a SomQConfig name (+ "@0"), or a baseline
     seed: int
@@ -87,6 +88,8 @@ def make_policy(task: Task, arena, goals):
         return baselines.RandomPolicy(seed)
     if task.policy == "avoid":
         return baselines.AvoidancePolicy()
+    if task.policy == "walk":
+        return baselines.DirectionWalk(seed)
     if task.policy == "reactive":
         return baselines.Reactive()
     if task.policy == "tabq":
@@ -100,6 +103,13 @@ def make_policy(task: Task, arena, goals):
 
 def held_out_goals(arena) -> list[tuple[float, float]]:
     return [tuple(g) for g in (arena.goals or (arena.goal,))]
+
+
+def moved_goal(arena) -> tuple[float, float]:
+    """The goal the "moved" protocol learns for: the held-out goal farthest from the arena's goal (the arena's
+    goal itself when it has no other)."""
+    a = tuple(arena.goal)
+    return max(held_out_goals(arena), key=lambda g: math.dist(g, a))
 
 
 def tested_goals(held: list, seed: int, k: int) -> list:
@@ -122,11 +132,13 @@ def learning_goals(task: Task, arena):
     """The goal source of the learning phase (arena frame): the arena's goal, or random ones."""
     if task.protocol == "fixed":
         return lambda: tuple(arena.goal)
+    if task.protocol == "moved":
+        return lambda: moved_goal(arena)
     return goal_sampler(arena, np.random.default_rng(task.seed + 99991), held_out_goals(arena), arena.goal_tolerance)
 
 
 def test_goals_of(task: Task, arena) -> list:
-    if task.protocol == "fixed":
+    if task.protocol in ("fixed", "moved"):
         return [tuple(arena.goal)]
     return tested_goals(held_out_goals(arena), task.seed, task.test_goals)
 

@@ -34,6 +34,14 @@ def t95(df: int) -> float:
     return T95[max(k for k in T95 if k <= df)]
 
 
+def sign_test(gained: int, lost: int) -> float:
+    """Two-sided exact sign test (binomial, p = 1/2) of paired outcomes that differ: ``gained`` one way, ``lost``
+    the other (1.0 when none differ)."""
+    n = gained + lost
+    tail = sum(math.comb(n, i) for i in range(min(gained, lost) + 1)) / 2.0 ** n
+    return min(1.0, 2.0 * tail)
+
+
 def mean_ci(values) -> tuple[float, float]:
     """Mean and half-width of its 95 % interval (Student's t; nan for no values, and for one)."""
     values = [float(v) for v in values]
@@ -74,7 +82,7 @@ def summarise(records: list[dict]) -> list[dict]:
     rows = []
     for (protocol, arena, policy, bias), legs in sorted(groups.items()):
         rows.append({"protocol": protocol, "arena": arena, "policy": policy, "wheel_bias": bias, **row_of(legs),
-                     "lstar": legs[0]["lstar"] if protocol == "fixed" else float("nan")})
+                     "lstar": legs[0]["lstar"] if protocol in ("fixed", "moved") else float("nan")})
     return rows
 
 
