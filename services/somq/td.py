@@ -229,6 +229,8 @@ class SomQTD(SomQ):
         i = int(np.searchsorted(rows, row))
         if i >= len(rows) or rows[i] != row:  # an inactive row is not permuted
             return self._optimism_rows(goal, np.array([row]))[0]
+        if self.config.shuffle_flat:
+            return np.full(self.proto_q.shape[1], self._optimism_rows(goal, rows).mean())
         k = self.proto_q.shape[1]
         src = self._shuffle_order(len(rows) * k)[i * k:(i + 1) * k]
         owners, inverse = np.unique(rows[src // k], return_inverse=True)
@@ -271,13 +273,17 @@ class SomQTD(SomQ):
 
     def _ablate_optimism(self, v: np.ndarray) -> np.ndarray:
         """The shuffle ablation permutes the optimistic values (the reward predicted for untried pairs) over the
-        pairs, as it permutes the segments' rewards: no goal information reaches it outside the reward."""
+        pairs, as it permutes the segments' rewards: no goal information reaches it outside the reward (with
+        ``shuffle_flat``, each is their mean instead)."""
         if self.config.reward_ablation != "shuffle" or not self.config.shuffle_optimism:
             return v
         rows = np.flatnonzero(self.active)
         block = v[rows].reshape(-1)
-        order = self._shuffle_order(block.size)
         out = v.copy()
+        if self.config.shuffle_flat:
+            out[rows] = block.mean() if block.size else 0.0
+            return out
+        order = self._shuffle_order(block.size)
         out[rows] = block[order].reshape(len(rows), -1)
         return out
 

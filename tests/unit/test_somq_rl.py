@@ -639,6 +639,19 @@ def test_the_shuffle_ablation_permutes_the_optimism_over_the_neurons_in_use():
     assert np.all(zero == 0.0)
 
 
+def test_the_flat_shuffle_gives_every_pair_in_use_the_mean_of_the_optimism_and_one_row_agrees():
+    goal = (0.2, 0.0)
+    plain = _heading_map(DEFAULT)._optimism(goal)
+    m = _heading_map(variant(DEFAULT, "hf", reward_ablation="shuffle", shuffle_flat=True))
+    flat = m._optimism(goal)
+    assert np.allclose(flat[:40], plain[:40].mean())  # one value: the mean over the 40 neurons in use
+    assert np.array_equal(flat[40:], plain[40:])  # unused neurons keep theirs
+    for j in (0, 17, 39, 42):
+        assert np.array_equal(m._optimism(goal, j), flat[j]), j
+    permuted = _heading_map(variant(DEFAULT, "hs", reward_ablation="shuffle"))._optimism(goal)
+    assert np.unique(permuted[:40]).size > 1  # control: the plain shuffle keeps the values' spread
+
+
 def test_one_row_of_the_shuffled_optimism_is_the_row_of_the_whole_permuted_table():
     """The shuffle ablation's optimism of one neuron (what each learning decision asks for) is computed from the
     pairs the permutation moves into that row; it must equal that row of the permuted table of every neuron,
