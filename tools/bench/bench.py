@@ -3,9 +3,10 @@
 Arenas x seeds x (SOM-Q configurations + baselines) x wheel biases, the
 fixed-goal protocol (learn N steps, test from the start for at most M steps),
 the changing-goals protocol (learn with random goals, test on held-out goals),
-the moved-goal protocol (learn for another goal, test on the arena's: what the
-learning goal is worth to somq and to its ablations) and whether what is learned depends on the goal, with the learning curves
-(success and SPL against learning steps; ``--no-curves``: without them): a
+with ``--moved-goal`` the moved-goal protocol (learn for another goal, test on
+the arena's: what the learning goal is worth to somq and to its ablations), and
+whether what is learned depends on the goal, with the learning curves (success
+and SPL against learning steps; ``--no-curves``: without them): a
 curve's point at the bench's learning budget is the bench's fixed-goal run of
 that arena, policy and seed (the same learner, tested the same way), so it is
 made once. ``--curve``: the curves alone. Runs are spread over worker processes
