@@ -109,8 +109,8 @@ class SomQConfig:
     reward_ablation: Literal["none", "shuffle", "zero"] = "none"  # shuffle: rewards permuted across segments; zero: reward 0 (terminal included)
     shuffle_seed: int = 12345  # seed of the shuffle ablation's permutation
     shuffle_optimism: bool = True  # reward_ablation = shuffle: the optimistic values of untried pairs are permuted too
-    shuffle_flat: bool = False  # ... and replaced by their mean over the pairs in use instead: their spread, which
-    # depends on where the goal is, lost too (a control, docs/algorithm.md 10.5 "The learning goal moved")
+    shuffle_flat: bool = False  # ... and replaced by their mean over the pairs in use instead: their spread lost too
+    # (a control, docs/algorithm.md 10.5 "The learning goal moved")
     shuffle_centre: bool = False  # shuffle: the permuted rewards minus their mean (a control for the mean's effect)
     q_kernel: float = 0.0  # replay: a segment also updates neurons within this (p, d) distance (0: the nearest only)
     kernel_support: float = 0.3  # q_kernel: a pair with less total weight counts as untried

@@ -37,6 +37,17 @@ def steer(x: float, y: float, theta: float, tx: float, ty: float, speed: float, 
     return forward - turn, forward + turn
 
 
+def along(config, direction, x: float, y: float, theta: float, test: bool) -> tuple[float, float]:
+    """Normalised wheel speeds that turn the robot toward a direction of travel (odometry frame) and drive along
+    it: ``steer`` at a point one metre away in that direction, at ``config``'s ``test_speed`` in the test (when
+    set) and ``heading_speed`` otherwise (zero vector: stop). ``config``: a ``SomQConfig``."""
+    dx, dy = float(direction[0]), float(direction[1])
+    if dx == 0.0 and dy == 0.0:
+        return 0.0, 0.0
+    speed = config.test_speed if test and config.test_speed > 0 else config.heading_speed
+    return steer(x, y, theta, x + dx, y + dy, speed, config.heading_gain, config.heading_power)
+
+
 def plan_costs(pos: np.ndarray, links: np.ndarray, active: np.ndarray, near_rate: np.ndarray,
                goal: tuple[float, float], goal_radius: float, unknown_factor: float,
                near_penalty: float) -> tuple[np.ndarray, np.ndarray]:

@@ -543,14 +543,8 @@ class SomQTD(SomQ):
         return somq_rl.rotate(direction, self._bearing(x, y))
 
     def _along(self, direction, x, y, theta) -> tuple[float, float]:
-        """Wheel speeds that turn the robot toward a direction of travel (odometry frame) and drive along it:
-        the steering of ``plan.steer`` at a point one metre away in that direction (zero vector: stop)."""
-        dx, dy = float(direction[0]), float(direction[1])
-        if dx == 0.0 and dy == 0.0:
-            return 0.0, 0.0
-        c = self.config
-        speed = c.test_speed if self._phase == "test" and c.test_speed > 0 else c.heading_speed
-        return somq_plan.steer(x, y, theta, x + dx, y + dy, speed, c.heading_gain, c.heading_power)
+        """Wheel speeds that turn the robot toward a direction of travel and drive along it (``plan.along``)."""
+        return somq_plan.along(self.config, direction, x, y, theta, self._phase == "test")
 
     def _step_reward(self, x, y) -> float:
         """The reward of the step that ended here, for the pursued goal (reported; learning uses segments)."""

@@ -6,6 +6,7 @@ import math
 import pytest
 
 from khepera.services.somq.config import SOMQ
+from khepera.services.somq.plan import along
 from khepera.services.somq.policy import Percept
 from khepera.tools.bench import bench
 from khepera.tools.bench.baselines import DirectionWalk, Reactive
@@ -21,6 +22,9 @@ def test_sign_test_known_values():
     assert sign_test(0, 10) == pytest.approx(2 / 1024)
     assert sign_test(3, 1) == pytest.approx(2 * (1 + 4) / 16)
     assert sign_test(4, 4) == 1.0  # capped
+    assert sign_test(21, 45) == pytest.approx(0.00427, abs=5e-6)
+    assert sign_test(0, 35) == pytest.approx(2 / 2 ** 35)
+    assert sign_test(500, 600) == pytest.approx(0.00283, rel=0.02)  # many pairs: no overflow (normal approx. 0.00283)
 
 
 def test_the_moved_goal_is_the_held_out_goal_farthest_from_the_arenas_and_only_the_learning_moves():
@@ -56,8 +60,8 @@ def test_moved_arenas_leave_out_an_arena_whose_only_goal_is_its_own(monkeypatch)
     assert moved_arenas(["lone", "paper"]) == ["paper"]
 
 
-def _leg(protocol, seed, success, policy="somq", arena="paper"):
-    return {"protocol": protocol, "arena": arena, "policy": policy, "seed": seed, "wheel_bias": 0.01,
+def _leg(protocol, seed, success, policy="somq", arena="paper", bias=0.01):
+    return {"protocol": protocol, "arena": arena, "policy": policy, "seed": seed, "wheel_bias": bias,
             "success": success}
 
 
@@ -65,8 +69,10 @@ def test_moved_rows_pair_each_moved_leg_with_the_fixed_leg_of_its_seed():
     legs = ([_leg("fixed", s, True) for s in range(6)] + [_leg("moved", s, s == 5) for s in range(5)]
             + [_leg("fixed", 9, False), _leg("changing", 0, True)]
             + [_leg("fixed", s, s < 2, policy="somq-zero") for s in range(4)]
-            + [_leg("moved", s, s in (1, 3), policy="somq-zero") for s in range(4)])
+            + [_leg("moved", s, s in (1, 3), policy="somq-zero") for s in range(4)]
+            + [_leg("moved", s, True, bias=0.02) for s in range(3)])  # another bias: no fixed legs to pair with
     rows = {r["policy"]: r for r in moved_rows(legs)}
+    assert len(moved_rows(legs)) == 2
     somq = rows["somq"]
     assert (somq["n"], somq["fixed"], somq["moved"], somq["gained"], somq["lost"]) == (5, 5, 0, 0, 5)  # seed 5, 9 unpaired
     assert somq["p"] == pytest.approx(2 / 32)
@@ -89,12 +95,18 @@ def test_the_direction_walk_holds_a_random_direction_and_ignores_the_goal():
     a, b = run(0.2, 0.0), run(-0.3, 0.25)
     assert [(r.left, r.right) for r in a] == [(r.left, r.right) for r in b]  # the goal plays no part
     walk = DirectionWalk(3)
-    chosen = []
-    for _ in range(2 * SOMQ.hold_steps):
-        walk.act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))
+    chosen, draws = [], []
+    pose = (0.05, -0.02, 0.7)
+    for _ in range(3 * SOMQ.hold_steps):
+        draws.append(walk._left == 0)
+        res = walk.act(Percept(*pose, 0.2, 0.0, False, 5, 5, "test"))
         chosen.append(walk._direction)
-    assert all(d in SOMQ.proto_actions for d in chosen)
+        # the wheels follow the drawn direction as somq's test steers along it (an error in the aim fails this)
+        want = tuple(max(-10, min(10, int(round(10 * v)))) for v in along(SOMQ, walk._direction, *pose, test=True))
+        assert (res.left, res.right) == want
+    assert [i for i, d in enumerate(draws) if d] == [0, SOMQ.hold_steps, 2 * SOMQ.hold_steps]  # a draw each hold
     assert len(set(chosen[:SOMQ.hold_steps])) == 1  # one direction held for hold_steps steps
+    assert len(set(chosen)) > 1  # seed 3 draws different ones
     assert a[40].avoiding and (a[40].left, a[40].right) == (-5, 5)
     # a positive control: the reactive baseline does steer by the goal
     r1 = Reactive().act(Percept(0.0, 0.0, 0.0, 0.2, 0.0, False, 5, 5, "test"))
@@ -129,3 +141,10 @@ def test_cli_moved_goal_prints_the_pairs_and_writes_them_to_json(tmp_path):
     assert [(r["arena"], r["policy"], r["n"]) for r in data["moved"]] == [("paper", "somq", 1)]
     assert {r["protocol"] for r in data["records"]} == {"fixed", "moved"}
     assert data["settings"]["moved_goal"] is True
+
+
+@pytest.mark.parametrize("extra", [["--curve"], ["--learn-steps", "0"]])
+def test_cli_moved_goal_without_learning_is_a_usage_error(extra):
+    from click.testing import CliRunner
+    res = CliRunner().invoke(bench.command, ["--moved-goal", "--no-progress", *extra])
+    assert res.exit_code == 2 and "--moved-goal" in res.output

@@ -10,11 +10,11 @@
   rule hands it control (``AvoidanceGate`` with graph's and somq's caution options:
   near, or the vehicle turning hard or braking, held 4 steps); no learning. What
   learning adds is measured against it (it is graph with 0 learning steps).
-- ``DirectionWalk``: somq's test-phase machinery with values that say nothing: one of
-  somq's 8 directions of travel drawn at random, held ``hold_steps`` steps (and redrawn
-  after each avoidance stretch), steered along as somq steers, with somq's avoidance
-  rule; no goal, no learning. The level a SOM-Q ablation falls to when its reward says
-  nothing, in the same action space (the controls of the ablations, docs/algorithm.md 10.5).
+- ``DirectionWalk``: somq's action space, steering and avoidance, with the directions
+  drawn at random: one of somq's 8 directions of travel, held ``hold_steps`` steps (and
+  redrawn after each avoidance stretch), steered along as somq steers at test
+  (``plan.along``), with somq's avoidance rule; no map, no goal, no learning. A control
+  for the ablations: what random directions in the same actions reach (docs/algorithm.md 10.5).
 - ``PurePursuit``: follows the planner's shortest path (odometry frame) with a
   pure-pursuit controller: shows that the sim allows the path. Given one route
   per goal, it follows the route that ends nearest the goal it is asked for.
@@ -32,7 +32,7 @@ import numpy as np
 from khepera.services.somq.avoidance import AvoidanceGate
 from khepera.services.somq.config import GRAPH, SOMQ
 from khepera.services.somq.map import StepResult
-from khepera.services.somq.plan import steer
+from khepera.services.somq.plan import along, steer
 from khepera.services.somq.policy import Percept
 
 WHEEL = 10.0  # [Khepera units] per normalised unit
@@ -147,9 +147,7 @@ class DirectionWalk:
             self._direction = c.proto_actions[int(self.rng.integers(len(c.proto_actions)))]
             self._left = c.hold_steps
         self._left -= 1
-        dx, dy = self._direction
-        speed = c.test_speed if c.test_speed > 0 else c.heading_speed
-        return _result(steer(p.x, p.y, p.theta, p.x + dx, p.y + dy, speed, c.heading_gain, c.heading_power))
+        return _result(along(c, self._direction, p.x, p.y, p.theta, test=True))
 
 
 class PurePursuit:

@@ -174,6 +174,9 @@ def command(arenas, configs, seeds, learn_steps, test_steps, wheel_bias, wall_li
         raise click.BadParameter(f"0 (the arena's) or at least {TOLERANCE_RANGE[0]} m", param_hint="--stop-tolerance")
     if quick:
         seeds, learn_steps, test_steps = 2, 200, 100
+    if moved_goal and (curve or learn_steps == 0):
+        raise click.UsageError("--moved-goal compares learning for two goals: it needs learning steps and is no "
+                               "part of --curve")
     conditions = Conditions(wheel_bias=biases[0], wall_lines=wall_lines, wheel_calibration=wheel_calibration,
                             stop_tolerance=stop_tolerance)
     if curve:

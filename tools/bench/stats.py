@@ -38,7 +38,7 @@ def sign_test(gained: int, lost: int) -> float:
     """Two-sided exact sign test (binomial, p = 1/2) of paired outcomes that differ: ``gained`` one way, ``lost``
     the other (1.0 when none differ)."""
     n = gained + lost
-    tail = sum(math.comb(n, i) for i in range(min(gained, lost) + 1)) / 2.0 ** n
+    tail = sum(math.comb(n, i) for i in range(min(gained, lost) + 1)) / 2 ** n  # exact: no float overflow
     return min(1.0, 2.0 * tail)
 
 
