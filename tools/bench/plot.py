@@ -19,6 +19,7 @@ def plot_bench(result: dict, directory) -> list[str]:
         policies = sorted({r["policy"] for r in rows})
         fig, axes = plt.subplots(2, 1, figsize=(max(6, 1.6 * len(arenas) * len(policies) / 3), 7), sharex=True)
         width = 0.8 / max(1, len(policies))
+        colours = plt.get_cmap("tab10").colors  # past ten policies the colours come again, hatched
         for k, policy in enumerate(policies):
             xs, succ, err, spl, spl_err = [], [], [[], []], [], []
             for i, arena in enumerate(arenas):
@@ -31,8 +32,9 @@ def plot_bench(result: dict, directory) -> list[str]:
                 err[1].append(max(0.0, row["success_ci"][1] - row["success"]))
                 spl.append(row["spl"][0])
                 spl_err.append(0.0 if row["spl"][1] != row["spl"][1] else max(0.0, row["spl"][1]))
-            axes[0].bar(xs, succ, width, yerr=err, capsize=2, label=policy)
-            axes[1].bar(xs, spl, width, yerr=spl_err, capsize=2, label=policy)
+            look = dict(color=colours[k % len(colours)], hatch="///" if k >= len(colours) else None, label=policy)
+            axes[0].bar(xs, succ, width, yerr=err, capsize=2, **look)
+            axes[1].bar(xs, spl, width, yerr=spl_err, capsize=2, **look)
         axes[0].set_ylabel("success (Wilson 95 %)")
         axes[1].set_ylabel("SPL (mean, 95 %)")
         for ax in axes:
